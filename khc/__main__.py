@@ -1,0 +1,3 @@
+from khc.cli.main import main
+
+raise SystemExit(main())

@@ -1,0 +1,81 @@
+"""Entry point of the ``khc`` command.
+
+Each subcommand lives in its own module under ``khc.cli`` and exposes
+``register(subparsers) -> None``; the parser it adds sets ``run=callable(args) -> int``.
+The order of :data:`SUBCOMMANDS` is the order ``khc --help`` lists them in. Subcommand modules
+are imported only when the command line names them, so ``khc lint`` never pays for scipy.
+
+Exit codes (DESIGN.md): 0 done; 1 the input has errors or the job failed on its own terms;
+2 usage errors, unreadable or foreign files, unknown names. An unexpected exception is an
+internal error: it is reported as such, with where to report it, and exits 70.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import traceback
+from collections.abc import Sequence
+
+from khc import __version__
+from khc.errors import KhcError
+
+#: (name, module, one-line help). Add a subcommand here and in its own module.
+SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
+    ("lint", "khc.cli.lint", "check .kh knowledge bases and print diagnostics"),
+)
+
+EXIT_OK = 0
+EXIT_ERRORS = 1
+EXIT_USAGE = 2
+EXIT_INTERNAL = 70
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse would exit 2 too; keep its message shape
+        self.print_usage(sys.stderr)
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
+def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
+    parser = _Parser(prog="khc", description="Knowledge-based hierarchical POMDP compiler.")
+    parser.add_argument("--version", action="version", version=f"khc {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    wanted = next((a for a in argv if not a.startswith("-")), None)
+    for name, module, help_text in SUBCOMMANDS:
+        if wanted is None or wanted == name:
+            importlib.import_module(module).register(sub)
+        else:
+            sub.add_parser(name, help=help_text)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
+    run = getattr(args, "run", None)
+    if run is None:
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
+    try:
+        return int(run(args))
+    except KhcError as exc:
+        print(f"khc: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("khc: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return EXIT_OK
+    except Exception:  # an internal error: never blame the user for it
+        print("khc: internal error (this is a bug in khc, please report it with the input "
+              "that caused it):", file=sys.stderr)
+        traceback.print_exc()
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""POMDP model, Cassandra I/O."""
