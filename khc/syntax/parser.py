@@ -19,6 +19,7 @@ from khc import diagnostics as D
 from khc.diagnostics import Diagnostic, Span
 from khc.resources import grammar_dir
 from khc.syntax import ast as A
+from khc.syntax.fastpairs import extract_pairs
 
 #: Stop after this many syntax errors in one file (the rest are usually consequences).
 MAX_SYNTAX_ERRORS = 20
@@ -311,6 +312,13 @@ def _parser() -> Lark:
     return Lark(_grammar(), parser="lalr", propagate_positions=True, maybe_placeholders=True)
 
 
+@cache
+def _keywords() -> frozenset[str]:
+    """Every word the grammar reserves (a value may not be called 'if')."""
+    return frozenset(t.pattern.value for t in _parser().terminals
+                     if t.pattern.type == "str" and t.pattern.value.isidentifier())
+
+
 # Friendly messages for common mistakes (lark's match_examples idiom). Each label maps to a
 # (code, message); the examples are short malformed snippets that fail the same way.
 _EXAMPLES: dict[tuple[str, str], list[str]] = {
@@ -455,7 +463,7 @@ def parse_text(text: str, path: str) -> ParseResult:
     """
     parser = _parser()
     diags: list[Diagnostic] = []
-    current = text
+    current, fast = extract_pairs(text, path, _keywords())
     for _ in range(MAX_SYNTAX_ERRORS + 1):
         try:
             tree = parser.parse(current)
@@ -477,6 +485,8 @@ def parse_text(text: str, path: str) -> ParseResult:
         break
     else:
         header, stmts = None, ()
+    if fast:
+        stmts = tuple(sorted((*stmts, *fast), key=lambda st: st.span.start))
     lines = text.count("\n") + 1
     file_span = Span(path, 1, 1, lines, 1, 0, len(text))
     return ParseResult(A.File(path, header, stmts, file_span), tuple(diags))

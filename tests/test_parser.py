@@ -1,0 +1,66 @@
+"""The parse stage: spans, error recovery, and the pairs fast path agreeing with lark."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import khc.syntax.parser as P
+from khc import diagnostics as D
+from khc.syntax import ast as A
+from khc.syntax import parse_text
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _parse_without_fast_path(text: str, path: str, monkeypatch) -> P.ParseResult:
+    monkeypatch.setattr(P, "extract_pairs", lambda t, p, k: (t, []))
+    return parse_text(text, path)
+
+
+@pytest.mark.parametrize("text", [
+    (ROOT / "examples" / "paper12.kh").read_text(),
+    "world w; pairs r = {}; pairs s = {(A, 1), (B, -2)};\n% pairs x = {(C, D)};\n",
+    "world w;\npairs r = {\n  (A, B), % comment\n  (C,\tD)\n};\nsort s;",
+    'world w; import "pairs.kh"; pairs r = {(A, B)}; rule(X) :- pairs_of(X).',
+])
+def test_fast_path_builds_the_same_ast(text: str, monkeypatch) -> None:
+    fast = parse_text(text, "f.kh")
+    with monkeypatch.context() as m:
+        slow = _parse_without_fast_path(text, "f.kh", m)
+    assert fast == slow
+
+
+def test_fast_path_leaves_broken_pairs_to_lark() -> None:
+    r = parse_text("world w;\npairs r = {(A, B) (C, D)};\nsort s;\n", "f.kh")
+    assert [(d.code, d.span.line, d.span.column) for d in r.diagnostics] == \
+        [(D.SYNTAX, 2, 19)]
+    assert [type(s) for s in r.file.statements] == [A.SortDecl]
+
+
+def test_spans_are_one_based_and_end_exclusive() -> None:
+    r = parse_text("module m;\nsort cell;\n", "m.kh")
+    (decl,) = r.file.statements
+    assert (decl.span.line, decl.span.column, decl.span.end_column) == (2, 1, 11)
+    assert (decl.name.span.column, decl.name.span.end_column) == (6, 10)
+
+
+def test_several_syntax_errors_in_one_run() -> None:
+    text = "module m;\nsort cell\nvar x : cell;\nrelation r(cell);\np(X) :- q(X)\nsort t;\n"
+    r = parse_text(text, "m.kh")
+    assert [(d.code, d.span.line) for d in r.diagnostics] == [
+        (D.MISSING_TERMINATOR, 3), (D.SYNTAX, 6)]
+    # the statements between the broken ones survive
+    assert [type(s).__name__ for s in r.file.statements] == ["RelationDecl"]
+
+
+def test_bad_character_is_located() -> None:
+    r = parse_text("module m;\nsort $x;\n", "m.kh")
+    assert [(d.code, d.span.line, d.span.column) for d in r.diagnostics] == \
+        [(D.BAD_CHARACTER, 2, 6)]
+
+
+def test_empty_text_parses() -> None:
+    r = parse_text("", "e.kh")
+    assert r.file.statements == () and r.diagnostics == ()
