@@ -211,6 +211,33 @@ UNUSED_DEFINED_FLUENT = _register("KH705", "unused-defined-fluent", W,
                                   "a defined fluent nothing reads")
 DUPLICATE_PAIR = _register("KH706", "duplicate-pair", W, "the same pair listed twice")
 
+# -- grounding (KH8xx): what clingo finds in the lowered program --------------------------------
+EMPTY_RELATION = _register("KH801", "empty-relation", W,
+                           "a relation that no pair and no rule gives any tuple (always false)")
+ASP_ERROR = _register("KH802", "asp-error", E, "the ASP solver rejects a rule")
+ASP_WARNING = _register("KH803", "asp-warning", W, "the ASP solver warns about a rule")
+
+# -- weighing (KH9xx): the bottom POMDP's probabilities ------------------------------------------
+TRANSITION_ROW_SUM = _register("KH901", "transition-row-sum", E,
+                               "the probabilities of an action's outcomes in a state do not sum "
+                               "to 1 (and the KB does not renormalise transitions)")
+OBSERVATION_ROW_SUM = _register("KH902", "observation-row-sum", E,
+                                "the observation probabilities after an action do not sum to 1 "
+                                "(and the KB does not renormalise observations)")
+UNWEIGHED_OUTCOME = _register("KH903", "unweighed-outcome", W,
+                              "an outcome the dynamics allow but no table entry weighs: dropped")
+ENTRY_OVERRIDES_RELATION = _register("KH904", "entry-overrides-relation", W,
+                                     "an explicit value entry replaces what relation entries "
+                                     "give the same pair")
+ALL_OUTCOMES_EXCLUDED = _register("KH905", "all-outcomes-excluded", E,
+                                  "an executable action whose every outcome breaks a state "
+                                  "constraint")
+NO_STATES = _register("KH906", "no-states", E, "the state constraints rule out every state")
+CONFLICTING_LAWS = _register("KH907", "conflicting-laws", E,
+                             "deterministic laws that give one variable two values at once")
+UNUSED_ENTRY = _register("KH908", "unused-entry", W,
+                         "a table entry that weighs no transition or observation of the world")
+
 del E, W
 
 
