@@ -501,7 +501,7 @@ class _Parser:
                 i = self.elements(i, key[:-1])
         for key in _PREAMBLE:
             if key not in self.decl:
-                found = self.describe(i)
+                found = f"'{toks[i]}'" if toks[i] else "the end of the file"
                 extra = " (files without observations are MDPs, which khc does not read)" \
                     if key == "observations" else ""
                 raise self.error(f"missing '{key}:'{extra}: the preamble (discount, values, "
@@ -528,6 +528,10 @@ class _Parser:
             names = tuple(str(x) for x in range(n))
             self.numbered[kind] = True
             j += 1
+            if toks[j][:1].isalpha() and toks[j] not in RESERVED:
+                raise self.error(f"unexpected name '{toks[j]}' after '{plural}: {t}': give either "
+                                 "a count or a list of names (a name cannot start with a digit)",
+                                 j)
         else:
             seen: dict[str, int] = {}
             while True:
@@ -601,7 +605,7 @@ class _Parser:
         vals, j = self.probs(i + 2, nS, "the start belief", i)
         total = math.fsum(vals)
         if abs(total - 1.0) > EPSILON:
-            raise self.error(f"the start belief sums to {total!r}, not 1 "
+            raise self.error(f"the start belief sums to {total:.10g}, not 1 "
                              f"(tolerance {EPSILON})", i)
         if abs(total - 1.0) > START_RENORMALISE_ABOVE:
             vals = vals / total
@@ -693,7 +697,7 @@ class _Parser:
                 else:
                     sink.block(nA, a, r, c, np.float64(p), i, 1)
                 return i + 8
-            what = f"a {label} row"
+            what = f"{'an' if label == 'O' else 'a'} {label} row"
             if t == "uniform":
                 sink.block(nA, a, r, -1, np.full(n_cols, 1.0 / n_cols), i, 0)
                 return i + 6
@@ -723,7 +727,7 @@ class _Parser:
         if t == "reset":
             raise self.error("the keyword 'reset' is allowed only in a T row "
                              "('T: a : s reset')", i + 3)
-        what = f"a {label} matrix"
+        what = f"{'an' if label == 'O' else 'a'} {label} matrix"
         if t in _SECTION_START:
             raise self.error(f"{what} needs {nS * n_cols} probabilities or 'uniform'"
                              + (" or 'identity'" if label == "T" else "")
@@ -786,7 +790,7 @@ class _Parser:
                                  f"every {what} row must sum to 1", self.eof_index())
             last = int(toks[here].max())
             raise self.error(f"{what} row for action '{an}', {state_word} '{sn}' sums to "
-                             f"{float(sums[row])!r}, not 1 (tolerance {EPSILON}); the last "
+                             f"{float(sums[row]):.10g}, not 1 (tolerance {EPSILON}); the last "
                              f"line that sets it is here", last)
         nz = vals != 0
         keys, vals = keys[nz], vals[nz]
