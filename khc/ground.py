@@ -10,7 +10,6 @@ generated itself are internal errors, never blamed on the user.
 from __future__ import annotations
 
 import re
-from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,16 +51,6 @@ class GroundingError(KhcError):
     """clingo failed on a program khc generated (an internal error, not the user's)."""
 
 
-def _to_py(sym):
-    import clingo
-
-    if sym.type == clingo.SymbolType.Number:
-        return sym.number
-    if sym.type == clingo.SymbolType.String:
-        return sym.string
-    return str(sym)
-
-
 def ground(program: AspProgram, kb_sizes: dict[int, tuple[int, int]]) -> Diagram:
     """Ground and read the diagram. ``kb_sizes[g] = (local states, actions)`` per group."""
     import clingo
@@ -84,53 +73,57 @@ def ground(program: AspProgram, kb_sizes: dict[int, tuple[int, int]]) -> Diagram
         return Diagram(program, (), {}, None, tuple(diags))
     diags.extend(_map_messages(messages, program))
 
-    nexec: dict[int, list[int]] = defaultdict(list)
-    out_r: dict[int, list[int]] = defaultdict(list)
-    out_c: dict[int, list[int]] = defaultdict(list)
-    viol: dict[int, list[int]] = defaultdict(list)
-    rel_i: dict[int, list[int]] = defaultdict(list)
-    rel_j: dict[int, list[int]] = defaultdict(list)
-    hier: list[tuple[str, str]] = []
     with ctl.solve(yield_=True) as handle:
         model = next(iter(handle), None)
         if model is None:  # a stratified program always has one model
             raise GroundingError("the generated program has no answer set")
-        for sym in model.symbols(shown=True):
-            name = sym.name
-            args = sym.arguments
-            if name == "out":
-                g = args[0].number
-                out_r[g].append(args[1].number)
-                out_c[g].append(args[2].number)
-            elif name == "trel" or name == "orel":
-                r = args[0].number
-                rel_i[r].append(args[1].number)
-                rel_j[r].append(args[2].number)
-            elif name == "nexec":
-                nexec[args[0].number].append(args[1].number)
-            elif name == "viol":
-                viol[args[0].number].append(args[1].number)
-            elif name == "hier":
-                hier.append((_to_py(args[0]), _to_py(args[1])))
+        # One string for the whole model, split by one regex per predicate: about twice as
+        # fast as reading 10^5 symbols' arguments one by one through the API.
+        shown = str(model)
+    nexec = _by_first(_ints(shown, "nexec", 2))
+    outs = _ints(shown, "out", 3)
+    viol = _by_first(_ints(shown, "viol", 2))
+    rels = np.concatenate([_ints(shown, "trel", 3), _ints(shown, "orel", 3)])
+    hier = [(_string(a), _string(b)) for a, b in _HIER.findall(shown)]
     results = []
     for g in program.groups:
         n_local, n_act = kb_sizes[g.index]
         mask = np.zeros(n_local * max(n_act, 1), dtype=bool)
-        mask[np.asarray(nexec[g.index], dtype=np.int64)] = True
-        rows = np.asarray(out_r[g.index], dtype=np.int64)
-        cols = np.asarray(out_c[g.index], dtype=np.int64)
-        order = np.lexsort((cols, rows))  # canonical order: results never depend on clingo's
-        results.append(GroupResult(g, mask.reshape(n_local, max(n_act, 1)), rows[order],
-                                   cols[order], np.unique(np.asarray(viol[g.index],
-                                                                     dtype=np.int64))))
+        mask[nexec.get(g.index, np.zeros(0, dtype=np.int64))] = True
+        mine = outs[outs[:, 0] == g.index]
+        order = np.lexsort((mine[:, 2], mine[:, 1]))  # canonical: never clingo's order
+        results.append(GroupResult(g, mask.reshape(n_local, max(n_act, 1)), mine[order, 1],
+                                   mine[order, 2],
+                                   np.unique(viol.get(g.index, np.zeros(0, dtype=np.int64)))))
     relations = {}
     for r in range(len(program.table_relations)):
-        i = np.asarray(rel_i.get(r, []), dtype=np.int64)
-        j = np.asarray(rel_j.get(r, []), dtype=np.int64)
-        order = np.lexsort((j, i))
-        relations[r] = (i[order], j[order])
+        mine = rels[rels[:, 0] == r]
+        order = np.lexsort((mine[:, 2], mine[:, 1]))
+        relations[r] = (mine[order, 1], mine[order, 2])
     hierarchy = tuple(sorted(hier)) if program.hierarchy_relation is not None else None
     return Diagram(program, tuple(results), relations, hierarchy, tuple(diags))
+
+
+_HIER = re.compile(r'\bhier\(("(?:[^"\\]|\\.)*"|-?\d+),("(?:[^"\\]|\\.)*"|-?\d+)\)')
+
+
+def _ints(shown: str, name: str, arity: int) -> np.ndarray:
+    """``(n, arity)`` int64 array of the arguments of every ``name/arity`` atom in ``shown``."""
+    found = re.findall(rf"\b{name}\(([-0-9,]+)\)", shown)
+    if not found:
+        return np.zeros((0, arity), dtype=np.int64)
+    flat = np.array(",".join(found).split(","), dtype=np.int64)
+    return flat.reshape(-1, arity)
+
+
+def _by_first(rows: np.ndarray) -> dict[int, np.ndarray]:
+    return {int(g): rows[rows[:, 0] == g, 1] for g in np.unique(rows[:, 0])}
+
+
+def _string(text: str) -> str | int:
+    if text.startswith('"'):
+        return text[1:-1].replace('\\"', '"').replace("\\\\", "\\")
+    return int(text)
 
 
 def _map_messages(messages, program: AspProgram) -> list[Diagnostic]:

@@ -43,11 +43,16 @@ class BottomResult:
 
 
 def bottom_pomdp(path: str | Path, *, text: str | None = None, discount: float = 0.95,
-                 timings: Timings | None = None) -> BottomResult:
-    """``.kh`` file → bottom POMDP: parse, check, lower, ground and weigh."""
+                 timings: Timings | None = None, checked: CheckResult | None = None
+                 ) -> BottomResult:
+    """``.kh`` file → bottom POMDP: parse, check, lower, ground and weigh.
+
+    ``checked`` is the check stage's result when the caller already has it.
+    """
     timings = timings or Timings()
-    with timings.stage("check"):
-        checked = check_file(path, text)
+    if checked is None:
+        with timings.stage("check"):
+            checked = check_file(path, text)
     if checked.kb is None:
         return BottomResult(checked, None, checked.diagnostics, timings)
     from khc.ground import ground
@@ -68,3 +73,13 @@ def bottom_pomdp(path: str | Path, *, text: str | None = None, discount: float =
     diags.extend(weighed.diagnostics)
     return BottomResult(checked, weighed.bottom, tuple(sorted(set(diags),
                                                               key=Diagnostic.sort_key)), timings)
+
+
+def lint_file(path: str | Path, *, text: str | None = None, ground: bool = True
+              ) -> tuple[Diagnostic, ...]:
+    """Every diagnostic for one file: the checker's, and for a world that checks clean, those
+    of grounding and weighing too (unless ``ground=False``)."""
+    checked = check_file(path, text)
+    if not ground or checked.kb is None or checked.kb.kind != "world":
+        return checked.diagnostics
+    return bottom_pomdp(path, text=text, checked=checked).diagnostics

@@ -22,14 +22,16 @@ def register(sub) -> None:
     p.add_argument("--list-codes", action="store_true",
                    help="list every diagnostic code and exit")
     p.add_argument("--errors-only", action="store_true", help="do not report warnings")
+    p.add_argument("--check-only", action="store_true",
+                   help="only parse and check; skip grounding and weighing a world")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from khc import render
-    from khc.check import check_file
     from khc.check.loader import read_source
     from khc.diagnostics import Severity
+    from khc.pipeline import lint_file
 
     if args.list_codes:
         sys.stdout.write(render.codes_table(args.format))
@@ -43,12 +45,12 @@ def run(args: argparse.Namespace) -> int:
     unreadable = False
     for path in args.files:
         try:
-            result = check_file(path)
+            found = lint_file(path, ground=not args.check_only)
         except InputError as exc:
             print(f"khc lint: error: {exc}", file=sys.stderr)
             unreadable = True
             continue
-        diags = [d for d in result.diagnostics
+        diags = [d for d in found
                  if not (args.errors_only and d.severity is not Severity.ERROR)]
         all_diags.extend(diags)
 

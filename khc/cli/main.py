@@ -24,6 +24,8 @@ from khc.errors import KhcError
 #: (name, module, one-line help). Add a subcommand here and in its own module.
 SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
     ("lint", "khc.cli.lint", "check .kh knowledge bases and print diagnostics"),
+    ("asp", "khc.cli.asp", "print the ASP (clingo) program a KB lowers to"),
+    ("pomdp", "khc.cli.pomdp", "build the bottom POMDP of a world (Cassandra format)"),
 )
 
 EXIT_OK = 0

@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import tempfile
 from collections.abc import Sequence
 from typing import Literal
 
@@ -40,6 +39,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from khc.errors import InputError, UsageError
+from khc.fsutil import atomic_write_text
 from khc.pomdp.model import POMDP, Matrix, as_dense
 
 __all__ = ["read", "loads", "dumps", "write", "models_equal", "EPSILON", "DENSE_MAX_ENTRIES",
@@ -124,20 +124,7 @@ def loads(text: str, source: str = "<string>") -> POMDP:
 def write(model: POMDP, path: str | os.PathLike[str]) -> None:
     """Write ``model`` to ``path`` atomically (a temporary file in the same folder, then
     ``os.replace``), so readers never see a half-written file."""
-    text = dumps(model)
-    target = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(target))
-    fd, tmp = tempfile.mkstemp(prefix=".", suffix=".pomdp.tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write_text(path, dumps(model))
 
 
 def dumps(model: POMDP) -> str:
