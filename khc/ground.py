@@ -34,6 +34,8 @@ class GroupResult:
     out_cols: np.ndarray
     #: local states a state constraint of the group rules out
     violations: np.ndarray
+    #: rows ``l * A_g + a`` where deterministic laws give the variable two values
+    conflicts: np.ndarray
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,6 +85,7 @@ def ground(program: AspProgram, kb_sizes: dict[int, tuple[int, int]]) -> Diagram
     nexec = _by_first(_ints(shown, "nexec", 2))
     outs = _ints(shown, "out", 3)
     viol = _by_first(_ints(shown, "viol", 2))
+    conflicts = _by_first(_ints(shown, "conflict", 2))
     rels = np.concatenate([_ints(shown, "trel", 3), _ints(shown, "orel", 3)])
     hier = [(_string(a), _string(b)) for a, b in _HIER.findall(shown)]
     results = []
@@ -94,7 +97,9 @@ def ground(program: AspProgram, kb_sizes: dict[int, tuple[int, int]]) -> Diagram
         order = np.lexsort((mine[:, 2], mine[:, 1]))  # canonical: never clingo's order
         results.append(GroupResult(g, mask.reshape(n_local, max(n_act, 1)), mine[order, 1],
                                    mine[order, 2],
-                                   np.unique(viol.get(g.index, np.zeros(0, dtype=np.int64)))))
+                                   np.unique(viol.get(g.index, np.zeros(0, dtype=np.int64))),
+                                   np.unique(conflicts.get(g.index,
+                                                           np.zeros(0, dtype=np.int64)))))
     relations = {}
     for r in range(len(program.table_relations)):
         mine = rels[rels[:, 0] == r]

@@ -118,6 +118,11 @@ def weigh(kb: K.KB, diagram: Diagram, discount: float = 0.95) -> WeighResult:
         a_local = g_actions.index(a)
         ne = gres.nexec[lidx, a_local]
         nonexec[ai] = ne
+        conflicted = np.isin(lidx * len(g_actions) + a_local, gres.conflicts)
+        for s in np.flatnonzero(conflicted & ~ne)[:EXAMPLES]:
+            diags.append(Diagnostic.make(
+                D.CONFLICTING_LAWS, f"in state {names[s]}, deterministic laws of '{a}' give "
+                f"'{kb.actions[a].variable}' more than one value", _law_span(kb, a, True)))
         sel = gres.out_rows % len(g_actions) == a_local
         n_local = gres.nexec.shape[0]
         out_local = sp.csr_array((np.ones(int(sel.sum())), (gres.out_rows[sel] // len(g_actions),
@@ -130,6 +135,7 @@ def weigh(kb: K.KB, diagram: Diagram, discount: float = 0.95) -> WeighResult:
             sp.csr_array(out_global.multiply(w[vk]))
         weighted.eliminate_zeros()
         _report_unweighed(kb, a, out_global, weighted, ne, names, values[variables[k]], diags)
+        _report_unused(kb, diagram, a, out_global[~ne], vk[~ne], diags)
         coo = weighted.tocoo()
         rows, cols, probs = coo.row.astype(np.int64), coo.col.astype(np.int64), coo.data
         keep = ~ne[rows]
@@ -266,9 +272,32 @@ def _report_unweighed(kb, action, out_global, weighted, nonexec, names, values, 
         hint=f"add a transition entry for '{action}' whose relation holds for them"))
 
 
-def _law_span(kb: K.KB, action: str) -> Span:
+def _report_unused(kb, diagram, action, outcomes, vk, diags) -> None:
+    """KH908: a transition entry that weighs no outcome in any state of the world."""
+    variable = kb.actions[action].variable
+    rel_index = {(r.relation, r.variable, r.kind): r.index
+                 for r in diagram.program.table_relations}
+    n_k = outcomes.shape[1]
+    pairs = set(zip(vk[outcomes.tocoo().row].tolist(), outcomes.tocoo().col.tolist())) \
+        if any(isinstance(e, K.ValueEntry) for e in kb.transitions.get(action, ())) else set()
+    values = diagram.program.values[variable]
+    vi = {v: i for i, v in enumerate(values)}
+    for e in kb.transitions.get(action, ()):
+        if isinstance(e, K.RelationEntry):
+            i, j = diagram.relations[rel_index[(e.relation, variable, "transition")]]
+            m = sp.csr_array((np.ones(len(i)), (i, j)), shape=(n_k, n_k))
+            used = outcomes.multiply(m[vk]).nnz > 0 if len(vk) else False
+        else:
+            used = (vi[e.source], vi[e.target]) in pairs
+        if not used:
+            diags.append(Diagnostic.make(
+                D.UNUSED_ENTRY, f"this transition entry of '{action}' weighs no outcome in any "
+                "state of this world", e.span))
+
+
+def _law_span(kb: K.KB, action: str, deterministic: bool | None = None) -> Span:
     for law in kb.laws:
-        if law.action == action:
+        if law.action == action and deterministic in (None, law.deterministic):
             return law.span
     return kb.actions[action].span
 

@@ -16,6 +16,31 @@ def _shared_dir() -> Path | None:
     return None
 
 
+def pytest_addoption(parser) -> None:
+    parser.addoption("--update-golden", action="store_true",
+                     help="rewrite tests/golden/ files from the current output")
+
+
+@pytest.fixture
+def golden(request):
+    """``golden(relative_path, actual_text)``: compare with tests/golden/<path>, or rewrite it
+    under ``--update-golden``."""
+    update = request.config.getoption("--update-golden")
+
+    def check(rel: str, actual: str) -> None:
+        path = ROOT / "tests" / "golden" / rel
+        if update or not path.exists():
+            if not update:
+                pytest.fail(f"golden file {rel} is missing (run pytest --update-golden)")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(actual, encoding="utf-8")
+            return
+        expected = path.read_text(encoding="utf-8")
+        assert actual == expected, f"{rel} differs from the golden file (pytest --update-golden)"
+
+    return check
+
+
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return ROOT

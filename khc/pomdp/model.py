@@ -132,7 +132,7 @@ class POMDP:
                 sums = np.asarray(m.sum(axis=1)).ravel()
                 bad = np.flatnonzero(np.abs(sums - 1.0) > ROW_SUM_TOLERANCE)
                 for s in bad[:5]:
-                    problems.append(ModelProblem(f"{label} row sums to {sums[s]!r}, not 1",
+                    problems.append(ModelProblem(f"{label} row sums to {float(sums[s])!r}, not 1",
                                                  action=name, state=self.states[s]))
         if self.R_obs is not None and self.R_obs.shape != (nA, nS, nS, nO):
             problems.append(ModelProblem(f"R_obs has shape {self.R_obs.shape}, "
