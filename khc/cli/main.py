@@ -24,6 +24,7 @@ from khc.errors import KhcError
 #: (name, module, one-line help). Add a subcommand here and in its own module.
 SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
     ("lint", "khc.cli.lint", "check .kh knowledge bases and print diagnostics"),
+    ("gen", "khc.cli.gen", "generate a navigation world of the paper as a .kh file"),
 )
 
 EXIT_OK = 0
