@@ -300,12 +300,18 @@ def _range(prefix: str, count: int) -> str:
     return f"{prefix}1" if count == 1 else f"{prefix}1..{prefix}{count}"
 
 
-def _pairs(name: str, pairs: tuple[tuple[str, str], ...], per_line: int = 8) -> str:
+def _pairs(name: str, pairs: tuple[tuple[str, str], ...], width: int = 100) -> str:
     if not pairs:
         return f"pairs {name} = {{}};\n"
-    lines = []
-    for k in range(0, len(pairs), per_line):
-        lines.append("    " + ", ".join(f"({a}, {b})" for a, b in pairs[k:k + per_line]))
+    lines, line, used = [], [], 4
+    for a, b in pairs:
+        item = f"({a}, {b})"
+        if line and used + len(item) + 2 > width:
+            lines.append("    " + ", ".join(line))
+            line, used = [], 4
+        line.append(item)
+        used += len(item) + 2
+    lines.append("    " + ", ".join(line))
     return f"pairs {name} = {{\n" + ",\n".join(lines) + "\n};\n"
 
 
@@ -313,10 +319,23 @@ def command_line(spec: WorldSpec, name: str | None = None) -> str:
     """The ``khc gen`` command that regenerates ``spec`` (and ``name``, if not the default)."""
     def opt(size: Size) -> str:
         return str(size[0]) if size[0] == size[1] else f"{size[0]}x{size[1]}"
-    return (f"khc gen --buildings {spec.buildings} --building {opt(spec.building)} "
-            f"--room {opt(spec.room)} --section {opt(spec.section)} --sigma {spec.sigma!r} "
-            f"--p-move {spec.p_move!r} --seed {spec.seed}"
+    sizes = (f"--buildings {spec.buildings} --building {opt(spec.building)} "
+             f"--room {opt(spec.room)} --section {opt(spec.section)}")
+    for p in PRESETS.values():
+        if (spec.buildings, spec.building, spec.room, spec.section) == (
+                p.buildings, (p.building,) * 2, (p.room,) * 2, (p.section,) * 2):
+            sizes = f"--config {p.name}"
+            break
+    return (f"khc gen {sizes} --sigma {spec.sigma!r} --p-move {spec.p_move!r} "
+            f"--seed {spec.seed}"
             + (f" --name {name}" if name and name != spec.default_name() else ""))
+
+
+def _command_comment(cmd: str, width: int = 100) -> list[str]:
+    if len(cmd) + 14 <= width:
+        return [f"% Regenerate: {cmd}"]
+    head, _, tail = cmd.partition(" --sigma ")
+    return ["% Regenerate:", f"%   {head} \\", f"%     --sigma {tail}"]
 
 
 def render(world: World) -> str:
@@ -330,7 +349,7 @@ def render(world: World) -> str:
         "%",
         f"% Spec: {spec.describe()};",
         f"%       sigma = {spec.sigma!r}, p_move = {spec.p_move!r}, seed = {spec.seed}.",
-        f"% Regenerate: {command_line(spec, world.name)}",
+        *_command_comment(command_line(spec, world.name)),
         "%",
         f"% {spec.n_cells} cells, {spec.n_sections} sections, {spec.n_rooms} rooms,"
         f" {n} building{'s' if n != 1 else ''}. Sizes in cells (width x height):",
