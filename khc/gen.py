@@ -331,6 +331,40 @@ def command_line(spec: WorldSpec, name: str | None = None) -> str:
             + (f" --name {name}" if name and name != spec.default_name() else ""))
 
 
+def ascii_map(world: World) -> str:
+    """A picture of the world: ``o`` a cell, ``|`` and ``-`` walls, gaps the open pairs.
+
+    A cell at (x, y) is drawn at column 2x + 1 of line 2y + 1; the characters between two
+    cells are blank where the pair is open. Buildings are shifted vertically as in the world's
+    coordinates, so the doorways show as gaps between the facing columns.
+    """
+    width = max(x for x, _ in world.coords) + 1
+    height = max(y for _, y in world.coords) + 1
+    grid = [[" "] * (2 * width + 1) for _ in range(2 * height + 1)]
+    at = dict(zip(world.cells, world.coords))
+    for x, y in world.coords:
+        grid[2 * y + 1][2 * x + 1] = "o"
+        for dx, dy, ch in ((-1, 0, "|"), (1, 0, "|"), (0, -1, "-"), (0, 1, "-")):
+            grid[2 * y + 1 + dy][2 * x + 1 + dx] = ch
+    for upper, lower in world.is_above:
+        x, y = at[lower]
+        grid[2 * y][2 * x + 1] = " "
+    for rgt, lft in world.is_at_right:
+        x, y = at[lft]
+        grid[2 * y + 1][2 * x + 2] = " "
+    for r in range(0, 2 * height + 1, 2):  # a corner where any wall meets it
+        for c in range(0, 2 * width + 1, 2):
+            if (r > 0 and grid[r - 1][c] == "|") or (r < 2 * height and grid[r + 1][c] == "|") \
+                    or (c > 0 and grid[r][c - 1] == "-") \
+                    or (c < 2 * width and grid[r][c + 1] == "-"):
+                grid[r][c] = "+"
+    return "\n".join("".join(row).rstrip() for row in grid) + "\n"
+
+
+#: Worlds up to this many cells get their map in the file's header comment.
+MAP_IN_HEADER_CELLS = 700
+
+
 def _command_comment(cmd: str, width: int = 100) -> list[str]:
     if len(cmd) + 14 <= width:
         return [f"% Regenerate: {cmd}"]
@@ -366,6 +400,9 @@ def render(world: World) -> str:
             head.append(f"%   {d.left} rows {d.left_row}..{d.left_row + d.height - 1} (right"
                         f" column) <-> {d.right} rows {d.right_row}..{d.right_row + d.height - 1}"
                         " (left column)")
+    if len(world.cells) <= MAP_IN_HEADER_CELLS:
+        head.append("% Map (o a cell; | and - walls; + corners):")
+        head.extend(f"%   {line}" if line else "%" for line in ascii_map(world).splitlines())
     out = ["\n".join(head), "\n", f"world {world.name};\n\n",
            f"import navigation(sigma = {spec.sigma!r}, p_move = {spec.p_move!r});\n\n",
            f"values cell = {_range('C', len(world.cells))};\n",

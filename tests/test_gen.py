@@ -388,3 +388,19 @@ def test_cli_writes_atomically(run_khc, tmp_path, monkeypatch):
 def test_cli_relative_output(run_khc, tmp_path):
     code, _, _ = run_khc("gen", "--config", "2x2x2", "-o", "rel.kh", cwd=tmp_path)
     assert code == 0 and (tmp_path / "rel.kh").is_file()
+
+
+def test_ascii_map_in_small_headers():
+    from khc.gen import MAP_IN_HEADER_CELLS, ascii_map
+
+    w = generate(preset("2x2x2", seed=2))
+    picture = ascii_map(w)
+    assert picture.count("o") == 128
+    # one gap per open pair: between horizontal neighbours on cell lines, vertical on others
+    lines = picture.splitlines()
+    gaps_right = sum(line[c] == " " for line in lines[1::2] for c in range(2, len(line), 2)
+                     if line[c - 1] == "o" and c + 1 < len(line) and line[c + 1] == "o")
+    assert gaps_right == len(w.is_at_right)
+    assert "% Map (o a cell" in render(w)
+    assert "% Map" not in render(generate(preset("3x3x3")))
+    assert MAP_IN_HEADER_CELLS >= 648
