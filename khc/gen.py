@@ -346,10 +346,10 @@ def ascii_map(world: World) -> str:
         grid[2 * y + 1][2 * x + 1] = "o"
         for dx, dy, ch in ((-1, 0, "|"), (1, 0, "|"), (0, -1, "-"), (0, 1, "-")):
             grid[2 * y + 1 + dy][2 * x + 1 + dx] = ch
-    for upper, lower in world.is_above:
+    for _, lower in world.is_above:
         x, y = at[lower]
         grid[2 * y][2 * x + 1] = " "
-    for rgt, lft in world.is_at_right:
+    for _, lft in world.is_at_right:
         x, y = at[lft]
         grid[2 * y + 1][2 * x + 2] = " "
     for r in range(0, 2 * height + 1, 2):  # a corner where any wall meets it
@@ -395,7 +395,8 @@ def render(world: World) -> str:
         "% within each building; sections row-major within each room, room by room.",
     ]
     if world.doors:
-        head.append("% Doorways (one section high; rows counted from each building's top, 0-based):")
+        head.append("% Doorways (one section high; rows counted from each building's top,"
+                    " 0-based):")
         for d in world.doors:
             head.append(f"%   {d.left} rows {d.left_row}..{d.left_row + d.height - 1} (right"
                         f" column) <-> {d.right} rows {d.right_row}..{d.right_row + d.height - 1}"
