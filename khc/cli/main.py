@@ -26,6 +26,7 @@ SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
     ("lint", "khc.cli.lint", "check .kh knowledge bases and print diagnostics"),
     ("asp", "khc.cli.asp", "print the ASP (clingo) program a KB lowers to"),
     ("pomdp", "khc.cli.pomdp", "build the bottom POMDP of a world (Cassandra format)"),
+    ("gen", "khc.cli.gen", "generate a navigation world of the paper as a .kh file"),
 )
 
 EXIT_OK = 0
