@@ -312,11 +312,12 @@ class _Checker:
                 return value_of(name)
             return lookup
 
-        def value_of(name: A.Name) -> float | None:
+        def value_of(name: A.Name, *, use: bool = True) -> float | None:
             key = name.text
             if key not in defs:
                 return None
-            self.used_params.add((f.path, key))
+            if use:  # evaluating a definition for itself is no use of it
+                self.used_params.add((f.path, key))
             if key in scope:
                 return scope[key]
             if key in failed:
@@ -337,7 +338,7 @@ class _Checker:
             if key in scope or key in failed:
                 continue
             try:
-                value_of(A.Name(key, spans[key]))
+                value_of(A.Name(key, spans[key]), use=False)
             except ExprError as exc:
                 failed.add(key)
                 if exc.diagnostic.message:
@@ -346,13 +347,13 @@ class _Checker:
 
     def prob(self, f: A.File, expr: A.Expr) -> float | None:
         scope = self.scopes.get(f.path, {})
+        declared = {k for (p, k) in self.param_spans if p == f.path}
 
         def lookup(name: A.Name) -> float | None:
-            if name.text in scope:
+            if name.text in declared:  # used even when its own definition failed
                 self.used_params.add((f.path, name.text))
             return scope.get(name.text)
 
-        declared = {k for (p, k) in self.param_spans if p == f.path}
         try:
             return evaluate(expr, lookup, declared)
         except ExprError as exc:
