@@ -76,6 +76,8 @@ class _Checker:
         self.used_params: set[tuple[str, str]] = set()
         self.scopes: dict[str, dict[str, float]] = {}
         self.param_spans: dict[tuple[str, str], Span] = {}
+        #: actions with table entries written, valid or not (no "no entries" for a typo)
+        self.written: dict[str, set[str]] = {"transition": set(), "observation": set()}
 
     # ------------------------------------------------------------------------------ helpers
     def err(self, code: str, message: str, span: Span, *, notes: Iterable[Note] = (),
@@ -704,6 +706,7 @@ class _Checker:
                 if act_name.text not in self.actions:
                     self.undefined(act_name, D.UNDEFINED_ACTION, "action", self.actions)
             acts = [a.text for a in s.actions if a.text in self.actions]
+            self.written[s.kind].update(acts)  # even where an entry has an error
             for entry in s.entries:
                 p = self.prob(f, entry.expr)
                 if p is not None:
@@ -810,11 +813,13 @@ class _Checker:
             modified.add(m.text)
             out[name] = K.Action(name, m.text, n.span)
             has_obs = m.text in self.obs
-            if self.kind == "world" or name in transitions or name in observations:
-                if name not in transitions:
+            transitions_written = name in self.written["transition"]
+            observations_written = name in self.written["observation"]
+            if self.kind == "world" or transitions_written or observations_written:
+                if not transitions_written:
                     self.err(D.ACTION_WITHOUT_TRANSITIONS, f"action '{name}' has no transition "
                              "entries", n.span, hint=f"add 'transition {name}: RELATION = p;'")
-                if name not in observations and has_obs:
+                if not observations_written and has_obs:
                     self.err(D.ACTION_WITHOUT_OBSERVATIONS, f"action '{name}' has no observation "
                              "entries", n.span, hint=f"add 'observation {name}: RELATION = p;'")
         for name, decl in self.variables.items():
