@@ -834,16 +834,37 @@ class _Checker:
             self.err(D.NO_ACTIONS, "this world declares no actions (import a module?)",
                      self.root.header.span if self.root.header else self.root.span)
         if self.kind == "world":
+            reported: set[str] = set()  # one diagnostic per sort, however many uses it has
             for name, decl in self.variables.items():
                 for sort_name in (decl.sort, self.obs[name].sort if name in self.obs else None):
                     if sort_name is None or sort_name.text == K.INT_SORT:
                         continue
-                    if sort_name.text in self.sort_decl and \
-                            sort_name.text not in self.sort_values:
+                    if sort_name.text in self.sort_decl and sort_name.text not in \
+                            self.sort_values and sort_name.text not in reported:
+                        reported.add(sort_name.text)
+                        where = self.in_root(sort_name.span)
                         self.err(D.SORT_WITHOUT_VALUES, f"sort '{sort_name.text}' has no values",
-                                 sort_name.span,
-                                 hint=f"the world gives them: 'values {sort_name.text} = ...;'")
+                                 where, hint=f"the world gives them: 'values {sort_name.text} = "
+                                 "...;'", notes=[] if where is sort_name.span else
+                                 [Note(f"'{name}' is over '{sort_name.text}' here", sort_name.span)])
         return out
+
+    def in_root(self, span: Span) -> Span:
+        """``span`` if it is in the root file, else the root's import that brings its file in
+        (what the world's author must fix is in the world, not in a library module)."""
+        if span.path == self.root.path:
+            return span
+        importer_of = {}
+        for e in self.loaded.edges:
+            importer_of.setdefault(e.target, e)
+        path, seen = span.path, set()
+        while path in importer_of and path not in seen:
+            seen.add(path)
+            e = importer_of[path]
+            if e.importer == self.root.path:
+                return e.node.target_span
+            path = e.importer
+        return self.root.header.span if self.root.header else span
 
     # --------------------------------------------------------------------------- 7. hierarchy
     def check_hierarchy(self) -> K.Hierarchy | None:
