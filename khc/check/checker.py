@@ -975,6 +975,34 @@ class _Checker:
             if key not in self.used_params:
                 self.err(D.UNUSED_PARAMETER, f"'{key[1]}' is never used", span)
 
+    # ------------------------------------------------------------------ syntax-error recovery
+    def without_syntax_cascades(self) -> list[Diagnostic]:
+        """The diagnostics less those a syntax error may have caused.
+
+        The parser drops a statement with a syntax error, so what it declared is unknown:
+        "X is missing" diagnostics (no values, no parent, never used, ...) are dropped when any
+        file has a syntax error, and "X is not declared" ones when X is written in a dropped
+        statement. Everything else still stands.
+        """
+        syntax = [d for d in self.diags if d.code in _SYNTAX_CODES]
+        if not syntax:
+            return self.diags
+        maybe_declared: set[str] = set()
+        for d in syntax:
+            text = self.loaded.texts.get(d.span.path)
+            if text is not None:
+                maybe_declared |= _names_in_statement(text, d.span.start)
+        out = []
+        for d in self.diags:
+            if d.code in _ABSENCE_CODES:
+                continue
+            if d.code in _UNDEFINED_CODES:
+                m = re.search(r"'([^']+)'", d.message)
+                if m and m.group(1) in maybe_declared:
+                    continue
+            out.append(d)
+        return out
+
     # -------------------------------------------------------------------------------- driver
     def run(self) -> CheckResult:
         self.declarations()
@@ -987,7 +1015,7 @@ class _Checker:
         self.unused()
         if not any(f.statements for f in self.loaded.files[:1]):
             self.err(D.EMPTY_FILE, "this file declares nothing", self.root.span)
-        diags = tuple(sorted(set(self.diags), key=Diagnostic.sort_key))
+        diags = tuple(sorted(set(self.without_syntax_cascades()), key=Diagnostic.sort_key))
         if any(d.is_error for d in diags):
             return CheckResult(None, diags)
         kb = K.KB(
@@ -1012,6 +1040,56 @@ class _Checker:
             sources=tuple(f.path for f in self.loaded.files),
         )
         return CheckResult(kb, diags)
+
+
+_SYNTAX_CODES = frozenset({D.SYNTAX, D.BAD_CHARACTER, D.MISSING_TERMINATOR})
+#: Diagnostics that say something is absent: after a syntax error it may be in the lost text.
+_ABSENCE_CODES = frozenset({
+    D.EMPTY_FILE, D.SORT_WITHOUT_VALUES, D.VARIABLE_UNMODIFIED, D.ACTION_WITHOUT_TRANSITIONS,
+    D.VARIABLE_WITHOUT_OBSERVATIONS, D.ACTION_WITHOUT_OBSERVATIONS, D.NO_ACTIONS,
+    D.UNDEFINED_DEFINED_FLUENT, D.HIERARCHY_ORPHAN, D.HIERARCHY_UNUSED_ABSTRACT,
+    D.HIERARCHY_UNBALANCED, D.NO_HIERARCHY, D.UNUSED_RELATION, D.UNUSED_PARAMETER,
+    D.UNUSED_SORT, D.UNUSED_DEFINED_FLUENT,
+})
+_UNDEFINED_CODES = frozenset({
+    D.UNDEFINED_RELATION, D.UNDEFINED_SORT, D.UNDEFINED_VARIABLE, D.UNDEFINED_ACTION,
+    D.UNDEFINED_VALUE, D.UNDEFINED_PARAMETER, D.HIERARCHY_UNKNOWN_VARIABLE,
+    D.HIERARCHY_UNKNOWN_VALUE,
+})
+_WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_']*")
+_NAME_RANGE = re.compile(r"([A-Za-z_][A-Za-z0-9_']*?)(\d+)\s*\.\.\s*\1(\d+)")
+
+
+def _names_in_statement(text: str, pos: int) -> set[str]:
+    """The names written in the statement around offset ``pos`` (from the terminator before it
+    to the one after it, as the parser drops it), with ``C1..C3`` expanded."""
+    bounds = [0]
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "%" or text.startswith("//", i):
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        if c == '"':
+            j = text.find('"', i + 1)
+            i = n if j < 0 else j + 1
+            continue
+        if text.startswith("..", i):
+            i += 2
+            continue
+        if c == ";" or (c == "." and not (text[i - 1:i].isdigit() and text[i + 1:i + 2].isdigit())):
+            bounds.append(i + 1)
+        i += 1
+    bounds.append(n)
+    start = max((b for b in bounds if b <= pos), default=0)
+    end = min((b for b in bounds if b > pos), default=n)
+    stmt = "\n".join(line.split("%")[0] for line in text[start:end].split("\n"))
+    names = set(_WORD.findall(stmt))
+    for prefix, lo, hi in _NAME_RANGE.findall(stmt):
+        if int(hi) - int(lo) < 100_000:
+            names.update(f"{prefix}{k}" for k in range(int(lo), int(hi) + 1))
+    return names
 
 
 def _stem(path: str) -> str:
