@@ -767,6 +767,8 @@ class _Checker:
             self.used.add(rel)
             sorts = tuple(n.text for n in self.relations[rel].sorts)
             want = (var.sort.text, target_sort)
+            if any(x != K.INT_SORT and x not in self.sort_decl for x in (*sorts, *want)):
+                return None  # an undeclared sort, reported at its declaration
             if sorts != want:
                 code = D.TRANSITION_RELATION_SORTS if kind == "transition" \
                     else D.OBSERVATION_RELATION_SORTS
