@@ -9,31 +9,45 @@ import pytest
 
 from khc.check import check_file
 from khc.diagnostics import CODES
-from tests.kbcorpus import corpus_files, expectations
+from tests.kbcorpus import LIB_NOT_CLEAN, corpus_files, expectations_at, expected_codes, \
+    lib_files
 
 ROOT = Path(__file__).resolve().parent.parent
 FILES = corpus_files(ROOT)
+LIBS = lib_files(ROOT)
 
 
 @pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
 def test_corpus_file(path: Path, monkeypatch) -> None:
     monkeypatch.chdir(path.parent)
-    expected = expectations(path)
+    expected = expectations_at(path)
     assert expected, f"{path.name} states no expectation"
     result = check_file(path.name)
-    actual = {(d.span.line, d.span.column, d.code) for d in result.diagnostics
-              if d.span.path == path.name}
-    elsewhere = [d for d in result.diagnostics if d.span.path != path.name]
-    assert not elsewhere, f"diagnostics outside the file: {elsewhere}"
+    actual = {(Path(d.span.path).resolve(), d.span.line, d.span.column, d.code)
+              for d in result.diagnostics}
+
+    def show(items):
+        return sorted((str(p.relative_to(path.parent)) if p.is_relative_to(path.parent)
+                       else str(p), line, col, code) for p, line, col, code in items)
+
     assert actual == expected, (
-        f"missing: {sorted(expected - actual)}; unexpected: {sorted(actual - expected)}")
+        f"missing: {show(expected - actual)}; unexpected: {show(actual - expected)}")
+
+
+@pytest.mark.parametrize("path", LIBS, ids=[p.stem for p in LIBS])
+def test_lib_module_is_clean(path: Path, monkeypatch) -> None:
+    if path.name in LIB_NOT_CLEAN:
+        pytest.skip("a helper that is broken on purpose")
+    monkeypatch.chdir(path.parent)
+    result = check_file(path.name)
+    assert not result.diagnostics, [str(d.span) + " " + d.code for d in result.diagnostics]
 
 
 def test_every_code_is_exercised() -> None:
-    seen = {code for p in FILES for (_, _, code) in expectations(p)}
+    seen = {code for p in FILES for code in expected_codes(p)}
     missing = sorted(set(CODES) - seen)
     assert not missing, f"codes with no failing example in tests/kb/bad: {missing}"
 
 
 def test_corpus_is_large_enough() -> None:
-    assert len(FILES) >= 40
+    assert len(FILES) >= 70
