@@ -85,7 +85,9 @@ class _Checker:
         self.diags.append(Diagnostic.make(code, message, span, notes=tuple(notes), hint=hint))
 
     def statements(self, kind: type) -> Iterable[tuple[A.File, object]]:
-        for f in self.loaded.files:
+        # imported files first: a clash between a module and the world that imports it is
+        # reported in the world, where the second declaration is
+        for f in reversed(self.loaded.files):
             for s in f.statements:
                 if isinstance(s, kind):
                     yield f, s
@@ -289,6 +291,10 @@ class _Checker:
         spans: dict[str, Span] = {}
         for s in f.statements:
             if isinstance(s, (A.Param, A.Let)):
+                if s.name.text in RESERVED:
+                    self.err(D.RESERVED_NAME, f"'{s.name.text}' is a built-in name and cannot be "
+                             "defined", s.name.span)
+                    continue
                 if s.name.text in spans:
                     self.err(D.DUPLICATE, f"'{s.name.text}' is defined twice in this file",
                              s.name.span, notes=[Note("first defined here", spans[s.name.text])])
@@ -978,16 +984,18 @@ class _Checker:
                 self.err(D.UNUSED_PARAMETER, f"'{key[1]}' is never used", span)
 
     # ------------------------------------------------------------------ syntax-error recovery
-    def without_syntax_cascades(self) -> list[Diagnostic]:
-        """The diagnostics less those a syntax error may have caused.
+    def without_cascades(self) -> list[Diagnostic]:
+        """The diagnostics less those a syntax error or a lost import may have caused.
 
         The parser drops a statement with a syntax error, so what it declared is unknown:
         "X is missing" diagnostics (no values, no parent, never used, ...) are dropped when any
         file has a syntax error, and "X is not declared" ones when X is written in a dropped
-        statement. Everything else still stands.
+        statement. An import that cannot be found or read may declare anything: both kinds are
+        dropped. Everything else still stands.
         """
         syntax = [d for d in self.diags if d.code in _SYNTAX_CODES]
-        if not syntax:
+        lost_import = any(d.code in (D.UNKNOWN_IMPORT, D.UNREADABLE) for d in self.diags)
+        if not syntax and not lost_import:
             return self.diags
         maybe_declared: set[str] = set()
         for d in syntax:
@@ -999,6 +1007,8 @@ class _Checker:
             if d.code in _ABSENCE_CODES:
                 continue
             if d.code in _UNDEFINED_CODES:
+                if lost_import:  # the module that was not found may declare it
+                    continue
                 m = re.search(r"'([^']+)'", d.message)
                 if m and m.group(1) in maybe_declared:
                     continue
@@ -1017,7 +1027,7 @@ class _Checker:
         self.unused()
         if not any(f.statements for f in self.loaded.files[:1]):
             self.err(D.EMPTY_FILE, "this file declares nothing", self.root.span)
-        diags = tuple(sorted(set(self.without_syntax_cascades()), key=Diagnostic.sort_key))
+        diags = tuple(sorted(set(self.without_cascades()), key=Diagnostic.sort_key))
         if any(d.is_error for d in diags):
             return CheckResult(None, diags)
         kb = K.KB(
