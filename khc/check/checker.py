@@ -78,6 +78,8 @@ class _Checker:
         self.param_spans: dict[tuple[str, str], Span] = {}
         #: actions with table entries written, valid or not (no "no entries" for a typo)
         self.written: dict[str, set[str]] = {"transition": set(), "observation": set()}
+        #: values in hierarchy pairs that were rejected (no "no parent" for them)
+        self.hier_rejected: set[object] = set()
 
     # ------------------------------------------------------------------------------ helpers
     def err(self, code: str, message: str, span: Span, *, notes: Iterable[Note] = (),
@@ -390,6 +392,10 @@ class _Checker:
                 if len(t.items) != arity:
                     self.err(D.ARITY, f"'{rel}' takes {arity} values, this tuple has "
                              f"{len(t.items)}", t.span)
+                    if rel == hier_rel:
+                        self.hier_rejected.update(
+                            c.name.text if isinstance(c, A.ConstName) else c.value
+                            for c in t.items)
                     continue
                 values = tuple(c.name.text if isinstance(c, A.ConstName) else c.value
                                for c in t.items)
@@ -543,7 +549,17 @@ class _Checker:
                          hint="relations are static; use a defined fluent ('defined' + 'if')")
                 return None
             var = self.variables[left.name.text]
-            value = self.term(lit.right, var_sorts, var.sort.text, f"'{var.name.text}'")
+            right, sort = lit.right, var.sort.text
+            v = right.name.text if isinstance(right, A.TName) else \
+                right.value if isinstance(right, A.TInt) else None
+            if v is not None and (v in self.value_sorts or isinstance(v, int)) and \
+                    sort in self.sort_values and sort not in self.value_sorts.get(v, ()):
+                self.err(D.FLUENT_VALUE_SORT, f"'{var.name.text}' is a {sort}, and '{v}' is not "
+                         f"a {sort}", right.span, hint=f"'{v}' is a "
+                         f"{', '.join(sorted(self.value_sorts[v]))}" if v in self.value_sorts
+                         else None)
+                return None
+            value = self.term(right, var_sorts, sort, f"'{var.name.text}'")
             if value is None:
                 return None
             return K.FluentEq(var.name.text, value, lit.op == "!=", lit.span)
@@ -553,6 +569,11 @@ class _Checker:
             self.undefined(left.name, D.UNDEFINED_VARIABLE, "state variable", self.variables)
             return None
         numeric = lit.op in ("<", "<=", ">", ">=")
+        if numeric:  # a symbol on either side: one error, and no int sort for the other side
+            for side in (lit.left, lit.right):
+                if isinstance(side, A.TName) and (side.name.text in self.value_sorts or
+                                                  side.name.text in self.abstract):
+                    return self.term(side, var_sorts, K.INT_SORT, "a comparison")
         l = self.term(lit.left, var_sorts, K.INT_SORT if numeric else None, "a comparison")
         r = self.term(lit.right, var_sorts, K.INT_SORT if numeric else None, "a comparison")
         if l is None or r is None:
@@ -604,13 +625,14 @@ class _Checker:
                 return None
             return K.Const(t.value, t.span)
         if isinstance(t, A.TBin):
+            if sort is not None and sort != K.INT_SORT:
+                # before the operands: their variables are not ints because of this mistake
+                self.err(D.ARITHMETIC_ON_SYMBOL, f"arithmetic gives an integer, but {where} "
+                         f"expects {sort} here", t.span)
+                return None
             l = self.term(t.left, var_sorts, K.INT_SORT, "arithmetic")
             r = self.term(t.right, var_sorts, K.INT_SORT, "arithmetic")
             if l is None or r is None:
-                return None
-            if sort is not None and sort != K.INT_SORT:
-                self.err(D.ARITHMETIC_ON_SYMBOL, f"arithmetic gives an integer, but {where} "
-                         f"expects {sort} here", t.span)
                 return None
             return K.BinTerm(t.op, l, r, t.span)
         text = t.name.text
@@ -638,8 +660,8 @@ class _Checker:
             for sort, span in uses[1:]:
                 if sort == first_sort or not self.sorts_disjoint(first_sort, sort):
                     continue
-                self.err(D.VARIABLE_SORT_CONFLICT, f"variable '{var}' is a {first_sort} here "
-                         f"and a {sort} here; no value is both", span,
+                self.err(D.VARIABLE_SORT_CONFLICT, f"variable '{var}' is {_a(first_sort)} here "
+                         f"and {_a(sort)} here; no value is both", span,
                          notes=[Note(f"used as a {first_sort} here", first_span)])
                 break
 
@@ -838,7 +860,7 @@ class _Checker:
             if name not in self.obs:
                 self.err(D.VARIABLE_WITHOUT_OBSERVATIONS, f"state variable '{name}' has no "
                          "observation set", decl.name.span, hint=f"add 'obs {name} : SORT;'")
-        if self.kind == "world" and not self.actions:
+        if self.kind == "world" and not self.actions and self.root.statements:
             self.err(D.NO_ACTIONS, "this world declares no actions (import a module?)",
                      self.root.header.span if self.root.header else self.root.span)
         if self.kind == "world":
@@ -909,6 +931,7 @@ class _Checker:
                              hint=did_you_mean(str(v), [*concrete_set, *self.abstract]))
                     bad = True
             if bad:
+                self.hier_rejected.update((child, par))
                 continue
             if par in concrete_set:
                 self.err(D.HIERARCHY_CONCRETE_PARENT, f"'{par}' is a concrete value; only abstract "
@@ -924,11 +947,11 @@ class _Checker:
             parent_span[child] = span
             children[par] += 1
         for v in concrete:
-            if v not in parent:
+            if v not in parent and v not in self.hier_rejected:
                 self.err(D.HIERARCHY_ORPHAN, f"value '{v}' of '{var.name.text}' has no parent in "
                          f"'{rel}'", self.value_span.get(v, h.span))
         for a, span in self.abstract.items():
-            if children[a] == 0:
+            if children[a] == 0 and a not in self.hier_rejected:
                 self.err(D.HIERARCHY_UNUSED_ABSTRACT, f"abstract value '{a}' has no children",
                          span)
         # cycles
@@ -946,7 +969,7 @@ class _Checker:
                          + " -> ".join(map(str, cycle + [node])), parent_span[node])
             for n in path:
                 state[n] = 2
-        if sum(d.is_error for d in self.diags) == errors_before:
+        if sum(d.is_error for d in self.diags) == errors_before and not self.hier_rejected:
             depths = {}
             for v in concrete:
                 d, node = 0, v
@@ -958,7 +981,7 @@ class _Checker:
                 common = max(set(depths.values()), key=list(depths.values()).count)
                 for v, d in depths.items():
                     if d != common:
-                        self.err(D.HIERARCHY_UNBALANCED, f"'{v}' is {d} levels below the top, "
+                        self.err(D.HIERARCHY_UNBALANCED, f"'{v}' is {d} level{'s' if d != 1 else ''} below the top, "
                                  f"but most values are {common}", parent_span[v])
                         break
         return K.Hierarchy(var.name.text, rel, tuple(self.abstract), parent, h.span)
@@ -1102,6 +1125,10 @@ def _names_in_statement(text: str, pos: int) -> set[str]:
         if int(hi) - int(lo) < 100_000:
             names.update(f"{prefix}{k}" for k in range(int(lo), int(hi) + 1))
     return names
+
+
+def _a(noun: str) -> str:
+    return ("an " if noun[:1] in "aeiou" else "a ") + noun
 
 
 def _stem(path: str) -> str:
