@@ -853,8 +853,8 @@ class _Checker:
                     self.err(D.ACTION_WITHOUT_OBSERVATIONS, f"action '{name}' has no observation "
                              "entries", n.span, hint=f"add 'observation {name}: RELATION = p;'")
         for name, decl in self.variables.items():
-            if name not in modified and not any(
-                    len(mods) == 1 and mods[0].text == name for _, mods in self.actions.values()):
+            if name not in modified and not any(  # an action listing it, even wrongly
+                    any(m.text == name for m in mods) for _, mods in self.actions.values()):
                 self.err(D.VARIABLE_UNMODIFIED, f"no action modifies state variable '{name}'",
                          decl.name.span)
             if name not in self.obs:
