@@ -195,6 +195,7 @@ class _Checker:
             if self.hierarchy is not None:
                 self.err(D.HIERARCHY_TWICE, "a second hierarchical function", s.span,
                          notes=[Note("the first is here", self.hierarchy.span)])
+                self.used.add(s.relation.text)  # not also "never used"
                 continue
             self.hierarchy = s
             if s.relation.text in self.names:
@@ -213,10 +214,11 @@ class _Checker:
                              notes=[Note("first listed here", self.abstract[value])])
                 else:
                     self.abstract[value] = span
-        for value, span in self.abstract.items():
+        for value, span in list(self.abstract.items()):
             if value in self.value_sorts:
                 self.err(D.ABSTRACT_IS_CONCRETE, f"'{value}' is both an abstract and a concrete "
                          "value", span, notes=[Note("the concrete value", self.value_span[value])])
+                del self.abstract[value]  # it stays concrete: no "abstract value with no children"
         for value, span in self.value_span.items():
             if isinstance(value, str) and value in self.names and \
                     self.names[value][0] in ("state variable", "relation", "defined fluent"):
@@ -592,6 +594,7 @@ class _Checker:
             kind, sorts = "sort", [pred]
         elif pred in self.defined:
             if static:
+                self.used.add(pred)  # read, wrongly: not also "never read"
                 self.err(D.FLUENT_IN_STATIC_RULE, f"a ':-' rule cannot read the defined fluent "
                          f"'{pred}'", atom.pred.span,
                          hint="relations are static; make the head a defined fluent too")
@@ -936,6 +939,7 @@ class _Checker:
             if par in concrete_set:
                 self.err(D.HIERARCHY_CONCRETE_PARENT, f"'{par}' is a concrete value; only abstract "
                          "values can be parents", span)
+                self.hier_rejected.add(child)
                 continue
             if child in parent:
                 if parent[child] != par:
