@@ -80,6 +80,7 @@ class _Checker:
         self.written: dict[str, set[str]] = {"transition": set(), "observation": set()}
         #: values in hierarchy pairs that were rejected (no "no parent" for them)
         self.hier_rejected: set[object] = set()
+        self.range_reported: set[tuple[str, Span]] = set()
 
     # ------------------------------------------------------------------------------ helpers
     def err(self, code: str, message: str, span: Span, *, notes: Iterable[Note] = (),
@@ -742,8 +743,7 @@ class _Checker:
                 p = self.prob(f, entry.expr)
                 if p is not None:
                     if p < 0 or p > 1:
-                        self.err(D.PROBABILITY_RANGE, f"probability {p:g} is outside [0, 1]",
-                                 entry.expr.span)
+                        self.out_of_range(p, entry.expr, f)
                         p = None
                     elif p == 0:
                         self.err(D.ZERO_PROBABILITY, "this entry has probability 0 and no effect",
@@ -778,6 +778,28 @@ class _Checker:
                                      e.span)
                             per_source[e.source] = float("-inf")
         return dict(out["transition"]), dict(out["observation"])
+
+    def out_of_range(self, p: float, expr: A.Expr, f: A.File) -> None:
+        if f.path == self.root.path:
+            self.err(D.PROBABILITY_RANGE, f"probability {p:g} is outside [0, 1]", expr.span)
+            return
+        # a module's entry: what makes it wrong is the world's import argument, if it sets one
+        # of the entry's names; one diagnostic per argument (or import), not one per entry
+        where = self.in_root(expr.span)
+        names = {n.text for n in names_in(expr)}
+        for e in self.loaded.edges:
+            if e.importer == self.root.path and e.node.target_span == where:
+                for arg in e.node.args:
+                    if arg.name.text in names:
+                        where = arg.expr.span
+                        break
+        if (D.PROBABILITY_RANGE, where) in self.range_reported:
+            return
+        self.range_reported.add((D.PROBABILITY_RANGE, where))
+        module = f.header.name.text if f.header else f.path
+        self.err(D.PROBABILITY_RANGE, f"this makes a probability of '{module}' {p:g}, outside "
+                 "[0, 1]", where,
+                 notes=[Note("the probability", expr.span)])
 
     def entry(self, kind: str, act: str, entry: A.Entry, p: float | None):
         modifies = self.actions[act][1]
