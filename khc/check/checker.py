@@ -76,6 +76,11 @@ class _Checker:
         self.used_params: set[tuple[str, str]] = set()
         self.scopes: dict[str, dict[str, float]] = {}
         self.param_spans: dict[tuple[str, str], Span] = {}
+        #: actions with table entries written, valid or not (no "no entries" for a typo)
+        self.written: dict[str, set[str]] = {"transition": set(), "observation": set()}
+        #: values in hierarchy pairs that were rejected (no "no parent" for them)
+        self.hier_rejected: set[object] = set()
+        self.range_reported: set[tuple[str, Span]] = set()
 
     # ------------------------------------------------------------------------------ helpers
     def err(self, code: str, message: str, span: Span, *, notes: Iterable[Note] = (),
@@ -83,7 +88,9 @@ class _Checker:
         self.diags.append(Diagnostic.make(code, message, span, notes=tuple(notes), hint=hint))
 
     def statements(self, kind: type) -> Iterable[tuple[A.File, object]]:
-        for f in self.loaded.files:
+        # imported files first: a clash between a module and the world that imports it is
+        # reported in the world, where the second declaration is
+        for f in reversed(self.loaded.files):
             for s in f.statements:
                 if isinstance(s, kind):
                     yield f, s
@@ -189,6 +196,7 @@ class _Checker:
             if self.hierarchy is not None:
                 self.err(D.HIERARCHY_TWICE, "a second hierarchical function", s.span,
                          notes=[Note("the first is here", self.hierarchy.span)])
+                self.used.add(s.relation.text)  # not also "never used"
                 continue
             self.hierarchy = s
             if s.relation.text in self.names:
@@ -207,10 +215,11 @@ class _Checker:
                              notes=[Note("first listed here", self.abstract[value])])
                 else:
                     self.abstract[value] = span
-        for value, span in self.abstract.items():
+        for value, span in list(self.abstract.items()):
             if value in self.value_sorts:
                 self.err(D.ABSTRACT_IS_CONCRETE, f"'{value}' is both an abstract and a concrete "
                          "value", span, notes=[Note("the concrete value", self.value_span[value])])
+                del self.abstract[value]  # it stays concrete: no "abstract value with no children"
         for value, span in self.value_span.items():
             if isinstance(value, str) and value in self.names and \
                     self.names[value][0] in ("state variable", "relation", "defined fluent"):
@@ -287,6 +296,10 @@ class _Checker:
         spans: dict[str, Span] = {}
         for s in f.statements:
             if isinstance(s, (A.Param, A.Let)):
+                if s.name.text in RESERVED:
+                    self.err(D.RESERVED_NAME, f"'{s.name.text}' is a built-in name and cannot be "
+                             "defined", s.name.span)
+                    continue
                 if s.name.text in spans:
                     self.err(D.DUPLICATE, f"'{s.name.text}' is defined twice in this file",
                              s.name.span, notes=[Note("first defined here", spans[s.name.text])])
@@ -312,11 +325,12 @@ class _Checker:
                 return value_of(name)
             return lookup
 
-        def value_of(name: A.Name) -> float | None:
+        def value_of(name: A.Name, *, use: bool = True) -> float | None:
             key = name.text
             if key not in defs:
                 return None
-            self.used_params.add((f.path, key))
+            if use:  # evaluating a definition for itself is no use of it
+                self.used_params.add((f.path, key))
             if key in scope:
                 return scope[key]
             if key in failed:
@@ -337,7 +351,7 @@ class _Checker:
             if key in scope or key in failed:
                 continue
             try:
-                value_of(A.Name(key, spans[key]))
+                value_of(A.Name(key, spans[key]), use=False)
             except ExprError as exc:
                 failed.add(key)
                 if exc.diagnostic.message:
@@ -346,13 +360,13 @@ class _Checker:
 
     def prob(self, f: A.File, expr: A.Expr) -> float | None:
         scope = self.scopes.get(f.path, {})
+        declared = {k for (p, k) in self.param_spans if p == f.path}
 
         def lookup(name: A.Name) -> float | None:
-            if name.text in scope:
+            if name.text in declared:  # used even when its own definition failed
                 self.used_params.add((f.path, name.text))
             return scope.get(name.text)
 
-        declared = {k for (p, k) in self.param_spans if p == f.path}
         try:
             return evaluate(expr, lookup, declared)
         except ExprError as exc:
@@ -381,6 +395,10 @@ class _Checker:
                 if len(t.items) != arity:
                     self.err(D.ARITY, f"'{rel}' takes {arity} values, this tuple has "
                              f"{len(t.items)}", t.span)
+                    if rel == hier_rel:
+                        self.hier_rejected.update(
+                            c.name.text if isinstance(c, A.ConstName) else c.value
+                            for c in t.items)
                     continue
                 values = tuple(c.name.text if isinstance(c, A.ConstName) else c.value
                                for c in t.items)
@@ -534,7 +552,17 @@ class _Checker:
                          hint="relations are static; use a defined fluent ('defined' + 'if')")
                 return None
             var = self.variables[left.name.text]
-            value = self.term(lit.right, var_sorts, var.sort.text, f"'{var.name.text}'")
+            right, sort = lit.right, var.sort.text
+            v = right.name.text if isinstance(right, A.TName) else \
+                right.value if isinstance(right, A.TInt) else None
+            if v is not None and (v in self.value_sorts or isinstance(v, int)) and \
+                    sort in self.sort_values and sort not in self.value_sorts.get(v, ()):
+                self.err(D.FLUENT_VALUE_SORT, f"'{var.name.text}' is a {sort}, and '{v}' is not "
+                         f"a {sort}", right.span, hint=f"'{v}' is a "
+                         f"{', '.join(sorted(self.value_sorts[v]))}" if v in self.value_sorts
+                         else None)
+                return None
+            value = self.term(right, var_sorts, sort, f"'{var.name.text}'")
             if value is None:
                 return None
             return K.FluentEq(var.name.text, value, lit.op == "!=", lit.span)
@@ -544,6 +572,11 @@ class _Checker:
             self.undefined(left.name, D.UNDEFINED_VARIABLE, "state variable", self.variables)
             return None
         numeric = lit.op in ("<", "<=", ">", ">=")
+        if numeric:  # a symbol on either side: one error, and no int sort for the other side
+            for side in (lit.left, lit.right):
+                if isinstance(side, A.TName) and (side.name.text in self.value_sorts or
+                                                  side.name.text in self.abstract):
+                    return self.term(side, var_sorts, K.INT_SORT, "a comparison")
         l = self.term(lit.left, var_sorts, K.INT_SORT if numeric else None, "a comparison")
         r = self.term(lit.right, var_sorts, K.INT_SORT if numeric else None, "a comparison")
         if l is None or r is None:
@@ -562,6 +595,7 @@ class _Checker:
             kind, sorts = "sort", [pred]
         elif pred in self.defined:
             if static:
+                self.used.add(pred)  # read, wrongly: not also "never read"
                 self.err(D.FLUENT_IN_STATIC_RULE, f"a ':-' rule cannot read the defined fluent "
                          f"'{pred}'", atom.pred.span,
                          hint="relations are static; make the head a defined fluent too")
@@ -595,13 +629,14 @@ class _Checker:
                 return None
             return K.Const(t.value, t.span)
         if isinstance(t, A.TBin):
+            if sort is not None and sort != K.INT_SORT:
+                # before the operands: their variables are not ints because of this mistake
+                self.err(D.ARITHMETIC_ON_SYMBOL, f"arithmetic gives an integer, but {where} "
+                         f"expects {sort} here", t.span)
+                return None
             l = self.term(t.left, var_sorts, K.INT_SORT, "arithmetic")
             r = self.term(t.right, var_sorts, K.INT_SORT, "arithmetic")
             if l is None or r is None:
-                return None
-            if sort is not None and sort != K.INT_SORT:
-                self.err(D.ARITHMETIC_ON_SYMBOL, f"arithmetic gives an integer, but {where} "
-                         f"expects {sort} here", t.span)
                 return None
             return K.BinTerm(t.op, l, r, t.span)
         text = t.name.text
@@ -629,8 +664,8 @@ class _Checker:
             for sort, span in uses[1:]:
                 if sort == first_sort or not self.sorts_disjoint(first_sort, sort):
                     continue
-                self.err(D.VARIABLE_SORT_CONFLICT, f"variable '{var}' is a {first_sort} here "
-                         f"and a {sort} here; no value is both", span,
+                self.err(D.VARIABLE_SORT_CONFLICT, f"variable '{var}' is {_a(first_sort)} here "
+                         f"and {_a(sort)} here; no value is both", span,
                          notes=[Note(f"used as a {first_sort} here", first_span)])
                 break
 
@@ -703,12 +738,12 @@ class _Checker:
                 if act_name.text not in self.actions:
                     self.undefined(act_name, D.UNDEFINED_ACTION, "action", self.actions)
             acts = [a.text for a in s.actions if a.text in self.actions]
+            self.written[s.kind].update(acts)  # even where an entry has an error
             for entry in s.entries:
                 p = self.prob(f, entry.expr)
                 if p is not None:
                     if p < 0 or p > 1:
-                        self.err(D.PROBABILITY_RANGE, f"probability {p:g} is outside [0, 1]",
-                                 entry.expr.span)
+                        self.out_of_range(p, entry.expr, f)
                         p = None
                     elif p == 0:
                         self.err(D.ZERO_PROBABILITY, "this entry has probability 0 and no effect",
@@ -744,6 +779,28 @@ class _Checker:
                             per_source[e.source] = float("-inf")
         return dict(out["transition"]), dict(out["observation"])
 
+    def out_of_range(self, p: float, expr: A.Expr, f: A.File) -> None:
+        if f.path == self.root.path:
+            self.err(D.PROBABILITY_RANGE, f"probability {p:g} is outside [0, 1]", expr.span)
+            return
+        # a module's entry: what makes it wrong is the world's import argument, if it sets one
+        # of the entry's names; one diagnostic per argument (or import), not one per entry
+        where = self.in_root(expr.span)
+        names = {n.text for n in names_in(expr)}
+        for e in self.loaded.edges:
+            if e.importer == self.root.path and e.node.target_span == where:
+                for arg in e.node.args:
+                    if arg.name.text in names:
+                        where = arg.expr.span
+                        break
+        if (D.PROBABILITY_RANGE, where) in self.range_reported:
+            return
+        self.range_reported.add((D.PROBABILITY_RANGE, where))
+        module = f.header.name.text if f.header else f.path
+        self.err(D.PROBABILITY_RANGE, f"this makes a probability of '{module}' {p:g}, outside "
+                 "[0, 1]", where,
+                 notes=[Note("the probability", expr.span)])
+
     def entry(self, kind: str, act: str, entry: A.Entry, p: float | None):
         modifies = self.actions[act][1]
         if len(modifies) != 1 or modifies[0].text not in self.variables:
@@ -763,6 +820,8 @@ class _Checker:
             self.used.add(rel)
             sorts = tuple(n.text for n in self.relations[rel].sorts)
             want = (var.sort.text, target_sort)
+            if any(x != K.INT_SORT and x not in self.sort_decl for x in (*sorts, *want)):
+                return None  # an undeclared sort, reported at its declaration
             if sorts != want:
                 code = D.TRANSITION_RELATION_SORTS if kind == "transition" \
                     else D.OBSERVATION_RELATION_SORTS
@@ -809,35 +868,58 @@ class _Checker:
             modified.add(m.text)
             out[name] = K.Action(name, m.text, n.span)
             has_obs = m.text in self.obs
-            if self.kind == "world" or name in transitions or name in observations:
-                if name not in transitions:
+            transitions_written = name in self.written["transition"]
+            observations_written = name in self.written["observation"]
+            if self.kind == "world" or transitions_written or observations_written:
+                if not transitions_written:
                     self.err(D.ACTION_WITHOUT_TRANSITIONS, f"action '{name}' has no transition "
                              "entries", n.span, hint=f"add 'transition {name}: RELATION = p;'")
-                if name not in observations and has_obs:
+                if not observations_written and has_obs:
                     self.err(D.ACTION_WITHOUT_OBSERVATIONS, f"action '{name}' has no observation "
                              "entries", n.span, hint=f"add 'observation {name}: RELATION = p;'")
         for name, decl in self.variables.items():
-            if name not in modified and not any(
-                    len(mods) == 1 and mods[0].text == name for _, mods in self.actions.values()):
+            if name not in modified and not any(  # an action listing it, even wrongly
+                    any(m.text == name for m in mods) for _, mods in self.actions.values()):
                 self.err(D.VARIABLE_UNMODIFIED, f"no action modifies state variable '{name}'",
                          decl.name.span)
             if name not in self.obs:
                 self.err(D.VARIABLE_WITHOUT_OBSERVATIONS, f"state variable '{name}' has no "
                          "observation set", decl.name.span, hint=f"add 'obs {name} : SORT;'")
-        if self.kind == "world" and not self.actions:
+        if self.kind == "world" and not self.actions and self.root.statements:
             self.err(D.NO_ACTIONS, "this world declares no actions (import a module?)",
                      self.root.header.span if self.root.header else self.root.span)
         if self.kind == "world":
+            reported: set[str] = set()  # one diagnostic per sort, however many uses it has
             for name, decl in self.variables.items():
                 for sort_name in (decl.sort, self.obs[name].sort if name in self.obs else None):
                     if sort_name is None or sort_name.text == K.INT_SORT:
                         continue
-                    if sort_name.text in self.sort_decl and \
-                            sort_name.text not in self.sort_values:
+                    if sort_name.text in self.sort_decl and sort_name.text not in \
+                            self.sort_values and sort_name.text not in reported:
+                        reported.add(sort_name.text)
+                        where = self.in_root(sort_name.span)
                         self.err(D.SORT_WITHOUT_VALUES, f"sort '{sort_name.text}' has no values",
-                                 sort_name.span,
-                                 hint=f"the world gives them: 'values {sort_name.text} = ...;'")
+                                 where, hint=f"the world gives them: 'values {sort_name.text} = "
+                                 "...;'", notes=[] if where is sort_name.span else
+                                 [Note(f"'{name}' is over '{sort_name.text}' here", sort_name.span)])
         return out
+
+    def in_root(self, span: Span) -> Span:
+        """``span`` if it is in the root file, else the root's import that brings its file in
+        (what the world's author must fix is in the world, not in a library module)."""
+        if span.path == self.root.path:
+            return span
+        importer_of = {}
+        for e in self.loaded.edges:
+            importer_of.setdefault(e.target, e)
+        path, seen = span.path, set()
+        while path in importer_of and path not in seen:
+            seen.add(path)
+            e = importer_of[path]
+            if e.importer == self.root.path:
+                return e.node.target_span
+            path = e.importer
+        return self.root.header.span if self.root.header else span
 
     # --------------------------------------------------------------------------- 7. hierarchy
     def check_hierarchy(self) -> K.Hierarchy | None:
@@ -874,10 +956,12 @@ class _Checker:
                              hint=did_you_mean(str(v), [*concrete_set, *self.abstract]))
                     bad = True
             if bad:
+                self.hier_rejected.update((child, par))
                 continue
             if par in concrete_set:
                 self.err(D.HIERARCHY_CONCRETE_PARENT, f"'{par}' is a concrete value; only abstract "
                          "values can be parents", span)
+                self.hier_rejected.add(child)
                 continue
             if child in parent:
                 if parent[child] != par:
@@ -889,11 +973,11 @@ class _Checker:
             parent_span[child] = span
             children[par] += 1
         for v in concrete:
-            if v not in parent:
+            if v not in parent and v not in self.hier_rejected:
                 self.err(D.HIERARCHY_ORPHAN, f"value '{v}' of '{var.name.text}' has no parent in "
                          f"'{rel}'", self.value_span.get(v, h.span))
         for a, span in self.abstract.items():
-            if children[a] == 0:
+            if children[a] == 0 and a not in self.hier_rejected:
                 self.err(D.HIERARCHY_UNUSED_ABSTRACT, f"abstract value '{a}' has no children",
                          span)
         # cycles
@@ -911,7 +995,7 @@ class _Checker:
                          + " -> ".join(map(str, cycle + [node])), parent_span[node])
             for n in path:
                 state[n] = 2
-        if sum(d.is_error for d in self.diags) == errors_before:
+        if sum(d.is_error for d in self.diags) == errors_before and not self.hier_rejected:
             depths = {}
             for v in concrete:
                 d, node = 0, v
@@ -923,7 +1007,7 @@ class _Checker:
                 common = max(set(depths.values()), key=list(depths.values()).count)
                 for v, d in depths.items():
                     if d != common:
-                        self.err(D.HIERARCHY_UNBALANCED, f"'{v}' is {d} levels below the top, "
+                        self.err(D.HIERARCHY_UNBALANCED, f"'{v}' is {d} level{'s' if d != 1 else ''} below the top, "
                                  f"but most values are {common}", parent_span[v])
                         break
         return K.Hierarchy(var.name.text, rel, tuple(self.abstract), parent, h.span)
@@ -948,6 +1032,38 @@ class _Checker:
             if key not in self.used_params:
                 self.err(D.UNUSED_PARAMETER, f"'{key[1]}' is never used", span)
 
+    # ------------------------------------------------------------------ syntax-error recovery
+    def without_cascades(self) -> list[Diagnostic]:
+        """The diagnostics less those a syntax error or a lost import may have caused.
+
+        The parser drops a statement with a syntax error, so what it declared is unknown:
+        "X is missing" diagnostics (no values, no parent, never used, ...) are dropped when any
+        file has a syntax error, and "X is not declared" ones when X is written in a dropped
+        statement. An import that cannot be found or read may declare anything: both kinds are
+        dropped. Everything else still stands.
+        """
+        syntax = [d for d in self.diags if d.code in _SYNTAX_CODES]
+        lost_import = any(d.code in (D.UNKNOWN_IMPORT, D.UNREADABLE) for d in self.diags)
+        if not syntax and not lost_import:
+            return self.diags
+        maybe_declared: set[str] = set()
+        for d in syntax:
+            text = self.loaded.texts.get(d.span.path)
+            if text is not None:
+                maybe_declared |= _names_in_statement(text, d.span.start)
+        out = []
+        for d in self.diags:
+            if d.code in _ABSENCE_CODES:
+                continue
+            if d.code in _UNDEFINED_CODES:
+                if lost_import:  # the module that was not found may declare it
+                    continue
+                m = re.search(r"'([^']+)'", d.message)
+                if m and m.group(1) in maybe_declared:
+                    continue
+            out.append(d)
+        return out
+
     # -------------------------------------------------------------------------------- driver
     def run(self) -> CheckResult:
         self.declarations()
@@ -960,7 +1076,7 @@ class _Checker:
         self.unused()
         if not any(f.statements for f in self.loaded.files[:1]):
             self.err(D.EMPTY_FILE, "this file declares nothing", self.root.span)
-        diags = tuple(sorted(set(self.diags), key=Diagnostic.sort_key))
+        diags = tuple(sorted(set(self.without_cascades()), key=Diagnostic.sort_key))
         if any(d.is_error for d in diags):
             return CheckResult(None, diags)
         kb = K.KB(
@@ -985,6 +1101,60 @@ class _Checker:
             sources=tuple(f.path for f in self.loaded.files),
         )
         return CheckResult(kb, diags)
+
+
+_SYNTAX_CODES = frozenset({D.SYNTAX, D.BAD_CHARACTER, D.MISSING_TERMINATOR})
+#: Diagnostics that say something is absent: after a syntax error it may be in the lost text.
+_ABSENCE_CODES = frozenset({
+    D.EMPTY_FILE, D.SORT_WITHOUT_VALUES, D.VARIABLE_UNMODIFIED, D.ACTION_WITHOUT_TRANSITIONS,
+    D.VARIABLE_WITHOUT_OBSERVATIONS, D.ACTION_WITHOUT_OBSERVATIONS, D.NO_ACTIONS,
+    D.UNDEFINED_DEFINED_FLUENT, D.HIERARCHY_ORPHAN, D.HIERARCHY_UNUSED_ABSTRACT,
+    D.HIERARCHY_UNBALANCED, D.NO_HIERARCHY, D.UNUSED_RELATION, D.UNUSED_PARAMETER,
+    D.UNUSED_SORT, D.UNUSED_DEFINED_FLUENT,
+})
+_UNDEFINED_CODES = frozenset({
+    D.UNDEFINED_RELATION, D.UNDEFINED_SORT, D.UNDEFINED_VARIABLE, D.UNDEFINED_ACTION,
+    D.UNDEFINED_VALUE, D.UNDEFINED_PARAMETER, D.HIERARCHY_UNKNOWN_VARIABLE,
+    D.HIERARCHY_UNKNOWN_VALUE,
+})
+_WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_']*")
+_NAME_RANGE = re.compile(r"([A-Za-z_][A-Za-z0-9_']*?)(\d+)\s*\.\.\s*\1(\d+)")
+
+
+def _names_in_statement(text: str, pos: int) -> set[str]:
+    """The names written in the statement around offset ``pos`` (from the terminator before it
+    to the one after it, as the parser drops it), with ``C1..C3`` expanded."""
+    bounds = [0]
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "%" or text.startswith("//", i):
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        if c == '"':
+            j = text.find('"', i + 1)
+            i = n if j < 0 else j + 1
+            continue
+        if text.startswith("..", i):
+            i += 2
+            continue
+        if c == ";" or (c == "." and not (text[i - 1:i].isdigit() and text[i + 1:i + 2].isdigit())):
+            bounds.append(i + 1)
+        i += 1
+    bounds.append(n)
+    start = max((b for b in bounds if b <= pos), default=0)
+    end = min((b for b in bounds if b > pos), default=n)
+    stmt = "\n".join(line.split("%")[0] for line in text[start:end].split("\n"))
+    names = set(_WORD.findall(stmt))
+    for prefix, lo, hi in _NAME_RANGE.findall(stmt):
+        if int(hi) - int(lo) < 100_000:
+            names.update(f"{prefix}{k}" for k in range(int(lo), int(hi) + 1))
+    return names
+
+
+def _a(noun: str) -> str:
+    return ("an " if noun[:1] in "aeiou" else "a ") + noun
 
 
 def _stem(path: str) -> str:
