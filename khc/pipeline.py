@@ -13,8 +13,14 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from khc import diagnostics as D
 from khc.check import CheckResult, check_file
 from khc.diagnostics import Diagnostic
+
+#: Warnings about what one world does not use of a module (a relation it gives no pairs, a
+#: table entry that weighs nothing there). General knowledge need not be used whole by every
+#: world, so these are reported only for the world's own file (docs/semantics.md).
+WORLD_USE_WARNINGS = frozenset({D.EMPTY_RELATION, D.UNUSED_ENTRY})
 
 
 @dataclass
@@ -65,14 +71,19 @@ def bottom_pomdp(path: str | Path, *, text: str | None = None, discount: float =
     with timings.stage("ground"):
         sizes = {g.index: (g.local_size(kb), len(g.actions)) for g in program.groups}
         diagram = ground(program, sizes)
-    diags = [*checked.diagnostics, *diagram.diagnostics]
+    root = kb.path
+    diags = [*checked.diagnostics, *_own(diagram.diagnostics, root)]
     if any(d.is_error for d in diagram.diagnostics):
         return BottomResult(checked, None, tuple(diags), timings)
     with timings.stage("weigh"):
         weighed = weigh(kb, diagram, discount)
-    diags.extend(weighed.diagnostics)
+    diags.extend(_own(weighed.diagnostics, root))
     return BottomResult(checked, weighed.bottom, tuple(sorted(set(diags),
                                                               key=Diagnostic.sort_key)), timings)
+
+
+def _own(diags, root: str) -> list[Diagnostic]:
+    return [d for d in diags if d.code not in WORLD_USE_WARNINGS or d.span.path == root]
 
 
 def lint_file(path: str | Path, *, text: str | None = None, ground: bool = True
@@ -80,6 +91,7 @@ def lint_file(path: str | Path, *, text: str | None = None, ground: bool = True
     """Every diagnostic for one file: the checker's, and for a world that checks clean, those
     of grounding and weighing too (unless ``ground=False``)."""
     checked = check_file(path, text)
-    if not ground or checked.kb is None or checked.kb.kind != "world":
+    kb = checked.kb
+    if not ground or kb is None or kb.kind != "world" or not kb.variables or not kb.actions:
         return checked.diagnostics
     return bottom_pomdp(path, text=text, checked=checked).diagnostics

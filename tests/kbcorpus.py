@@ -1,4 +1,8 @@
-"""Inline expectations for the broken-KB corpus (tests/kb/bad/*.kh).
+"""Inline expectations for the broken-KB corpus.
+
+``tests/kb/bad/*.kh`` hold mistakes the checker finds (``khc lint --check-only``);
+``tests/kb/bad_ground/*.kh`` hold mistakes only grounding and weighing find (``khc lint``),
+so those files must check clean.
 
 A comment ``%! CODE@COL`` on a line says: a diagnostic with that code starts on this line at
 that column. Several may share a line (``%! KH105@12 KH201@3``). A file's expectations are the
@@ -53,8 +57,21 @@ def expected_codes(path: Path) -> set[str]:
     return {code for *_, code in expectations_at(path)}
 
 
-def corpus_files(root: Path) -> list[Path]:
-    return sorted((root / "tests" / "kb" / "bad").glob("*.kh"))
+#: Codes no .kh file can provoke, because the checker rejects every such KB first; the
+#: grounding driver's tests (tests/test_ground.py) give each its failing example.
+NOT_FROM_KB = frozenset({"KH802", "KH803"})
+
+#: corpus folder → whether its files go through grounding and weighing as well
+STAGES = {"bad": False, "bad_ground": True}
+
+
+def corpus_files(root: Path, folder: str = "bad") -> list[Path]:
+    return sorted((root / "tests" / "kb" / folder).glob("*.kh"))
+
+
+def all_corpus_files(root: Path) -> list[tuple[Path, bool]]:
+    """Every corpus file with whether it is checked through grounding."""
+    return [(p, ground) for folder, ground in STAGES.items() for p in corpus_files(root, folder)]
 
 
 def lib_files(root: Path) -> list[Path]:

@@ -9,22 +9,27 @@ import pytest
 
 from khc.check import check_file
 from khc.diagnostics import CODES
-from tests.kbcorpus import LIB_NOT_CLEAN, corpus_files, expectations_at, expected_codes, \
-    lib_files
+from khc.pipeline import lint_file
+from tests.kbcorpus import LIB_NOT_CLEAN, NOT_FROM_KB, all_corpus_files, corpus_files, \
+    expectations_at, expected_codes, lib_files
 
 ROOT = Path(__file__).resolve().parent.parent
 FILES = corpus_files(ROOT)
+CASES = all_corpus_files(ROOT)
 LIBS = lib_files(ROOT)
 
 
-@pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
-def test_corpus_file(path: Path, monkeypatch) -> None:
+@pytest.mark.parametrize("path,ground", CASES,
+                         ids=[f"{p.parent.name}/{p.stem}" for p, _ in CASES])
+def test_corpus_file(path: Path, ground: bool, monkeypatch) -> None:
     monkeypatch.chdir(path.parent)
     expected = expectations_at(path)
     assert expected, f"{path.name} states no expectation"
-    result = check_file(path.name)
+    if ground:
+        assert check_file(path.name).ok, "a grounding-stage example must check clean"
+    found = lint_file(path.name, ground=ground)
     actual = {(Path(d.span.path).resolve(), d.span.line, d.span.column, d.code)
-              for d in result.diagnostics}
+              for d in found}
 
     def show(items):
         return sorted((str(p.relative_to(path.parent)) if p.is_relative_to(path.parent)
@@ -44,8 +49,8 @@ def test_lib_module_is_clean(path: Path, monkeypatch) -> None:
 
 
 def test_every_code_is_exercised() -> None:
-    seen = {code for p in FILES for code in expected_codes(p)}
-    missing = sorted(set(CODES) - seen)
+    seen = {code for p, _ in CASES for code in expected_codes(p)}
+    missing = sorted(set(CODES) - seen - NOT_FROM_KB)
     assert not missing, f"codes with no failing example in tests/kb/bad: {missing}"
 
 

@@ -9,11 +9,12 @@ from pathlib import Path
 import pytest
 
 from khc.diagnostics import CODES
-from tests.kbcorpus import corpus_files, expectations
+from tests.kbcorpus import all_corpus_files, corpus_files, expectations
 
 ROOT = Path(__file__).resolve().parent.parent
 BAD = ROOT / "tests" / "kb" / "bad"
 FILES = corpus_files(ROOT)
+CASES = all_corpus_files(ROOT)
 
 #: The JSON shape: a list of these objects (key → allowed types).
 DIAGNOSTIC_SCHEMA = {
@@ -189,15 +190,18 @@ def test_list_codes_json(run_khc) -> None:
 
 
 # ---- the real KBs are clean ------------------------------------------------------------------
-@pytest.mark.parametrize("rel", ["examples/paper12.kh", "stdlib/navigation.kh"])
+@pytest.mark.parametrize("rel", ["examples/paper12.kh", "examples/carry.kh",
+                                 "stdlib/navigation.kh"])
 def test_real_kbs_lint_silently(run_khc, rel) -> None:
     assert run_khc("lint", rel, cwd=ROOT) == (0, "", "")
 
 
 # ---- no corpus file makes the CLI crash --------------------------------------------------------
-@pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
-def test_corpus_file_through_cli(run_khc, path: Path) -> None:
-    code, out, err = run_khc("lint", "--format", "json", path.name, cwd=path.parent)
+@pytest.mark.parametrize("path,ground", CASES,
+                         ids=[f"{p.parent.name}/{p.stem}" for p, _ in CASES])
+def test_corpus_file_through_cli(run_khc, path: Path, ground: bool) -> None:
+    stage = [] if ground else ["--check-only"]
+    code, out, err = run_khc("lint", *stage, "--format", "json", path.name, cwd=path.parent)
     assert "Traceback" not in err and "internal error" not in err
     doc = json.loads(out)
     assert_schema(doc)
@@ -206,5 +210,5 @@ def test_corpus_file_through_cli(run_khc, path: Path) -> None:
     expects_error = any(CODES[c].severity.value == "error" for *_, c in expectations(path))
     assert has_error == expects_error or not expectations(path)
     # and the text renderer copes with every diagnostic too
-    tcode, _, terr = run_khc("lint", path.name, cwd=path.parent)
+    tcode, _, terr = run_khc("lint", *stage, path.name, cwd=path.parent)
     assert tcode == code and "Traceback" not in terr

@@ -1,0 +1,76 @@
+"""The grounding driver: clingo's messages come back located at the user's lines."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from khc import diagnostics as D
+from khc.check import check_file
+from khc.diagnostics import Span
+from khc.ground import GroundingError, ground
+from khc.lower import lower
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _program():
+    kb = check_file(ROOT / "examples" / "carry.kh").kb
+    return kb, lower(kb)
+
+
+def _sizes(kb, program):
+    return {g.index: (g.local_size(kb), len(g.actions)) for g in program.groups}
+
+
+def _with_rule(program, rule: str, span: Span | None):
+    """The program with one more line, mapped to ``span`` (as if a .kh construct made it)."""
+    lines = program.text.splitlines()
+    at = len(lines) - 3  # before the fixed tail
+    text = "\n".join(lines[:at] + [rule] + lines[at:]) + "\n"
+    source_map = program.source_map[:at] + (span,) + program.source_map[at:]
+    return replace(program, text=text, source_map=source_map)
+
+
+USER = Span("world.kh", 7, 3, 7, 20)
+
+
+def test_clingo_error_is_reported_at_the_user_line() -> None:
+    kb, program = _program()
+    diagram = ground(_with_rule(program, "bad(X) :- not r_step_right(X,X).", USER),
+                     _sizes(kb, program))
+    (d,) = [d for d in diagram.diagnostics if d.is_error]
+    assert (d.code, d.span) == (D.ASP_ERROR, USER)
+    assert "unsafe" in d.message
+
+
+def test_clingo_warning_is_reported_at_the_user_line() -> None:
+    kb, program = _program()
+    diagram = ground(_with_rule(program, "w(X) :- X = 1/0, s_cell(Y).", USER), _sizes(kb, program))
+    codes = {(d.code, d.span) for d in diagram.diagnostics}
+    assert (D.ASP_WARNING, USER) in codes
+
+
+def test_undefined_atom_becomes_empty_relation_warning() -> None:
+    kb, program = _program()
+    diagram = ground(_with_rule(program, "w(X) :- r_nowhere(X).", USER), _sizes(kb, program))
+    (d,) = diagram.diagnostics
+    assert (d.code, d.span) == (D.EMPTY_RELATION, USER)
+    assert "nowhere(X)" in d.message
+
+
+def test_problem_in_generated_line_is_an_internal_error() -> None:
+    kb, program = _program()
+    with pytest.raises(GroundingError):
+        ground(_with_rule(program, "bad(X) :- not r_step_right(X,X).", None), _sizes(kb, program))
+
+
+def test_diagram_is_canonical() -> None:
+    kb, program = _program()
+    a, b = ground(program, _sizes(kb, program)), ground(program, _sizes(kb, program))
+    for ga, gb in zip(a.groups, b.groups):
+        assert (ga.out_rows == gb.out_rows).all() and (ga.out_cols == gb.out_cols).all()
+        rows = ga.out_rows
+        assert (rows[:-1] <= rows[1:]).all()
