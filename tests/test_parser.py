@@ -49,10 +49,12 @@ def test_spans_are_one_based_and_end_exclusive() -> None:
 def test_several_syntax_errors_in_one_run() -> None:
     text = "module m;\nsort cell\nvar x : cell;\nrelation r(cell);\np(X) :- q(X)\nsort t;\n"
     r = parse_text(text, "m.kh")
-    assert [(d.code, d.span.line) for d in r.diagnostics] == [
-        (D.MISSING_TERMINATOR, 3), (D.SYNTAX, 6)]
-    # the statements between the broken ones survive
-    assert [type(s).__name__ for s in r.file.statements] == ["RelationDecl"]
+    # each missing terminator is reported just after the statement's last token ...
+    assert [(d.code, d.span.line, d.span.column) for d in r.diagnostics] == [
+        (D.MISSING_TERMINATOR, 2, 10), (D.MISSING_TERMINATOR, 5, 13)]
+    # ... and only the unterminated statements are lost
+    assert [type(s).__name__ for s in r.file.statements] == ["VarDecl", "RelationDecl",
+                                                             "SortDecl"]
 
 
 def test_bad_character_is_located() -> None:

@@ -22,6 +22,11 @@ _TOKEN = re.compile(r"(\s+|%[^\n]*|//[^\n]*)|([(),};])|(-?[0-9]+)|([A-Za-z_][A-Z
 _LEXICAL = re.compile(r'"[^"\n]*"|%[^\n]*|//[^\n]*')
 
 
+def lexical_ranges(text: str) -> list[tuple[int, int]]:
+    """(start, end) of every comment and quoted string, in order."""
+    return [(m.start(), m.end()) for m in _LEXICAL.finditer(text)]
+
+
 class _Lines:
     def __init__(self, text: str) -> None:
         self.starts = [0] + [m.end() for m in re.finditer("\n", text)]
@@ -36,7 +41,7 @@ def extract_pairs(text: str, path: str, keywords: frozenset[str]
     """Return ``text`` with every fast-parsed ``pairs`` statement blanked, and those statements."""
     if "pairs" not in text:
         return text, []
-    lexical = [(m.start(), m.end()) for m in _LEXICAL.finditer(text)]
+    lexical = lexical_ranges(text)
     lexical_starts = [s for s, _ in lexical]
     lines: _Lines | None = None
     found: list[A.PairsStmt] = []

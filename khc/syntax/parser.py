@@ -19,7 +19,7 @@ from khc import diagnostics as D
 from khc.diagnostics import Diagnostic, Span
 from khc.resources import grammar_dir
 from khc.syntax import ast as A
-from khc.syntax.fastpairs import extract_pairs
+from khc.syntax.fastpairs import extract_pairs, lexical_ranges
 
 #: Stop after this many syntax errors in one file (the rest are usually consequences).
 MAX_SYNTAX_ERRORS = 20
@@ -347,7 +347,46 @@ _EXAMPLES: dict[tuple[str, str], list[str]] = {
 }
 
 
+def _prev_end(text: str, pos: int, comments: list[tuple[int, int]]) -> int:
+    """The offset just after the last character of a token before ``pos`` (comments and
+    whitespace skipped); 0 when there is none."""
+    i = min(pos, len(text)) - 1
+    starts = [a for a, _ in comments]
+    import bisect
+    while i >= 0:
+        if text[i].isspace():
+            i -= 1
+            continue
+        j = bisect.bisect_right(starts, i) - 1
+        if j >= 0 and comments[j][0] <= i < comments[j][1] and text[comments[j][0]] != '"':
+            i = comments[j][0] - 1
+            continue
+        return i + 1
+    return 0
+
+
+def _missing_terminator(err: UnexpectedInput, text: str) -> tuple[str, int] | None:
+    """When the statement before the error is complete but for its ';' or '.', which one is
+    missing and where it belongs (the offset just after the statement's last token)."""
+    if not isinstance(err, UnexpectedToken):
+        return None
+    expected = _pretty_expected(err.expected)
+    want = "';'" if "';'" in expected else "'.'" if "'.'" in expected else None
+    if want is None:
+        return None
+    tok = err.token
+    pos = len(text) if tok.type == "$END" else (tok.start_pos or 0)
+    prev = _prev_end(text, pos, lexical_ranges(text))
+    if tok.type != "$END" and text.count("\n", prev, pos) == 0:
+        return None  # something unexpected inside one line: not a forgotten terminator
+    return want, prev
+
+
 def _friendly(err: UnexpectedInput, text: str) -> tuple[str, str]:
+    missing = _missing_terminator(err, text)
+    if missing is not None:
+        what = "statement" if missing[0] == "';'" else "rule"
+        return D.MISSING_TERMINATOR, f"missing {missing[0]} at the end of this {what}"
     try:
         label = err.match_examples(_example_parser().parse, _EXAMPLES, use_accepts=True)
     except Exception:  # match_examples re-parses snippets; a failure there must not hide the error
@@ -380,7 +419,18 @@ _TERMINAL_TEXT = {
 
 
 def _pretty_expected(expected) -> set[str]:
-    return {_TERMINAL_TEXT.get(e, e.lower() if e.isupper() else e) for e in expected}
+    out = set()
+    for e in expected:
+        if e in _TERMINAL_TEXT:
+            out.add(_TERMINAL_TEXT[e])
+            continue
+        try:
+            pattern = _parser().get_terminal(e).pattern
+        except KeyError:
+            out.add(e.lower())
+            continue
+        out.add(f"'{pattern.value}'" if pattern.type == "str" else e.lower())
+    return out
 
 
 @cache
@@ -435,16 +485,18 @@ def _blank(text: str, start: int, end: int) -> str:
     return text[:start] + middle + text[end:]
 
 
+def _point_at(path: str, text: str, offset: int) -> Span:
+    line = text.count("\n", 0, offset) + 1
+    col = offset - (text.rfind("\n", 0, offset) + 1) + 1
+    return Span.point(path, line, col, offset)
+
+
 def _error_span(path: str, err: UnexpectedInput, text: str) -> Span:
     line = getattr(err, "line", None)
     col = getattr(err, "column", None)
     if isinstance(err, UnexpectedToken) and err.token.type == "$END" or line in (None, -1):
-        # point at the last character of the file
-        stripped = text.rstrip()
-        pos = max(len(stripped) - 1, 0)
-        line = stripped.count("\n") + 1
-        col = pos - (stripped.rfind("\n") + 1) + 1
-        return Span.point(path, line, col, pos)
+        # point just after the last token of the file (trailing comments skipped)
+        return _point_at(path, text, _prev_end(text, len(text), lexical_ranges(text)))
     pos = getattr(err, "pos_in_stream", 0) or 0
     if isinstance(err, UnexpectedToken):
         tok = err.token
@@ -470,9 +522,18 @@ def parse_text(text: str, path: str) -> ParseResult:
         except UnexpectedInput as err:
             span = _error_span(path, err, current)
             code, message = _friendly(err, current)
+            missing = _missing_terminator(err, current)
+            if missing is not None:
+                span = _point_at(path, current, missing[1])
             diags.append(Diagnostic.make(code, message, span))
             pos = span.start
             start, end = _statement_bounds(current, pos)
+            if missing is not None:
+                # blank the unterminated statement only: the next one starts at the token
+                # the parser stopped at, and is checked as usual
+                tok = err.token
+                end = len(current) if tok.type == "$END" else tok.start_pos
+                start = _statement_bounds(current, max(missing[1] - 1, 0))[0]
             if start >= end or current[start:end].strip() == "":
                 header, stmts = None, ()
                 break
