@@ -13,6 +13,8 @@ from __future__ import annotations
 import bisect
 import re
 
+import numpy as np
+
 from khc.diagnostics import Span
 from khc.syntax import ast as A
 
@@ -20,6 +22,13 @@ _HEAD = re.compile(r"\bpairs(\s+)([A-Za-z_][A-Za-z0-9_']*)(\s*)=(\s*)\{")
 _TOKEN = re.compile(r"(\s+|%[^\n]*|//[^\n]*)|([(),};])|(-?[0-9]+)|([A-Za-z_][A-Za-z0-9_']*)|(.)",
                     re.S)
 _LEXICAL = re.compile(r'"[^"\n]*"|%[^\n]*|//[^\n]*')
+_TUPLE = re.compile(r"\(([^()]*)\)")
+_ITEM = re.compile(r"[A-Za-z_][A-Za-z0-9_']*|-?[0-9]+")
+_GAP_FIRST = re.compile(r"\s*")
+_GAP = re.compile(r"\s*,\s*")
+_INSIDE = re.compile(r"\s*(?:[A-Za-z_][A-Za-z0-9_']*|-?[0-9]+)(?:\s*,\s*(?:[A-Za-z_][A-Za-z0-9_']*|-?[0-9]+))*\s*")
+_NOT_NEWLINE = re.compile(r"[^\n]+")
+_CLOSE = re.compile(r"\}\s*;")
 
 
 def lexical_ranges(text: str) -> list[tuple[int, int]]:
@@ -53,7 +62,9 @@ def extract_pairs(text: str, path: str, keywords: frozenset[str]
             continue
         if lines is None:
             lines = _Lines(text)
-        stmt_end = _scan(text, head, path, lines, keywords, found)
+        stmt_end = _scan_plain(text, head, path, lines, keywords, found)
+        if stmt_end is None:
+            stmt_end = _scan(text, head, path, lines, keywords, found)
         if stmt_end is not None:
             blanks.append((start, stmt_end))
     if not blanks:
@@ -61,7 +72,7 @@ def extract_pairs(text: str, path: str, keywords: frozenset[str]
     pieces, last = [], 0
     for s, e in blanks:
         pieces.append(text[last:s])
-        pieces.append("".join(c if c == "\n" else " " for c in text[s:e]))
+        pieces.append(_NOT_NEWLINE.sub(lambda m: " " * len(m.group(0)), text[s:e]))
         last = e
     pieces.append(text[last:])
     return "".join(pieces), found
@@ -89,6 +100,72 @@ def _at_statement_start(text: str, pos: int, ranges, starts) -> bool:
             return not (i > 0 and text[i - 1] == ".")
         return False
     return True
+
+
+def _scan_plain(text: str, head: re.Match, path: str, lines: _Lines, keywords: frozenset[str],
+                out: list[A.PairsStmt]) -> int | None:
+    """The common case, a block without comments: one regex match per tuple, positions for
+    all of them at once. ``None`` sends the block to the token scanner."""
+    body_start = head.end()
+    close = text.find("}", body_start)
+    if close < 0:
+        return None
+    body = text[body_start:close]
+    if "%" in body or "//" in body:
+        return None
+    end = _CLOSE.match(text, close)
+    if end is None:
+        return None
+    tuples = list(_TUPLE.finditer(body))
+    prev = 0
+    for i, m in enumerate(tuples):
+        gap = (_GAP_FIRST if i == 0 else _GAP).fullmatch(body, prev, m.start())
+        if gap is None or _INSIDE.fullmatch(m.group(1)) is None:
+            return None
+        prev = m.end()
+    if _GAP_FIRST.fullmatch(body, prev) is None:
+        return None
+    rel_text = head.group(2)
+    if rel_text in keywords:
+        return None
+    items = [[(body_start + m.start(1) + it.start(), it.group(0))
+              for it in _ITEM.finditer(m.group(1))] for m in tuples]
+    if any(tok in keywords for row in items for _, tok in row):
+        return None
+    # one vectorised line lookup for every offset the spans need
+    offsets = [head.start(2), head.end(2) - 1, head.start(), end.end() - 1]
+    for m, row in zip(tuples, items):
+        offsets += [body_start + m.start(), body_start + m.end() - 1]
+        for off, tok in row:
+            offsets += [off, off + len(tok) - 1]
+    starts = np.asarray(lines.starts)
+    offs = np.asarray(offsets)
+    line_idx = np.searchsorted(starts, offs, side="right") - 1
+    cols = (offs - starts[line_idx] + 1).tolist()
+    line_no = (line_idx + 1).tolist()
+    k = 0
+
+    def span() -> Span:
+        nonlocal k
+        sp = Span(path, line_no[k], cols[k], line_no[k + 1], cols[k + 1] + 1, offsets[k],
+                  offsets[k + 1] + 1)
+        k += 2
+        return sp
+
+    rel = A.Name(rel_text, span())
+    stmt_span = span()
+    built = []
+    for row in items:
+        t_span = span()
+        consts = []
+        for _, tok in row:
+            c_span = span()
+            consts.append(A.ConstName(A.Name(tok, c_span)) if not (tok[0].isdigit() or
+                                                                   tok[0] == "-")
+                          else A.ConstInt(int(tok), c_span))
+        built.append(A.Tuple_(tuple(consts), t_span))
+    out.append(A.PairsStmt(rel, tuple(built), stmt_span))
+    return end.end()
 
 
 def _scan(text: str, head: re.Match, path: str, lines: _Lines, keywords: frozenset[str],
