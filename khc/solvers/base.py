@@ -1,0 +1,103 @@
+"""What every backend shares: the ``Solver`` protocol, model checks and the time keeper."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from khc.errors import InputError, UsageError
+from khc.pomdp.model import POMDP
+from khc.solvers._core import Prepared
+from khc.solvers.policy import AlphaPolicy
+from khc.solvers.result import Progress, Settings, SolveResult, Status
+
+ProgressFn = Callable[[Progress], None]
+
+
+class Clock:
+    """Wall-clock budget of one solve. Backends call :meth:`out` inside their inner loops.
+
+    ``margin`` is the share of the limit kept for the work after the last check (building the
+    result), so that a solve ends within its limit rather than just after it.
+    """
+
+    def __init__(self, limit: float, margin: float = 0.03) -> None:
+        self.t0 = time.perf_counter()
+        self.limit = limit
+        self.deadline = self.t0 + limit * (1.0 - margin)
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def out(self) -> bool:
+        return time.perf_counter() >= self.deadline
+
+
+class Solver:
+    """A backend. Subclasses set ``name``, ``finite_horizon`` and implement :meth:`_solve`."""
+
+    name: str = ""
+    #: Whether the backend can plan for a finite ``horizon`` on a ``discount == 1`` model.
+    finite_horizon: bool = False
+    #: Whether ``lower`` in the result is a lower bound on the optimal value.
+    gives_lower_bound: bool = True
+
+    def supports(self, model: POMDP, settings: Settings | None = None) -> bool | str:
+        """``True``, or a one-line reason why this backend cannot solve ``model``."""
+        problems = model.validate()
+        if problems:
+            p = problems[0]
+            where = "".join(f" ({k} {v!r})" for k, v in (("action", p.action), ("state", p.state))
+                            if v is not None)
+            return f"the model is invalid: {p.message}{where}"
+        if model.discount >= 1.0:
+            horizon = settings.horizon if settings is not None else None
+            if horizon is None:
+                return ("the model has discount 1 and no horizon: the value is unbounded; "
+                        "give a finite horizon (--horizon) or a discount below 1")
+            if not self.finite_horizon:
+                return (f"solver {self.name!r} plans for discounted models only; "
+                        "for discount 1 with a horizon use pbvi, qmdp or fib")
+        return True
+
+    def solve(self, model: POMDP, settings: Settings | None = None,
+              progress: ProgressFn | None = None) -> SolveResult:
+        settings = settings or Settings()
+        ok = self.supports(model, settings)
+        if ok is not True:
+            cls = InputError if str(ok).startswith("the model is invalid") else UsageError
+            raise cls(str(ok))
+        clock = Clock(settings.time_limit)
+        prep = Prepared(model)
+        return self._solve(model, prep, settings, clock, progress or (lambda p: None))
+
+    def _solve(self, model: POMDP, prep: Prepared, settings: Settings, clock: Clock,
+               progress: ProgressFn) -> SolveResult:
+        raise NotImplementedError
+
+    def _result(self, model: POMDP, prep: Prepared, settings: Settings, clock: Clock,
+                alphas: np.ndarray, actions: np.ndarray, *, upper: float | None,
+                iterations: int, status: Status, beliefs: int = 0,
+                history: list[Progress] | tuple = ()) -> SolveResult:
+        policy = AlphaPolicy(alphas, actions, tuple(model.actions),
+                             {"solver": self.name, "source": model.meta.get("source", "")})
+        lower = policy.value(prep.start)
+        if upper is not None and self.gives_lower_bound:
+            upper = max(upper, lower)  # round-off only; both are bounds
+        return SolveResult(self.name, policy, float(lower),
+                           None if upper is None else float(upper), int(iterations),
+                           clock.elapsed(), status, settings, prep.gamma,
+                           self.gives_lower_bound, int(beliefs), tuple(history))
+
+
+def finite_blind(prep: Prepared, horizon: int) -> np.ndarray:
+    """Value of repeating each action for ``horizon`` steps (the ``discount == 1`` blind bound)."""
+    out = np.zeros((prep.nA, prep.nS))
+    for a in range(prep.nA):
+        v = np.zeros(prep.nS)
+        for _ in range(horizon):
+            v = prep.R[a] + prep.gamma * prep.back(v[None, :], a)[0]
+        out[a] = v
+    return out
