@@ -24,6 +24,8 @@ from khc.errors import KhcError
 #: (name, module, one-line help). Add a subcommand here and in its own module.
 SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
     ("lint", "khc.cli.lint", "check .kh knowledge bases and print diagnostics"),
+    ("solve", "khc.cli.solve", "solve a .pomdp model and write its policy"),
+    ("evaluate", "khc.cli.evaluate", "simulate a policy on a .pomdp model"),
 )
 
 EXIT_OK = 0
