@@ -85,9 +85,11 @@ class SolveResult:
         """A JSON-ready dict (what ``khc solve --format json`` prints)."""
         return {
             "solver": self.solver,
-            "lower": self.lower,
+            # qmdp/fib have no lower bound: their policy's alpha value goes to "value" only
+            "lower": self.lower if self.lower_is_bound else None,
+            "value": self.lower,
             "upper": self.upper,
-            "gap": self.gap,
+            "gap": self.gap if self.lower_is_bound else None,
             "lower_is_bound": self.lower_is_bound,
             "time_s": self.time_s,
             "alphas": len(self.policy),
