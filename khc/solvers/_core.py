@@ -86,14 +86,15 @@ class Prepared:
         return obs, po[obs], (P[:, obs] / po[obs]).T
 
     # -- value functions ---------------------------------------------------------------------
-    def backup(self, B: np.ndarray, G: np.ndarray, *, chunk: int = 256
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def backup(self, B: np.ndarray, G: np.ndarray, *, chunk: int = 256,
+               deadline: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Point-based Bellman backup of every belief in ``B`` against alpha vectors ``G``.
 
         Returns ``(alphas (N, S), actions (N,), values (N,))``: for each belief the backed-up
         vector ``R[a] + gamma * sum_o T[a] diag(Z[a][:, o]) G[k*(b, a, o)]`` of its best action.
         Every returned vector is the value of a conditional plan, so a valid lower bound when the
-        vectors of ``G`` are.
+        vectors of ``G`` are. Past ``deadline`` (``time.perf_counter()``) the remaining chunks are
+        skipped and only the first rows (those backed up) are returned.
         """
         N = B.shape[0]
         out_alpha = np.empty((N, self.nS))
@@ -106,6 +107,8 @@ class Prepared:
         cols = [[np.ascontiguousarray(G[:, blk.states].T) for blk in blocks]
                 for blocks in self.obs]
         for lo in range(0, N, chunk):
+            if deadline is not None and lo and time.perf_counter() >= deadline:
+                return out_alpha[:lo], out_act[:lo], out_val[:lo]
             Bc = B[lo:lo + chunk]
             n = Bc.shape[0]
             best_v = np.full(n, -np.inf)

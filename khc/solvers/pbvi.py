@@ -41,8 +41,8 @@ class PBVISolver(Solver):
             it += 1
             cut = converged = False
             for _ in range(10**9 if full else SWEEPS):
-                old = (B @ G.T).max(axis=1)
-                newG, newA, v = prep.backup(B, G)
+                newG, newA, v = prep.backup(B, G, chunk=64, deadline=clock.deadline)
+                old = (B[:len(v)] @ G.T).max(axis=1)
                 # keep the old vectors too, so the bound at every belief never decreases
                 G, acts = prune_at(np.vstack([G, newG]), np.concatenate([acts, newA]), B)
                 if clock.out():
