@@ -320,7 +320,9 @@ class _Search:
             if score[r] <= 0:
                 break
             i, t = int(ids[r]), t + 1
-        for i, _ in reversed(path):
+        for n, (i, _) in enumerate(reversed(path)):
+            if n and self.clock.out():  # skipping the rest keeps both bounds valid
+                break
             self.update(i)
         if self.K >= 2 * self.pruned_at + 64:
             self._prune_backed()
