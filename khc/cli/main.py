@@ -27,6 +27,8 @@ SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
     ("asp", "khc.cli.asp", "print the ASP (clingo) program a KB lowers to"),
     ("pomdp", "khc.cli.pomdp", "build the bottom POMDP of a world (Cassandra format)"),
     ("gen", "khc.cli.gen", "generate a navigation world of the paper as a .kh file"),
+    ("solve", "khc.cli.solve", "solve a .pomdp model and write its policy"),
+    ("evaluate", "khc.cli.evaluate", "simulate a policy on a .pomdp model"),
 )
 
 EXIT_OK = 0
