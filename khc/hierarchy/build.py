@@ -1,0 +1,318 @@
+"""Build the hierarchy of abstract actions (paper Algorithm 1), bottom-up.
+
+For every internal level (from the one above the bottom up to the level below the root) and
+every ordered pair of neighbour nodes ``(s_i, s_j)``, the abstract action ``a_ij`` is a local
+POMDP (:mod:`khc.hierarchy.local`) over the level below. It is solved, then simulated ``M``
+times from a state drawn uniformly among the children of ``s_i`` (point-mass belief): each run
+ends when the policy chooses ``terminate`` or after ``max_steps`` steps, and counts for the parent
+of the last local state it was in (``eq:sim-prob``). Those counts over ``M`` are the abstract
+action's row ``T(s_i, a_ij, ·)`` at its level; from any other node it changes nothing
+(``eq:T-not-s0``); its observation is the node reached (``eq:O-aa``).
+
+The abstract actions of one level are independent: they run in a process pool, and one whose
+local POMDP (matrices, rewards, settings) is identical to one already solved is not solved
+again (content-addressed, in memory and on disk). Results never depend on the order they
+finish in: each abstract action's random stream is seeded from the compile seed and its own
+content hash.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from khc import __version__
+from khc.fsutil import atomic_write_bytes
+from khc.hierarchy.local import LevelModel, LocalPOMDP, Rewards, build_local
+from khc.hierarchy.sst import SST
+from khc.pomdp import cassandra
+from khc.weigh import Bottom
+
+#: Bump when what a cache entry means changes (its key or its content).
+CACHE_FORMAT = 1
+
+
+@dataclass(frozen=True, slots=True)
+class Options:
+    """Compile options; every field is recorded in the artefact (docs/hierarchy.md)."""
+
+    solver: str = "sarsop"
+    time_limit: float = 2.0
+    precision: float = 0.01
+    belief_points: int | None = None
+    max_iterations: int | None = None
+    r_plus: float = 100.0
+    r_minus: float = -100.0
+    step_cost: float = -1.0
+    discount: float = 0.95
+    simulations: int = 100
+    max_steps: int = 50
+    seed: int = 0
+    nonexec_penalty: bool = True
+
+    def rewards(self) -> Rewards:
+        return Rewards(self.r_plus, self.r_minus, self.step_cost, self.nonexec_penalty)
+
+    def solve_key(self) -> dict:
+        """What a solved-and-simulated abstract action depends on besides its local POMDP."""
+        d = asdict(self)
+        return d
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class AbstractAction:
+    name: str
+    level: int
+    source: int
+    target: int
+    local: LocalPOMDP
+    alphas: np.ndarray
+    alpha_actions: np.ndarray
+    #: simulation counts per node of ``level`` (only s_i and its neighbours are non-zero)
+    counts: dict[int, int]
+    mean_steps: float
+    lower: float
+    upper: float | None
+    solve_time: float
+    status: str
+    key: str
+    cached: bool
+
+    def row(self, n_nodes: int, simulations: int) -> np.ndarray:
+        out = np.zeros(n_nodes)
+        for k, c in self.counts.items():
+            out[k] = c / simulations
+        return out
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class Hierarchy:
+    sst: SST
+    bottom: Bottom
+    #: ``levels[d]`` is the model of SST level d (``None`` for the root); the bottom level is
+    #: the bottom POMDP
+    models: tuple[LevelModel | None, ...]
+    actions: tuple[AbstractAction, ...]
+    options: Options
+    stats: dict = field(default_factory=dict)
+
+
+def bottom_level(bottom: Bottom) -> LevelModel:
+    m = bottom.model
+    return LevelModel(m.states, m.actions, m.observations,
+                      tuple(sp.csr_array(t) for t in m.T), tuple(sp.csr_array(z) for z in m.Z),
+                      bottom.nonexec, np.full(m.n_actions, -1, dtype=np.int64),
+                      np.ones(m.n_actions))
+
+
+def abstract_level(names: tuple[str, ...], actions: list[AbstractAction],
+                   simulations: int) -> LevelModel:
+    n = len(names)
+    T, Z = [], []
+    eye = sp.identity(n, format="csr")
+    for aa in actions:
+        t = sp.lil_array(eye)
+        t[aa.source, :] = aa.row(n, simulations)
+        T.append(sp.csr_array(t))
+        Z.append(sp.csr_array(eye))
+    return LevelModel(names, tuple(a.name for a in actions), names, tuple(T), tuple(Z), None,
+                      np.asarray([a.source for a in actions], dtype=np.int64),
+                      np.asarray([a.mean_steps for a in actions]))
+
+
+def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray) -> str:
+    """The cache key: the local POMDP's exact text, its actions' step counts, the options."""
+    h = hashlib.sha256()
+    h.update(f"khc-aa/{CACHE_FORMAT}/{__version__}\n".encode())
+    h.update(json.dumps(options.solve_key(), sort_keys=True).encode())
+    h.update(b"\n")
+    h.update(np.ascontiguousarray(level_steps[local.actions], dtype=np.float64).tobytes())
+    h.update(np.asarray([local.n_children], dtype=np.int64).tobytes())
+    h.update(cassandra.dumps(_anonymous(local.model)).encode())
+    return h.hexdigest()
+
+
+def _anonymous(model):
+    """The model with positional names, so identical shapes in different places share a key."""
+    from dataclasses import replace
+
+    return replace(model, states=tuple(f"s{i}" for i in range(model.n_states)),
+                   actions=tuple(f"a{i}" for i in range(model.n_actions)),
+                   observations=tuple(f"o{i}" for i in range(model.n_observations)), meta={})
+
+
+# ------------------------------------------------------------------------------ solve + sim
+def solve_and_simulate(task: tuple) -> dict:
+    """Solve one local POMDP and simulate its policy; a plain function for the process pool.
+
+    Returns counts per *local* state index where the runs ended (the caller maps them to
+    nodes), the mean concrete steps, the policy and solver statistics.
+    """
+    model, n_children, n_inside, steps, options_d, key = task
+    from khc.solvers import solve
+    from khc.solvers.result import Settings
+
+    options = Options(**options_d)
+    settings = Settings(time_limit=options.time_limit, precision=options.precision,
+                        belief_points=options.belief_points,
+                        max_iterations=options.max_iterations, seed=options.seed)
+    t0 = time.perf_counter()
+    result = solve(model, options.solver, settings)
+    solve_time = time.perf_counter() - t0
+    policy = result.policy
+    rng = np.random.default_rng([options.seed, int(key[:15], 16)])
+    T = np.stack([np.asarray(t) for t in model.T])
+    Z = np.stack([np.asarray(z) for z in model.Z])
+    term = model.n_actions - 1
+    ends = np.zeros(n_inside, dtype=np.int64)
+    total_steps = 0.0
+    for _ in range(options.simulations):
+        s = int(rng.integers(n_children))
+        b = np.zeros(model.n_states)
+        b[s] = 1.0
+        last_inside = s
+        for _ in range(options.max_steps):
+            a = policy.action(b)
+            if a == term:
+                break
+            total_steps += steps[a]
+            s = _draw(rng, T[a, s])
+            o = _draw(rng, Z[a, s])
+            if s < n_inside:
+                last_inside = s
+            else:
+                break  # left the local state space (extra): the run ends where it was
+            b = T[a].T @ b * Z[a][:, o]
+            z = b.sum()
+            if z <= 0:
+                break
+            b /= z
+        ends[last_inside] += 1
+    return {"key": key, "ends": ends.tolist(), "mean_steps": total_steps / options.simulations,
+            "alphas": np.asarray(policy.alphas).tolist(),
+            "alpha_actions": np.asarray(policy.actions).tolist(),
+            "lower": float(result.lower), "upper": None if result.upper is None
+            else float(result.upper), "solve_time": solve_time, "status": result.status}
+
+
+def _draw(rng: np.random.Generator, p: np.ndarray) -> int:
+    c = np.cumsum(p)
+    return int(min(np.searchsorted(c, rng.random() * c[-1], side="right"), len(p) - 1))
+
+
+# ------------------------------------------------------------------------------------ cache
+class Cache:
+    """Solved abstract actions by content key: in memory, and as one JSON file per key on disk
+    (written atomically, so concurrent compiles can share a folder)."""
+
+    def __init__(self, folder: Path | None) -> None:
+        self.folder = folder
+        self.memory: dict[str, dict] = {}
+
+    def get(self, key: str) -> dict | None:
+        if key in self.memory:
+            return self.memory[key]
+        if self.folder is None:
+            return None
+        path = self.folder / key[:2] / f"{key}.json"
+        try:
+            entry = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None  # absent or damaged: solve again (and overwrite)
+        if entry.get("key") != key:
+            return None
+        self.memory[key] = entry
+        return entry
+
+    def put(self, entry: dict) -> None:
+        self.memory[entry["key"]] = entry
+        if self.folder is None:
+            return
+        path = self.folder / entry["key"][:2] / f"{entry['key']}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(path, json.dumps(entry, sort_keys=True).encode())
+
+
+def default_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "khc" / "aa"
+
+
+# ------------------------------------------------------------------------------------ build
+ProgressFn = Callable[[int, int, int], None]  # (level, done, total)
+
+
+def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1,
+                    cache: Cache | None = None, progress: ProgressFn | None = None
+                    ) -> Hierarchy:
+    cache = cache or Cache(None)
+    models: list[LevelModel | None] = [None] * (sst.depth + 1)
+    models[sst.depth] = bottom_level(bottom)
+    all_actions: list[AbstractAction] = []
+    stats = {"solved": 0, "cached": 0, "levels": {}}
+    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else None
+    try:
+        for d in range(sst.depth - 1, 0, -1):
+            t0 = time.perf_counter()
+            level, below = sst.levels[d], sst.levels[d + 1]
+            below_model = models[d + 1]
+            children = level.children_of(below)
+            specs = []
+            for i in range(level.size):
+                for j in level.neighbours[i]:
+                    j = int(j)
+                    local = build_local(below_model, children[i], set(children[j].tolist()),
+                                        below.neighbours, options.rewards(), options.discount,
+                                        (level.names[i], level.names[j]))
+                    key = content_key(local, options, below_model.steps)
+                    specs.append((i, j, local, key))
+            todo: dict[str, tuple] = {}
+            for i, j, local, key in specs:
+                if cache.get(key) is None and key not in todo:
+                    todo[key] = (local.model, local.n_children, len(local.states),
+                                 below_model.steps[local.actions].tolist() + [0.0],
+                                 asdict(options), key)
+            done = 0
+            total = len(todo)
+            if progress:
+                progress(d, 0, total)
+            results = pool.map(solve_and_simulate, todo.values()) if pool else \
+                map(solve_and_simulate, todo.values())
+            for entry in results:
+                cache.put(entry)
+                done += 1
+                if progress:
+                    progress(d, done, total)
+            level_actions = []
+            for i, j, local, key in specs:
+                entry = cache.get(key)
+                counts: dict[int, int] = {}
+                for local_state, c in enumerate(entry["ends"]):
+                    if c:
+                        node = int(below.parent[local.states[local_state]])
+                        counts[node] = counts.get(node, 0) + c
+                level_actions.append(AbstractAction(
+                    f"{level.names[i]}_to_{level.names[j]}", d, i, j, local,
+                    np.asarray(entry["alphas"], dtype=np.float64),
+                    np.asarray(entry["alpha_actions"], dtype=np.int64), counts,
+                    float(entry["mean_steps"]), float(entry["lower"]), entry["upper"],
+                    float(entry["solve_time"]), entry["status"], key, key not in todo))
+            stats["solved"] += total
+            stats["cached"] += len(specs) - total
+            stats["levels"][d] = {"abstract_actions": len(specs), "solved": total,
+                                  "time_s": time.perf_counter() - t0}
+            models[d] = abstract_level(level.names, level_actions, options.simulations)
+            all_actions.extend(level_actions)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    return Hierarchy(sst, bottom, tuple(models), tuple(all_actions), options, stats)

@@ -1,0 +1,189 @@
+"""One abstract action as a local POMDP (paper section 5.2.3, ``eq:def-states-aa`` … ``eq:aa-r-8``).
+
+The abstract action ``a_ij`` goes from node ``s_i`` to its neighbour ``s_j`` of one SST level,
+over the model of the level below (:class:`LevelModel`: the bottom POMDP, or the abstract
+actions of the level below as estimated by simulation). Local indices are: the children of
+``s_i`` (sorted), then the other states next to them (sorted), then ``extra``, ``absb_g`` and
+``absb_ng``; actions are the level's actions that move some local state to another, then
+``terminate``; observations are those the local states can give, then ``none`` and ``extra``.
+
+Decisions the paper leaves open (docs/hierarchy.md has the reasons):
+
+* ``A_ij`` holds the actions that move some local state to a *different* local state (a
+  self-loop alone does not count; otherwise every abstract action of the level below would
+  qualify through ``eq:T-not-s0``);
+* ``eq:aa-r-3`` (entering a state outside ``C(s_i) ∪ C(s_j)``) applies to the non-special
+  states; the absorbing states are entered only by ``terminate``, which ``eq:aa-r-1-2`` rewards;
+* ``terminate`` from ``absb_ng`` has reward 0: once there, nothing more can be won or lost;
+* a bottom action that is not executable in a state costs ``R-`` there (the marking the
+  weighing stage keeps, "the hierarchy penalises it"), unless ``nonexec_penalty`` is off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from khc.pomdp.model import POMDP
+
+EXTRA, ABSB_G, ABSB_NG = "extra", "absb_g", "absb_ng"
+TERMINATE = "terminate"
+NONE = "none"
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class LevelModel:
+    """The POMDP of one SST level, as the level above uses it.
+
+    ``T[a]`` is ``|S| x |S|`` and ``Z[a]`` ``|S| x |O|`` (csr), as in :mod:`khc.pomdp.model`.
+    ``source[a]`` is the node an abstract action starts from (``-1`` for a concrete action);
+    ``steps[a]`` the mean number of concrete steps it takes (1 for a concrete action).
+    """
+
+    states: tuple[str, ...]
+    actions: tuple[str, ...]
+    observations: tuple[str, ...]
+    T: tuple[sp.csr_array, ...]
+    Z: tuple[sp.csr_array, ...]
+    nonexec: np.ndarray | None
+    source: np.ndarray
+    steps: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class Rewards:
+    plus: float = 100.0
+    minus: float = -100.0
+    step: float = -1.0
+    nonexec_penalty: bool = True
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class LocalPOMDP:
+    model: POMDP
+    #: level indices of the non-special local states (children of s_i first)
+    states: np.ndarray
+    n_children: int
+    #: level indices of the local actions (terminate excluded)
+    actions: np.ndarray
+    #: level indices of the local observations (none and extra excluded)
+    observations: np.ndarray
+    #: local indices of the goal states (children of s_j)
+    goal: np.ndarray
+
+    @property
+    def extra(self) -> int:
+        return len(self.states)
+
+    @property
+    def terminate(self) -> int:
+        return len(self.actions)
+
+
+def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
+                neighbours: tuple[np.ndarray, ...], rewards: Rewards, discount: float,
+                names: tuple[str, str]) -> LocalPOMDP:
+    """The local POMDP of the abstract action from the node with ``children_i`` to the node
+    with ``children_j`` (both as indices of ``level``'s states)."""
+    inside_children = np.sort(np.asarray(children_i, dtype=np.int64))
+    child_set = set(inside_children.tolist())
+    periph = sorted({int(n) for c in inside_children for n in neighbours[c]} - child_set)
+    states = np.concatenate([inside_children, np.asarray(periph, dtype=np.int64)])
+    n = len(states)
+    nS = n + 3
+    x_extra, x_g, x_ng = n, n + 1, n + 2
+
+    # eq:def-actions-aa: actions that move a local state to another local state
+    acts: list[int] = []
+    blocks: list[np.ndarray] = []
+    for a in range(len(level.actions)):
+        rows = level.T[a][states]
+        block = rows[:, states].toarray() if sp.issparse(rows) else rows[:, states]
+        moved = block.copy()
+        np.fill_diagonal(moved, 0.0)
+        if (moved > 0).any():
+            acts.append(a)
+            total = np.asarray(rows.sum(axis=1)).ravel()
+            blocks.append((block, total))
+    nA = len(acts) + 1
+    term = nA - 1
+
+    # eq:def-observations-aa: what the local states can give under those actions
+    obs_used: set[int] = set()
+    zblocks = []
+    for a in acts:
+        zr = sp.csr_array(level.Z[a][states])
+        obs_used |= set(zr.indices.tolist())
+        zblocks.append(zr)
+    obs = np.asarray(sorted(obs_used), dtype=np.int64)
+    nO = len(obs) + 2
+    o_none, o_extra = nO - 2, nO - 1
+    obs_pos = {int(o): i for i, o in enumerate(obs)}
+
+    T = np.zeros((nA, nS, nS))
+    Z = np.zeros((nA, nS, nO))
+    goal = np.asarray([i for i, s in enumerate(states) if int(s) in children_j], dtype=np.int64)
+    for k, (a, (block, total)) in enumerate(zip(acts, blocks)):
+        T[k, :n, :n] = block                                    # Phi^{d+1} inside
+        T[k, :n, x_extra] = np.clip(total - block.sum(axis=1), 0.0, None)  # eq:aa-t-2
+        T[k, x_extra, x_extra] = 1.0                           # eq:aa-t-3
+        T[k, x_g, x_g] = T[k, x_ng, x_ng] = 1.0               # eq:aa-t-4
+        zr = zblocks[k].tocoo()
+        Z[k, zr.row, [obs_pos[int(c)] for c in zr.col]] = zr.data   # eq:aa-o-1
+        Z[k, x_g, o_none] = Z[k, x_ng, o_none] = 1.0           # eq:aa-o-3
+        Z[k, x_extra, o_extra] = 1.0                           # eq:aa-o-4
+    # terminate: eq:aa-t-4, eq:aa-t-5, eq:aa-t-6, eq:aa-o-2
+    T[term, x_g, x_g] = T[term, x_ng, x_ng] = 1.0
+    is_goal = np.zeros(nS, dtype=bool)
+    is_goal[goal] = True
+    for s in range(n + 1):
+        T[term, s, x_g if is_goal[s] else x_ng] = 1.0
+    Z[term, :, o_none] = 1.0
+
+    R = _rewards(level, acts, states, len(inside_children), is_goal, rewards, nA, nS)
+    local_names = tuple(level.states[s] for s in states) + (EXTRA, ABSB_G, ABSB_NG)
+    action_names = tuple(level.actions[a] for a in acts) + (TERMINATE,)
+    obs_names = tuple(level.observations[o] for o in obs) + (NONE, EXTRA)
+    start = np.zeros(nS)
+    start[:len(inside_children)] = 1.0 / len(inside_children)
+    model = POMDP(local_names, action_names, obs_names, tuple(T), tuple(Z), tuple(R),
+                  float(discount), start, "reward", None,
+                  {"abstract_action": f"{names[0]} -> {names[1]}"})
+    return LocalPOMDP(model, states, len(inside_children), np.asarray(acts, dtype=np.int64),
+                      obs, goal)
+
+
+def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, n_children: int,
+             is_goal: np.ndarray, rw: Rewards, nA: int, nS: int) -> np.ndarray:
+    n = len(states)
+    x_extra, x_g = n, n + 1
+    term = nA - 1
+    R = np.zeros((nA, nS, nS))
+    not_extra = np.ones(nS, dtype=bool)
+    not_extra[x_extra] = False
+    in_children = np.zeros(nS, dtype=bool)
+    in_children[:n_children] = True
+    # non-special states outside C(s_i) and C(s_j): entering them is punished (eq:aa-r-3)
+    avoid = np.zeros(nS, dtype=bool)
+    avoid[:n] = ~(in_children[:n] | is_goal[:n])
+    local_of = {int(s): i for i, s in enumerate(states)}
+    for k, a in enumerate(acts):
+        R[k][np.ix_(not_extra, not_extra)] = rw.step                     # eq:aa-r-7
+        src = int(level.source[a])
+        if src >= 0:                                                      # eq:aa-r-8
+            wrong = not_extra.copy()
+            if src in local_of:
+                wrong[local_of[src]] = False
+            R[k][np.ix_(wrong, not_extra)] = rw.minus
+        elif rw.nonexec_penalty and level.nonexec is not None:
+            bad = level.nonexec[a, states]
+            R[k, :n][bad] = rw.minus
+        R[k][:, avoid] = rw.minus                                         # eq:aa-r-3
+        R[k][:, x_extra] = rw.minus                                       # eq:aa-r-4
+        R[k][x_extra, :] = rw.minus                                       # eq:aa-r-5
+    for s in range(n + 1):                                                # eq:aa-r-1-2
+        R[term, s, :] = rw.minus if in_children[s] else rw.plus
+    R[term, x_g, :] = rw.plus                                             # eq:aa-r-6
+    return R
