@@ -46,6 +46,8 @@ class BottomResult:
     bottom: object | None  # khc.weigh.Bottom
     diagnostics: tuple[Diagnostic, ...]
     timings: Timings
+    #: child value → parent value of the hierarchy (given as pairs or derived by rules)
+    parent: dict | None = None
 
 
 def bottom_pomdp(path: str | Path, *, text: str | None = None, discount: float = 0.95,
@@ -78,8 +80,13 @@ def bottom_pomdp(path: str | Path, *, text: str | None = None, discount: float =
     with timings.stage("weigh"):
         weighed = weigh(kb, diagram, discount)
     diags.extend(_own(weighed.diagnostics, root))
+    parent = None
+    if kb.hierarchy is not None:
+        parent = kb.hierarchy.parent if kb.hierarchy.parent is not None else \
+            dict(diagram.hierarchy or ())
     return BottomResult(checked, weighed.bottom, tuple(sorted(set(diags),
-                                                              key=Diagnostic.sort_key)), timings)
+                                                              key=Diagnostic.sort_key)), timings,
+                        parent)
 
 
 def _own(diags, root: str) -> list[Diagnostic]:

@@ -29,6 +29,8 @@ SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
     ("gen", "khc.cli.gen", "generate a navigation world of the paper as a .kh file"),
     ("solve", "khc.cli.solve", "solve a .pomdp model and write its policy"),
     ("evaluate", "khc.cli.evaluate", "simulate a policy on a .pomdp model"),
+    ("compile", "khc.cli.compile", "build the hierarchy of POMDPs of a world (.hpomdp)"),
+    ("inspect", "khc.cli.inspect", "summarise a compiled .hpomdp artefact"),
 )
 
 EXIT_OK = 0

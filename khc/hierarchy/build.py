@@ -34,7 +34,6 @@ from khc import __version__
 from khc.fsutil import atomic_write_bytes
 from khc.hierarchy.local import LevelModel, LocalPOMDP, Rewards, build_local
 from khc.hierarchy.sst import SST
-from khc.pomdp import cassandra
 from khc.weigh import Bottom
 
 #: Bump when what a cache entry means changes (its key or its content).
@@ -136,18 +135,14 @@ def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray) ->
     h.update(json.dumps(options.solve_key(), sort_keys=True).encode())
     h.update(b"\n")
     h.update(np.ascontiguousarray(level_steps[local.actions], dtype=np.float64).tobytes())
-    h.update(np.asarray([local.n_children], dtype=np.int64).tobytes())
-    h.update(cassandra.dumps(_anonymous(local.model)).encode())
+    m = local.model
+    h.update(np.asarray([local.n_children, len(local.states), m.n_states, m.n_actions,
+                         m.n_observations], dtype=np.int64).tobytes())
+    h.update(np.asarray([m.discount], dtype=np.float64).tobytes())
+    for arrays in (m.T, m.Z, m.R, (m.start,)):
+        for a in arrays:
+            h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
     return h.hexdigest()
-
-
-def _anonymous(model):
-    """The model with positional names, so identical shapes in different places share a key."""
-    from dataclasses import replace
-
-    return replace(model, states=tuple(f"s{i}" for i in range(model.n_states)),
-                   actions=tuple(f"a{i}" for i in range(model.n_actions)),
-                   observations=tuple(f"o{i}" for i in range(model.n_observations)), meta={})
 
 
 # ------------------------------------------------------------------------------ solve + sim
@@ -172,41 +167,68 @@ def solve_and_simulate(task: tuple) -> dict:
     rng = np.random.default_rng([options.seed, int(key[:15], 16)])
     T = np.stack([np.asarray(t) for t in model.T])
     Z = np.stack([np.asarray(z) for z in model.Z])
-    term = model.n_actions - 1
-    ends = np.zeros(n_inside, dtype=np.int64)
-    total_steps = 0.0
-    for _ in range(options.simulations):
-        s = int(rng.integers(n_children))
-        b = np.zeros(model.n_states)
-        b[s] = 1.0
-        last_inside = s
-        for _ in range(options.max_steps):
-            a = policy.action(b)
-            if a == term:
-                break
-            total_steps += steps[a]
-            s = _draw(rng, T[a, s])
-            o = _draw(rng, Z[a, s])
-            if s < n_inside:
-                last_inside = s
-            else:
-                break  # left the local state space (extra): the run ends where it was
-            b = T[a].T @ b * Z[a][:, o]
-            z = b.sum()
-            if z <= 0:
-                break
-            b /= z
-        ends[last_inside] += 1
-    return {"key": key, "ends": ends.tolist(), "mean_steps": total_steps / options.simulations,
+    ends, mean_steps = simulate(T, Z, policy.alphas, policy.actions, n_children, n_inside,
+                                np.asarray(steps, dtype=np.float64), options.simulations,
+                                options.max_steps, rng)
+    return {"key": key, "ends": ends.tolist(), "mean_steps": mean_steps,
             "alphas": np.asarray(policy.alphas).tolist(),
             "alpha_actions": np.asarray(policy.actions).tolist(),
             "lower": float(result.lower), "upper": None if result.upper is None
             else float(result.upper), "solve_time": solve_time, "status": result.status}
 
 
-def _draw(rng: np.random.Generator, p: np.ndarray) -> int:
-    c = np.cumsum(p)
-    return int(min(np.searchsorted(c, rng.random() * c[-1], side="right"), len(p) - 1))
+def simulate(T: np.ndarray, Z: np.ndarray, alphas: np.ndarray, alpha_actions: np.ndarray,
+             n_children: int, n_inside: int, steps: np.ndarray, runs: int, max_steps: int,
+             rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """Run ``runs`` simulations of a local policy in lockstep (numpy over the runs).
+
+    Each starts in a child of ``s_i`` drawn uniformly, with a point-mass belief; it follows
+    the policy (the alpha vector maximal at its belief), sampling the next state and the
+    observation from the local model, and ends on ``terminate`` (the last action), when it
+    leaves the local states (``extra``) or after ``max_steps`` steps. Returns how many runs
+    ended in each non-special local state (the last one they were in) and the mean number of
+    concrete steps (each action weighted by ``steps``).
+    """
+    n_actions, n_states = T.shape[0], T.shape[1]
+    term = n_actions - 1
+    state = rng.integers(n_children, size=runs)
+    last = state.copy()
+    belief = np.zeros((runs, n_states))
+    belief[np.arange(runs), state] = 1.0
+    active = np.ones(runs, dtype=bool)
+    total = np.zeros(runs)
+    for _ in range(max_steps):
+        idx = np.flatnonzero(active)
+        if not len(idx):
+            break
+        act = alpha_actions[np.argmax(belief[idx] @ alphas.T, axis=1)]
+        stop = act == term
+        active[idx[stop]] = False
+        idx, act = idx[~stop], act[~stop]
+        if not len(idx):
+            break
+        total[idx] += steps[act]
+        nxt = _draw_rows(rng, T[act, state[idx]])
+        obs = _draw_rows(rng, Z[act, nxt])
+        state[idx] = nxt
+        inside = nxt < n_inside
+        last[idx[inside]] = nxt[inside]
+        active[idx[~inside]] = False
+        idx, act, obs = idx[inside], act[inside], obs[inside]
+        b = np.einsum("ms,mst->mt", belief[idx], T[act]) * Z[act, :, obs]
+        norm = b.sum(axis=1)
+        ok = norm > 0
+        active[idx[~ok]] = False
+        belief[idx[ok]] = b[ok] / norm[ok, None]
+    ends = np.bincount(last, minlength=n_inside)[:n_inside]
+    return ends, float(total.mean())
+
+
+def _draw_rows(rng: np.random.Generator, p: np.ndarray) -> np.ndarray:
+    """One index per row of ``p`` (rows are distributions)."""
+    c = np.cumsum(p, axis=1)
+    u = rng.random(len(p))[:, None] * c[:, -1:]
+    return np.minimum((c <= u).sum(axis=1), p.shape[1] - 1)
 
 
 # ------------------------------------------------------------------------------------ cache

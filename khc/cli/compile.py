@@ -1,0 +1,122 @@
+"""``khc compile world.kh -o world.hpomdp``: build and solve the hierarchy of POMDPs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+
+def register(sub) -> None:
+    from khc.hierarchy.build import Options
+
+    d = Options()
+    p = sub.add_parser("compile", help="build the hierarchy of POMDPs of a world (.hpomdp)",
+                       description="Check and ground a world, build its state space tree and "
+                       "every abstract action as a local POMDP, solve and simulate each, and "
+                       "write the whole hierarchy as one .hpomdp artefact (docs/hierarchy.md).")
+    p.add_argument("file", metavar="FILE", help="the world's .kh file")
+    p.add_argument("-o", "--output", metavar="OUT", help="artefact path (default: FILE with "
+                   "suffix .hpomdp)")
+    p.add_argument("--solver", default=d.solver, help=f"solver backend ({d.solver})")
+    p.add_argument("--time-limit", type=float, default=d.time_limit,
+                   help=f"seconds per abstract action ({d.time_limit})")
+    p.add_argument("--precision", type=float, default=d.precision,
+                   help=f"target bound gap per abstract action ({d.precision})")
+    p.add_argument("--belief-points", type=int, default=d.belief_points,
+                   help="belief-set size for pbvi/perseus")
+    p.add_argument("--max-iterations", type=int, default=d.max_iterations)
+    p.add_argument("--r-plus", type=float, default=d.r_plus, help=f"R+ ({d.r_plus:g})")
+    p.add_argument("--r-minus", type=float, default=d.r_minus, help=f"R- ({d.r_minus:g})")
+    p.add_argument("--step-cost", type=float, default=d.step_cost,
+                   help=f"reward of each ordinary step ({d.step_cost:g})")
+    p.add_argument("--discount", type=float, default=d.discount, help=f"({d.discount})")
+    p.add_argument("--simulations", "-M", type=int, default=d.simulations,
+                   help=f"simulations per abstract action ({d.simulations})")
+    p.add_argument("--max-steps", type=int, default=d.max_steps,
+                   help=f"step bound of each simulation ({d.max_steps})")
+    p.add_argument("--no-nonexec-penalty", action="store_true",
+                   help="do not give R- to actions that are not executable in a state")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"({d.seed})")
+    p.add_argument("--jobs", "-j", type=int, default=None,
+                   help="processes solving abstract actions (default: all cores)")
+    cache = p.add_mutually_exclusive_group()
+    cache.add_argument("--cache", metavar="DIR", help="solved-action cache folder "
+                       "(default: ~/.cache/khc/aa, or $XDG_CACHE_HOME/khc/aa)")
+    cache.add_argument("--no-cache", action="store_true", help="use no on-disk cache")
+    p.add_argument("--format", choices=("text", "json"), default="text",
+                   help="summary for people (text) or programs (json)")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from khc.cli._report import print_diagnostics
+    from khc.errors import UsageError
+    from khc.hierarchy.compile import CompileError, compile_world, options_from, write_artefact
+
+    options = options_from(
+        solver=args.solver, time_limit=args.time_limit, precision=args.precision,
+        belief_points=args.belief_points, max_iterations=args.max_iterations,
+        r_plus=args.r_plus, r_minus=args.r_minus, step_cost=args.step_cost,
+        discount=args.discount, simulations=args.simulations, max_steps=args.max_steps,
+        seed=args.seed, nonexec_penalty=not args.no_nonexec_penalty)
+    from khc.solvers import get
+    get(options.solver)  # an unknown solver is a usage error before any work
+    jobs = args.jobs or os.cpu_count() or 1
+    if jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    out = args.output or str(Path(args.file).with_suffix(".hpomdp"))
+    cache = False if args.no_cache else (Path(args.cache) if args.cache else True)
+    t0 = time.perf_counter()
+    try:
+        compiled = compile_world(args.file, options, jobs=jobs, cache_dir=cache,
+                                 progress=_Progress() if args.format == "text" else None)
+    except CompileError as exc:
+        print_diagnostics(list(exc.diagnostics), args.format)
+        return 1
+    print_diagnostics(list(compiled.diagnostics), "text")
+    write_artefact(compiled, out, _sources(args.file))
+    h = compiled.hierarchy
+    summary = {"output": out, "levels": len(h.sst.levels) - 1,
+               "abstract_actions": len(h.actions), "solved": h.stats["solved"],
+               "cached": h.stats["cached"], "time_s": round(time.perf_counter() - t0, 3),
+               "stages": {k: round(v, 3) for k, v in compiled.timings.stages.items()}}
+    if args.format == "json":
+        print(json.dumps(summary, sort_keys=True))
+    else:
+        print(f"wrote {out}: {summary['levels']} levels below the root, "
+              f"{summary['abstract_actions']} abstract actions ({summary['solved']} solved, "
+              f"{summary['cached']} from the cache) in {summary['time_s']:.2f} s",
+              file=sys.stderr)
+    return 0
+
+
+def _sources(path: str) -> list[str]:
+    from khc.check.loader import load
+
+    return [p if Path(p).is_file() else str(Path(path)) for p in
+            (f.path for f in load(path).files)]
+
+
+class _Progress:
+    """One line per level (plain when piped; redrawn in place on a terminal)."""
+
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+        self.t0: dict[int, float] = {}
+
+    def __call__(self, level: int, done: int, total: int) -> None:
+        now = time.perf_counter()
+        self.t0.setdefault(level, now)
+        elapsed = now - self.t0[level]
+        eta = (elapsed / done * (total - done)) if done else 0.0
+        line = f"level {level}: {done}/{total} abstract actions solved" + \
+            (f", ETA {eta:.0f} s" if done and done < total else "")
+        if self.tty:
+            end = "\n" if done == total else ""
+            print("\r" + line.ljust(60), end=end, file=sys.stderr, flush=True)
+        elif done == total:
+            print(line + f" ({elapsed:.1f} s)", file=sys.stderr)
