@@ -1,0 +1,336 @@
+"""The hierarchy of POMDPs (paper section 5.2, Algorithm 1) and the .hpomdp artefact."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import khc
+from khc.hierarchy import artefact
+from khc.hierarchy.build import Options, bottom_level
+from khc.hierarchy.local import ABSB_G, ABSB_NG, EXTRA, NONE, TERMINATE, Rewards, build_local
+from khc.hierarchy.sst import build_sst
+from khc.pipeline import bottom_pomdp
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER12 = ROOT / "examples" / "paper12.kh"
+#: fast settings for tests: a loose precision, few simulations
+FAST = dict(precision=20.0, time_limit=1.0, simulations=30)
+
+
+@pytest.fixture(scope="module")
+def paper12():
+    r = bottom_pomdp(PAPER12)
+    kb = r.check.kb
+    return r.bottom, build_sst(r.bottom, kb.hierarchy.variable, kb.hierarchy.parent)
+
+
+@pytest.fixture(scope="module")
+def compiled_p12(tmp_path_factory):
+    out = tmp_path_factory.mktemp("p12") / "p12.hpomdp"
+    h = khc.compile_file(PAPER12, cache_dir=False, **FAST)
+    artefact.write(h, out, [str(PAPER12)])
+    return h, out
+
+
+# ---- SST and neighbours ---------------------------------------------------------------------
+def test_sst_levels_of_paper12(paper12) -> None:
+    _, sst = paper12
+    assert [lvl.size for lvl in sst.levels] == [1, 2, 3, 6, 12]
+    names = {lvl.depth: lvl.names for lvl in sst.levels}
+    c12 = sst.ancestors(names[4].index("C12"))
+    assert [names[d][i] for d, i in zip(range(4, -1, -1), c12)] == \
+        ["C12", "S6", "R3", "B2", "root"]
+    assert names[3][sst.levels[4].parent[names[4].index("C3")]] == "S2"
+    assert names[1][sst.levels[2].parent[names[2].index("R2")]] == "B1"
+
+
+def test_neighbours_lift_up_the_tree(paper12) -> None:
+    _, sst = paper12
+    sections = sst.levels[3]
+    nb = {sections.names[i]: {sections.names[j] for j in sections.neighbours[i]}
+          for i in range(sections.size)}
+    assert nb["S1"] == {"S2", "S3"}  # S3 because C2 and C5 are adjacent
+    assert nb["S3"] == {"S1", "S4", "S5"}
+    rooms = sst.levels[2]
+    assert {rooms.names[j] for j in rooms.neighbours[rooms.names.index("R2")]} == {"R1", "R3"}
+
+
+# ---- the local POMDP of one abstract action, by hand (S1 -> S2) --------------------------------
+def _s1_to_s2(paper12):
+    bottom, sst = paper12
+    sections, cells = sst.levels[3], sst.levels[4]
+    children = sections.children_of(cells)
+    i, j = sections.names.index("S1"), sections.names.index("S2")
+    return build_local(bottom_level(bottom), children[i], set(children[j].tolist()),
+                       cells.neighbours, Rewards(), 0.95, ("S1", "S2"))
+
+
+def test_local_sets_of_s1_to_s2(paper12) -> None:
+    local = _s1_to_s2(paper12)
+    m = local.model
+    # eq:def-states-aa: C(S1) = {C1, C2}; their neighbours outside S1: C3, C4 (S2) and C5 (S3)
+    assert m.states == ("C1", "C2", "C3", "C4", "C5", EXTRA, ABSB_G, ABSB_NG)
+    assert local.n_children == 2
+    assert [m.states[g] for g in local.goal] == ["C3", "C4"]
+    # eq:def-actions-aa: every move changes some local state (e.g. right C2 -> C5)
+    assert m.actions == ("up", "down", "left", "right", TERMINATE)
+    # eq:def-observations-aa: what C1..C5 can see through the sigma-0.5 kernel, never across
+    # walls: C5 sees C6 (right) and C8 (diagonal), C2 and C4 see C7
+    assert m.observations == tuple(f"C{k}" for k in range(1, 9)) + (NONE, EXTRA)
+
+
+def test_local_transitions(paper12) -> None:
+    m = _s1_to_s2(paper12).model
+    T = np.stack(m.T)
+    s, a = {n: i for i, n in enumerate(m.states)}, {n: i for i, n in enumerate(m.actions)}
+    np.testing.assert_allclose(T.sum(axis=2), 1.0)
+    # inside: the bottom POMDP's probabilities (right from C2 reaches C5)
+    assert T[a["right"], s["C2"], s["C5"]] == pytest.approx(0.9)
+    # eq:aa-t-2: leaving the local states goes to extra (right from C5 reaches C6)
+    assert T[a["right"], s["C5"], s[EXTRA]] == pytest.approx(0.9)
+    # eq:aa-t-3 / eq:aa-t-4: extra and the absorbing states do not move
+    for x in (EXTRA, ABSB_G, ABSB_NG):
+        assert T[a["up"], s[x], s[x]] == 1.0
+    # eq:aa-t-5 / eq:aa-t-6: terminate from a goal state -> absb_g, from any other -> absb_ng
+    assert T[a[TERMINATE], s["C3"], s[ABSB_G]] == 1.0
+    assert T[a[TERMINATE], s["C4"], s[ABSB_G]] == 1.0
+    for x in ("C1", "C2", "C5", EXTRA):
+        assert T[a[TERMINATE], s[x], s[ABSB_NG]] == 1.0
+
+
+def test_local_observations(paper12) -> None:
+    m = _s1_to_s2(paper12).model
+    Z = np.stack(m.Z)
+    s, a = {n: i for i, n in enumerate(m.states)}, {n: i for i, n in enumerate(m.actions)}
+    o = {n: i for i, n in enumerate(m.observations)}
+    np.testing.assert_allclose(Z.sum(axis=2), 1.0)
+    bottom, _ = paper12
+    bz = bottom.model.Z[0].toarray()
+    bs = {n: i for i, n in enumerate(bottom.model.states)}
+    # eq:aa-o-1: the bottom observation probabilities inside
+    assert Z[a["up"], s["C5"], o["C6"]] == pytest.approx(bz[bs["C5"], bs["C6"]])
+    assert (Z[a[TERMINATE], :, o[NONE]] == 1.0).all()                 # eq:aa-o-2
+    assert Z[a["up"], s[ABSB_G], o[NONE]] == 1.0                     # eq:aa-o-3
+    assert Z[a["up"], s[ABSB_NG], o[NONE]] == 1.0
+    assert Z[a["up"], s[EXTRA], o[EXTRA]] == 1.0                      # eq:aa-o-4
+
+
+def test_local_rewards(paper12) -> None:
+    m = _s1_to_s2(paper12).model
+    R = np.stack(m.R)
+    s, a = {n: i for i, n in enumerate(m.states)}, {n: i for i, n in enumerate(m.actions)}
+    t = a[TERMINATE]
+    assert R[t, s["C1"], s[ABSB_NG]] == -100        # eq:aa-r-1-2: from C(S1)
+    assert R[t, s["C3"], s[ABSB_G]] == 100          # ... from a goal state
+    assert R[t, s["C5"], s[ABSB_NG]] == 100         # ... from another neighbour
+    assert R[t, s[EXTRA], s[ABSB_NG]] == 100        # ... from extra
+    assert R[a["right"], s["C2"], s["C5"]] == -100  # eq:aa-r-3: entering S3's cell
+    assert R[a["right"], s["C5"], s[EXTRA]] == -100  # eq:aa-r-4: entering extra
+    assert R[a["up"], s[EXTRA], s[EXTRA]] == -100   # eq:aa-r-5: acting in extra
+    assert R[t, s[ABSB_G], s[ABSB_G]] == 100        # eq:aa-r-6
+    assert R[a["down"], s["C1"], s["C3"]] == -1     # eq:aa-r-7: an ordinary step
+    assert R[a["right"], s["C1"], s["C2"]] == -1
+    # the marked non-executable move (no cell above C1) is penalised
+    assert R[a["up"], s["C1"], s["C1"]] == -100
+
+
+def test_abstract_rewards_eq_r8(compiled_p12) -> None:
+    h, _ = compiled_p12
+    r1_r2 = next(aa for aa in h.actions if aa.name == "R1_to_R2")
+    m = r1_r2.local.model
+    R = np.stack(m.R)
+    s, a = {n: i for i, n in enumerate(m.states)}, {n: i for i, n in enumerate(m.actions)}
+    # an abstract action run from its own start: a step; from another state: R-
+    goal = {m.states[g] for g in r1_r2.local.goal}
+    assert goal == {"S3", "S4"}
+    assert R[a["S1_to_S3"], s["S1"], s["S3"]] == -1   # from its own start, into the goal
+    assert R[a["S1_to_S2"], s["S1"], s["S2"]] == -1
+    assert R[a["S1_to_S2"], s["S2"], s["S2"]] == -100  # from a state it was not built for
+
+
+def test_abstract_level_rows_sum_to_one(compiled_p12) -> None:
+    h, _ = compiled_p12
+    for d in range(1, h.sst.depth):
+        model = h.models[d]
+        for t in model.T:
+            np.testing.assert_allclose(np.asarray(t.sum(axis=1)).ravel(), 1.0)
+        for aa in h.actions:
+            if aa.level == d:
+                row = aa.row(h.sst.levels[d].size, h.options.simulations)
+                allowed = {aa.source, *h.sst.levels[d].neighbours[aa.source].tolist()}
+                assert set(np.flatnonzero(row)) <= allowed        # eq:T-s0-unreach
+                assert row.sum() == pytest.approx(1.0)
+
+
+def test_one_abstract_action_per_ordered_neighbour_pair(compiled_p12) -> None:
+    h, _ = compiled_p12
+    for d in range(1, h.sst.depth):
+        lvl = h.sst.levels[d]
+        pairs = {(aa.source, aa.target) for aa in h.actions if aa.level == d}
+        expected = {(i, int(j)) for i in range(lvl.size) for j in lvl.neighbours[i]}
+        assert pairs == expected
+    names = {aa.name for aa in h.actions}
+    assert {"S1_to_S2", "S2_to_S1", "S1_to_S3", "S3_to_S1", "B1_to_B2", "B2_to_B1"} <= names
+
+
+def test_section_actions_mostly_reach_their_target(compiled_p12) -> None:
+    h, _ = compiled_p12
+    for aa in h.actions:
+        row = aa.row(h.sst.levels[aa.level].size, h.options.simulations)
+        assert row[aa.target] >= 0.8, (aa.name, aa.counts)
+
+
+# ---- inspect, determinism, cache ------------------------------------------------------------
+def test_inspect_json_levels(compiled_p12, run_khc) -> None:
+    _, out = compiled_p12
+    code, text, _ = run_khc("inspect", "--format", "json", str(out))
+    assert code == 0
+    doc = json.loads(text)
+    assert [lv["states"] for lv in doc["levels"]] == [2, 3, 6, 12]
+    assert [lv["abstract_actions"] for lv in doc["levels"]] == [2, 4, 14, 0]
+    assert doc["levels"][-1]["actions"] == 4 and doc["levels"][-1]["observations"] == 12
+
+
+def test_compile_is_deterministic_across_runs_and_jobs(tmp_path, run_khc) -> None:
+    outs = []
+    for k, jobs in enumerate(["1", "1", "2"]):
+        out = tmp_path / f"p{k}.hpomdp"
+        code, _, err = run_khc("compile", str(PAPER12), "-o", str(out), "--no-cache",
+                               "--precision", "20", "--simulations", "30", "--jobs", jobs)
+        assert code == 0, err
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1] == outs[2]
+
+
+def test_cache_recompile_solves_nothing(tmp_path, run_khc) -> None:
+    cache = tmp_path / "cache"
+    args = ["--cache", str(cache), "--precision", "20", "--simulations", "30", "--jobs", "1",
+            "--format", "json"]
+    code, first, _ = run_khc("compile", str(PAPER12), "-o", str(tmp_path / "a.hpomdp"), *args)
+    assert code == 0
+    code, second, _ = run_khc("compile", str(PAPER12), "-o", str(tmp_path / "b.hpomdp"), *args)
+    assert code == 0
+    a, b = json.loads(first), json.loads(second)
+    assert a["solved"] > 0 and b["solved"] == 0 and b["cached"] == a["abstract_actions"]
+    assert (tmp_path / "a.hpomdp").read_bytes() == (tmp_path / "b.hpomdp").read_bytes()
+
+
+def test_changing_one_wall_resolves_only_what_changed(tmp_path, run_khc) -> None:
+    cache = tmp_path / "cache"
+    args = ["--cache", str(cache), "--precision", "20", "--simulations", "30", "--jobs", "1",
+            "--format", "json"]
+    world = tmp_path / "w.kh"
+    base = PAPER12.read_text()
+    world.write_text(base.replace('import navigation(sigma = 0.5);',
+                                  'import "%s"(sigma = 0.5);' % (ROOT / "stdlib" /
+                                                                 "navigation.kh")))
+    code, first, err = run_khc("compile", str(world), "-o", str(tmp_path / "a.hpomdp"), *args)
+    assert code == 0, err
+    # close the doorway between C10 and C9 (inside room R3): only actions near it change
+    world.write_text(world.read_text().replace("(C10, C9), ", ""))
+    code, second, err = run_khc("compile", str(world), "-o", str(tmp_path / "b.hpomdp"), *args)
+    assert code == 0, err
+    a, b = json.loads(first), json.loads(second)
+    assert 0 < b["solved"] < a["abstract_actions"]
+
+
+# ---- damaged artefacts ----------------------------------------------------------------------
+def _rezip(src: Path, dst: Path, edit) -> None:
+    with zipfile.ZipFile(src) as z:
+        items = [(i, z.read(i.filename)) for i in z.infolist()]
+    with zipfile.ZipFile(dst, "w") as z:
+        for info, data in edit(items):
+            z.writestr(info, data)
+
+
+def _manifest_edit(change):
+    def edit(items):
+        out = []
+        for info, data in items:
+            if info.filename == "manifest.json":
+                m = json.loads(data)
+                change(m)
+                data = json.dumps(m).encode()
+            out.append((info, data))
+        return out
+    return edit
+
+
+@pytest.mark.parametrize("damage,reason", [
+    ("truncate", "damaged"), ("flip", "damaged"), ("remove", "missing"), ("newer", "newer"),
+    ("foreign", "not a khc"), ("bomb", "zip bomb"), ("text", "not a zip"),
+    ("extra", "unexpected member"),
+])
+def test_damaged_artefact_is_refused(compiled_p12, tmp_path, run_khc, damage, reason) -> None:
+    _, good = compiled_p12
+    bad = tmp_path / "bad.hpomdp"
+    data = good.read_bytes()
+    if damage == "truncate":
+        bad.write_bytes(data[: len(data) // 2])
+    elif damage == "flip":
+        with zipfile.ZipFile(good) as z:
+            info = z.getinfo("aa/0.alphas.npy")
+        off = info.header_offset + 30 + len(info.filename) + 5
+        flipped = bytearray(data)
+        flipped[off] ^= 0xFF
+        bad.write_bytes(bytes(flipped))
+    elif damage == "remove":
+        _rezip(good, bad, lambda items: [x for x in items if x[0].filename != "aa/1.json"])
+    elif damage == "newer":
+        _rezip(good, bad, _manifest_edit(lambda m: m.update(format_version=99)))
+    elif damage == "foreign":
+        _rezip(good, bad, _manifest_edit(lambda m: m.update(format="something-else")))
+    elif damage == "bomb":
+        def add_bomb(items):
+            info = zipfile.ZipInfo("aa/0.json")
+            info.compress_type = zipfile.ZIP_DEFLATED
+            return [(i, d) if i.filename != "aa/0.json" else (info, b"0" * (64 << 20))
+                    for i, d in items]
+        _rezip(good, bad, add_bomb)
+    elif damage == "text":
+        bad.write_text("states: 3\n")
+    elif damage == "extra":
+        _rezip(good, bad, lambda items: items + [(zipfile.ZipInfo("payload.py"), b"x")])
+    code, out, err = run_khc("inspect", str(bad))
+    assert code == 2, (code, out, err)
+    assert reason in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    with pytest.raises(khc.errors.InputError):
+        khc.load(bad)
+
+
+def test_load_round_trips(compiled_p12) -> None:
+    h, out = compiled_p12
+    loaded = khc.load(out)
+    assert [a.name for a in loaded.actions] == [a.name for a in h.actions]
+    for x, y in zip(loaded.actions, h.actions):
+        assert np.array_equal(x.alphas, y.alphas) and x.counts == y.counts
+        assert np.array_equal(np.stack(x.local.model.T), np.stack(y.local.model.T))
+    assert loaded.sst.levels[3].names == h.sst.levels[3].names
+
+
+def test_compile_errors_exit_1_with_diagnostics(tmp_path, run_khc) -> None:
+    bad = tmp_path / "bad.kh"
+    bad.write_text(PAPER12.read_text().replace("(C1, S1), ", ""))
+    code, _, err = run_khc("compile", str(bad), "-o", str(tmp_path / "x.hpomdp"), "--no-cache")
+    assert code == 1 and "KH604" in err
+    assert not (tmp_path / "x.hpomdp").exists()
+
+
+def test_unknown_solver_is_a_usage_error(tmp_path, run_khc) -> None:
+    code, _, err = run_khc("compile", str(PAPER12), "-o", str(tmp_path / "x.hpomdp"),
+                           "--solver", "nope")
+    assert code == 2 and "unknown solver" in err
+
+
+def test_options_recorded(compiled_p12) -> None:
+    _, out = compiled_p12
+    m = artefact.read(out).manifest
+    assert m["options"]["simulations"] == 30 and m["options"]["r_plus"] == 100.0
+    assert m["options"]["solver"] == Options().solver
+    assert m["sources"][0]["path"].endswith("paper12.kh")
