@@ -82,11 +82,24 @@ def bottom_pomdp(path: str | Path, *, text: str | None = None, discount: float =
     diags.extend(_own(weighed.diagnostics, root))
     parent = None
     if kb.hierarchy is not None:
-        parent = kb.hierarchy.parent if kb.hierarchy.parent is not None else \
-            dict(diagram.hierarchy or ())
-    return BottomResult(checked, weighed.bottom, tuple(sorted(set(diags),
-                                                              key=Diagnostic.sort_key)), timings,
-                        parent)
+        parent = kb.hierarchy.parent
+        if parent is None:  # rules derive the pairs: the same tree checks, on what they gave
+            parent, tree_diags = _derived_tree(kb, diagram)
+            diags.extend(tree_diags)
+    diags = sorted(set(diags), key=Diagnostic.sort_key)
+    bottom = None if any(d.is_error for d in diags) else weighed.bottom
+    return BottomResult(checked, bottom, tuple(diags), timings, parent)
+
+
+def _derived_tree(kb, diagram):
+    from khc.check.checker import check_tree
+
+    h = kb.hierarchy
+    concrete = kb.sorts[kb.variables[h.variable].sort].values or ()
+    facts = [((c, p), h.span) for c, p in diagram.hierarchy or ()]
+    parent, tree_diags, _ = check_tree(h.variable, h.relation, concrete,
+                                       {a: h.span for a in h.abstract}, facts, {}, h.span)
+    return parent, tree_diags
 
 
 def _own(diags, root: str) -> list[Diagnostic]:

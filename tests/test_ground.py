@@ -74,3 +74,25 @@ def test_diagram_is_canonical() -> None:
         assert (ga.out_rows == gb.out_rows).all() and (ga.out_cols == gb.out_cols).all()
         rows = ga.out_rows
         assert (rows[:-1] <= rows[1:]).all()
+
+
+def test_underscore_variables_stay_distinct(tmp_path) -> None:
+    import clingo
+
+    kb_file = tmp_path / "m.kh"
+    kb_file.write_text(
+        "module m;\nsort node = {a, b, c};\nvar at : node;\nobs at : node;\n"
+        "action go modifies at;\nrelation next(node, node);\nrelation reach(node, node);\n"
+        "pairs next = {(a, b), (b, c)};\n"
+        "reach(A, B) :- next(_A, B), next(A, _A).\n"
+        "go may cause at = Y if at = X, reach(X, Y).\n"
+        "transition go: reach = 1;\nobservation go: reach = 1;\n")
+    kb = check_file(kb_file).kb
+    text = lower(kb).text
+    assert "r_reach(U_A,U_B) :- r_next(U__A,U_B), r_next(U_A,U__A)." in text
+    ctl = clingo.Control(["--warn=none"])
+    ctl.add("base", [], text + "\n#show r_reach/2.\n")
+    ctl.ground([("base", [])])
+    with ctl.solve(yield_=True) as h:
+        shown = {str(s) for s in next(iter(h)).symbols(shown=True) if s.name == "r_reach"}
+    assert shown == {'r_reach("a","c")'}

@@ -19,7 +19,7 @@ from khc.pipeline import bottom_pomdp
 ROOT = Path(__file__).resolve().parent.parent
 PAPER12 = ROOT / "examples" / "paper12.kh"
 #: fast settings for tests: a loose precision, few simulations
-FAST = dict(precision=20.0, time_limit=1.0, simulations=30)
+FAST = dict(precision=5.0, time_limit=1.0, simulations=30)
 
 
 @pytest.fixture(scope="module")
@@ -201,7 +201,7 @@ def test_compile_is_deterministic_across_runs_and_jobs(tmp_path, run_khc) -> Non
     for k, jobs in enumerate(["1", "1", "2"]):
         out = tmp_path / f"p{k}.hpomdp"
         code, _, err = run_khc("compile", str(PAPER12), "-o", str(out), "--no-cache",
-                               "--precision", "20", "--simulations", "30", "--jobs", jobs)
+                               "--precision", "5", "--simulations", "30", "--jobs", jobs)
         assert code == 0, err
         outs.append(out.read_bytes())
     assert outs[0] == outs[1] == outs[2]
@@ -209,7 +209,7 @@ def test_compile_is_deterministic_across_runs_and_jobs(tmp_path, run_khc) -> Non
 
 def test_cache_recompile_solves_nothing(tmp_path, run_khc) -> None:
     cache = tmp_path / "cache"
-    args = ["--cache", str(cache), "--precision", "20", "--simulations", "30", "--jobs", "1",
+    args = ["--cache", str(cache), "--precision", "5", "--simulations", "30", "--jobs", "1",
             "--format", "json"]
     code, first, _ = run_khc("compile", str(PAPER12), "-o", str(tmp_path / "a.hpomdp"), *args)
     assert code == 0
@@ -222,7 +222,7 @@ def test_cache_recompile_solves_nothing(tmp_path, run_khc) -> None:
 
 def test_changing_one_wall_resolves_only_what_changed(tmp_path, run_khc) -> None:
     cache = tmp_path / "cache"
-    args = ["--cache", str(cache), "--precision", "20", "--simulations", "30", "--jobs", "1",
+    args = ["--cache", str(cache), "--precision", "5", "--simulations", "30", "--jobs", "1",
             "--format", "json"]
     world = tmp_path / "w.kh"
     base = PAPER12.read_text()
@@ -232,7 +232,9 @@ def test_changing_one_wall_resolves_only_what_changed(tmp_path, run_khc) -> None
     code, first, err = run_khc("compile", str(world), "-o", str(tmp_path / "a.hpomdp"), *args)
     assert code == 0, err
     # close the doorway between C10 and C9 (inside room R3): only actions near it change
-    world.write_text(world.read_text().replace("(C10, C9), ", ""))
+    before = world.read_text()
+    world.write_text(before.replace("(C10, C9),", ""))
+    assert world.read_text() != before
     code, second, err = run_khc("compile", str(world), "-o", str(tmp_path / "b.hpomdp"), *args)
     assert code == 0, err
     a, b = json.loads(first), json.loads(second)

@@ -166,6 +166,7 @@ class _Checker:
             if self.declare(s.name, "state variable"):
                 self.variables[s.name.text] = s
                 self.resolve_sort(s.sort)
+                self.finite_sort(s.sort, "a state variable")
         for _, s in self.statements(A.ObsDecl):
             if s.variable.text not in self.variables:
                 self.undefined(s.variable, D.UNDEFINED_VARIABLE, "state variable",
@@ -178,6 +179,7 @@ class _Checker:
                 continue
             self.obs[s.variable.text] = s
             self.resolve_sort(s.sort)
+            self.finite_sort(s.sort, "an observation set")
         for _, s in self.statements(A.ActionDecl):
             for n in s.names:
                 if self.declare(n, "action"):
@@ -253,6 +255,12 @@ class _Checker:
             return True
         self.undefined_sort(name)
         return False
+
+    def finite_sort(self, name: A.Name, what: str) -> None:
+        if name.text == K.INT_SORT:
+            self.err(D.SORT_WITHOUT_VALUES, f"'int' has no finite set of values and cannot be "
+                     f"the sort of {what}", name.span,
+                     hint="declare a finite sort, e.g. 'sort level = 0..9;'")
 
     def undefined_sort(self, name: A.Name) -> None:
         self.undefined(name, D.UNDEFINED_SORT, "sort", [*self.sort_decl, K.INT_SORT])
@@ -363,16 +371,16 @@ class _Checker:
         declared = {k for (p, k) in self.param_spans if p == f.path}
 
         def lookup(name: A.Name) -> float | None:
-            if name.text in declared:  # used even when its own definition failed
-                self.used_params.add((f.path, name.text))
             return scope.get(name.text)
 
+        for n in names_in(expr):  # used, even where evaluation stops before reaching them
+            if n.text in declared:
+                self.used_params.add((f.path, n.text))
         try:
             return evaluate(expr, lookup, declared)
         except ExprError as exc:
-            # a name that is declared but failed to evaluate was reported already
-            if not (exc.diagnostic.code == D.UNDEFINED_PARAMETER and any(
-                    n.text in declared for n in names_in(expr))):
+            # a declared name whose own definition failed was reported at that definition
+            if not (exc.diagnostic.code == D.UNDEFINED_PARAMETER and exc.name in declared):
                 self.diags.append(exc.diagnostic)
             return None
 
@@ -591,7 +599,12 @@ class _Checker:
                 sorts = [n.text for n in self.relations[pred].sorts]
             else:
                 sorts = [None, None]
-        elif pred in self.sort_decl or pred == K.INT_SORT:
+        elif pred == K.INT_SORT:
+            self.err(D.UNDEFINED_RELATION, "'int' is a built-in sort with no finite set of values "
+                     "and cannot be used as a literal", atom.pred.span,
+                     hint="a variable is an integer where it appears at an int position")
+            return None
+        elif pred in self.sort_decl:
             kind, sorts = "sort", [pred]
         elif pred in self.defined:
             if static:
@@ -942,74 +955,11 @@ class _Checker:
         concrete = self.sort_values.get(var.sort.text)
         if concrete is None:
             return K.Hierarchy(var.name.text, rel, tuple(self.abstract), None, h.span)
-        concrete_set = set(concrete)
-        parent: dict[str, str] = {}
-        parent_span: dict[str, Span] = {}
-        children: dict[str, int] = defaultdict(int)
-        errors_before = sum(d.is_error for d in self.diags)
-        for (child, par), span in self.facts.get(rel, []):
-            bad = False
-            for v in (child, par):
-                if v not in concrete_set and v not in self.abstract:
-                    self.err(D.HIERARCHY_UNKNOWN_VALUE, f"'{v}' is neither a value of "
-                             f"'{var.name.text}' nor an abstract value", span,
-                             hint=did_you_mean(str(v), [*concrete_set, *self.abstract]))
-                    bad = True
-            if bad:
-                self.hier_rejected.update((child, par))
-                continue
-            if par in concrete_set:
-                self.err(D.HIERARCHY_CONCRETE_PARENT, f"'{par}' is a concrete value; only abstract "
-                         "values can be parents", span)
-                self.hier_rejected.add(child)
-                continue
-            if child in parent:
-                if parent[child] != par:
-                    self.err(D.HIERARCHY_TWO_PARENTS, f"'{child}' has two parents, "
-                             f"'{parent[child]}' and '{par}'", span,
-                             notes=[Note("the first parent is given here", parent_span[child])])
-                continue
-            parent[child] = par
-            parent_span[child] = span
-            children[par] += 1
-        for v in concrete:
-            if v not in parent and v not in self.hier_rejected:
-                self.err(D.HIERARCHY_ORPHAN, f"value '{v}' of '{var.name.text}' has no parent in "
-                         f"'{rel}'", self.value_span.get(v, h.span))
-        for a, span in self.abstract.items():
-            if children[a] == 0 and a not in self.hier_rejected:
-                self.err(D.HIERARCHY_UNUSED_ABSTRACT, f"abstract value '{a}' has no children",
-                         span)
-        # cycles
-        state: dict[str, int] = {}
-        for start in parent:
-            path: list[str] = []
-            node = start
-            while node in parent and state.get(node, 0) == 0:
-                state[node] = 1
-                path.append(node)
-                node = parent[node]
-            if state.get(node) == 1 and node in path:
-                cycle = path[path.index(node):]
-                self.err(D.HIERARCHY_CYCLE, "hierarchy pairs form a cycle: "
-                         + " -> ".join(map(str, cycle + [node])), parent_span[node])
-            for n in path:
-                state[n] = 2
-        if sum(d.is_error for d in self.diags) == errors_before and not self.hier_rejected:
-            depths = {}
-            for v in concrete:
-                d, node = 0, v
-                while node in parent:
-                    node = parent[node]
-                    d += 1
-                depths[v] = d
-            if len(set(depths.values())) > 1:
-                common = max(set(depths.values()), key=list(depths.values()).count)
-                for v, d in depths.items():
-                    if d != common:
-                        self.err(D.HIERARCHY_UNBALANCED, f"'{v}' is {d} level{'s' if d != 1 else ''} below the top, "
-                                 f"but most values are {common}", parent_span[v])
-                        break
+        parent, diags, rejected = check_tree(var.name.text, rel, concrete, self.abstract,
+                                             self.facts.get(rel, []), self.value_span, h.span,
+                                             self.hier_rejected)
+        self.diags.extend(diags)
+        self.hier_rejected |= rejected
         return K.Hierarchy(var.name.text, rel, tuple(self.abstract), parent, h.span)
 
     # ------------------------------------------------------------------------------ 8. unused
@@ -1155,6 +1105,90 @@ def _names_in_statement(text: str, pos: int) -> set[str]:
 
 def _a(noun: str) -> str:
     return ("an " if noun[:1] in "aeiou" else "a ") + noun
+
+
+
+def check_tree(variable: str, rel: str, concrete, abstract: dict[str, Span],
+               facts: list[tuple[tuple, Span]], value_span: dict, default_span: Span,
+               rejected: set | None = None) -> tuple[dict[str, str], list[Diagnostic], set]:
+    """The hierarchy pairs ``facts`` (child, parent) over the variable's ``concrete`` values and
+    the ``abstract`` ones must form a balanced tree: returns the parent map, the diagnostics,
+    and the values a rejected pair named (the checker skips follow-on errors about them).
+    Used by the checker for explicit pairs and after grounding for pairs rules derive."""
+    out: list[Diagnostic] = []
+    rejected = set(rejected or ())
+
+    def err(code, message, span, *, notes=(), hint=None):
+        out.append(Diagnostic.make(code, message, span, notes=tuple(notes), hint=hint))
+
+    concrete_set = set(concrete)
+    parent: dict[str, str] = {}
+    parent_span: dict[str, Span] = {}
+    children: dict[str, int] = defaultdict(int)
+    for (child, par), span in facts:
+        bad = False
+        for v in (child, par):
+            if v not in concrete_set and v not in abstract:
+                err(D.HIERARCHY_UNKNOWN_VALUE, f"'{v}' is neither a value of "
+                         f"'{variable}' nor an abstract value", span,
+                         hint=did_you_mean(str(v), [*concrete_set, *abstract]))
+                bad = True
+        if bad:
+            rejected.update((child, par))
+            continue
+        if par in concrete_set:
+            err(D.HIERARCHY_CONCRETE_PARENT, f"'{par}' is a concrete value; only abstract "
+                     "values can be parents", span)
+            rejected.add(child)
+            continue
+        if child in parent:
+            if parent[child] != par:
+                err(D.HIERARCHY_TWO_PARENTS, f"'{child}' has two parents, "
+                         f"'{parent[child]}' and '{par}'", span,
+                         notes=[Note("the first parent is given here", parent_span[child])])
+            continue
+        parent[child] = par
+        parent_span[child] = span
+        children[par] += 1
+    for v in concrete:
+        if v not in parent and v not in rejected:
+            err(D.HIERARCHY_ORPHAN, f"value '{v}' of '{variable}' has no parent in "
+                     f"'{rel}'", value_span.get(v, default_span))
+    for a, span in abstract.items():
+        if children[a] == 0 and a not in rejected:
+            err(D.HIERARCHY_UNUSED_ABSTRACT, f"abstract value '{a}' has no children",
+                     span)
+    # cycles
+    state: dict[str, int] = {}
+    for start in parent:
+        path: list[str] = []
+        node = start
+        while node in parent and state.get(node, 0) == 0:
+            state[node] = 1
+            path.append(node)
+            node = parent[node]
+        if state.get(node) == 1 and node in path:
+            cycle = path[path.index(node):]
+            err(D.HIERARCHY_CYCLE, "hierarchy pairs form a cycle: "
+                     + " -> ".join(map(str, cycle + [node])), parent_span[node])
+        for n in path:
+            state[n] = 2
+    if not any(d.is_error for d in out) and not rejected:
+        depths = {}
+        for v in concrete:
+            d, node = 0, v
+            while node in parent:
+                node = parent[node]
+                d += 1
+            depths[v] = d
+        if len(set(depths.values())) > 1:
+            common = max(set(depths.values()), key=list(depths.values()).count)
+            for v, d in depths.items():
+                if d != common:
+                    err(D.HIERARCHY_UNBALANCED, f"'{v}' is {d} level{'s' if d != 1 else ''} below the top, "
+                             f"but most values are {common}", parent_span[v])
+                    break
+    return parent, out, rejected
 
 
 def _stem(path: str) -> str:

@@ -15,9 +15,12 @@ FUNCTIONS: dict[str, Callable[[float], float]] = {
 
 
 class ExprError(Exception):
-    def __init__(self, diagnostic: Diagnostic) -> None:
+    """``name`` is the undefined name when that is what went wrong."""
+
+    def __init__(self, diagnostic: Diagnostic, name: str | None = None) -> None:
         super().__init__(diagnostic.message)
         self.diagnostic = diagnostic
+        self.name = name
 
 
 def names_in(expr: A.Expr) -> list[A.Name]:
@@ -43,7 +46,7 @@ def evaluate(expr: A.Expr, lookup: Callable[[A.Name], float | None],
         if value is None:
             raise ExprError(Diagnostic.make(
                 D.UNDEFINED_PARAMETER, f"'{expr.name.text}' is not a param or let here",
-                expr.name.span, hint=did_you_mean(expr.name.text, known)))
+                expr.name.span, hint=did_you_mean(expr.name.text, known)), expr.name.text)
         return value
     if isinstance(expr, A.Neg):
         return -evaluate(expr.operand, lookup, known)

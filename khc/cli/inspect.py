@@ -45,14 +45,15 @@ def summary(path: str) -> dict:
            "hierarchy_variable": m["hierarchy_variable"], "levels": levels,
            "abstract_actions": [{k: a[k] for k in ("name", "level", "lower", "upper", "status",
                                                   "mean_steps", "alphas")} for a in aas],
-           "solver_status": statuses, "solved": m["stats"]["solved"],
-           "cached": m["stats"]["cached"]}
-    timings = Path(path + ".timings.json")
-    if timings.is_file():
+           "solver_status": statuses, "compile": None}
+    from khc.hierarchy.compile import report_path
+
+    report = Path(report_path(path))
+    if report.is_file():  # the last compile's report, when it is still beside the artefact
         try:
-            out["timings"] = json.loads(timings.read_text(encoding="utf-8"))
+            out["compile"] = json.loads(report.read_text(encoding="utf-8"))
         except ValueError:
-            out["timings"] = None
+            out["compile"] = None
     return out
 
 
@@ -75,12 +76,12 @@ def run(args: argparse.Namespace) -> int:
     for lv in s["levels"]:
         w(f"  {lv['depth']:>5}  {lv['states']:>6}  {lv['actions']:>7}  {lv['observations']:>12}"
           f"  {lv['abstract_actions']:>16}\n")
-    w(f"\n  {len(s['abstract_actions'])} abstract actions: {s['solved']} solved, {s['cached']} "
-      f"reused; solver status {s['solver_status']}\n")
-    t = s.get("timings")
-    if t:
-        w("  compile time: " + ", ".join(f"{k} {v:.2f} s" for k, v in t["stages"].items())
-          + "\n")
-        w("  per level: " + ", ".join(f"level {k} {v:.2f} s" for k, v in
-                                      sorted(t["levels"].items())) + "\n")
+    w(f"\n  {len(s['abstract_actions'])} abstract actions; solver status "
+      f"{s['solver_status']}\n")
+    c = s.get("compile")
+    if c:
+        w(f"  last compile: {c['solved']} solved, {c['cached']} from the cache; "
+          + ", ".join(f"{k} {v:.2f} s" for k, v in c["stages"].items()) + "\n")
+        w("  per level: " + ", ".join(f"level {k} {v['time_s']:.2f} s ({v['solved']} solved)"
+                                      for k, v in sorted(c["levels"].items())) + "\n")
     return 0

@@ -14,8 +14,9 @@ Members::
     aa/<n>.alphas.npy         its policy's alpha vectors; aa/<n>.actions.npy their actions
 
 Same input and seed give the same bytes: members are sorted, JSON is canonical, zip entries
-carry a fixed timestamp, and wall-clock times stay out (they go to a ``.timings.json`` file
-beside the artefact). Loading never executes code (no pickle: ``allow_pickle=False``), checks
+carry a fixed timestamp, and what describes one compile rather than the hierarchy (wall-clock
+times, how many abstract actions were solved or taken from the cache) stays out: it goes to a
+``.compile.json`` report beside the artefact. Loading never executes code (no pickle: ``allow_pickle=False``), checks
 the format and version, every member's size and checksum, and refuses anything else with a
 one-line reason (:class:`khc.errors.InputError`, exit code 2).
 """
@@ -107,10 +108,6 @@ def members_of(h, sources: list[str]) -> tuple[dict[str, bytes], dict]:
                    for v, vals in bottom.values.items()},
         "levels": [{"depth": lvl.depth, "states": lvl.size} for lvl in h.sst.levels],
         "abstract_actions": aas,
-        "stats": {"solved": h.stats["solved"], "cached": h.stats["cached"],
-                  "levels": {str(k): {"abstract_actions": v["abstract_actions"],
-                                      "solved": v["solved"]}
-                             for k, v in h.stats["levels"].items()}},
     }
     return out, manifest
 

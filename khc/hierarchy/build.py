@@ -46,7 +46,7 @@ class Options:
 
     solver: str = "sarsop"
     time_limit: float = 2.0
-    precision: float = 0.01
+    precision: float = 5.0
     belief_points: int | None = None
     max_iterations: int | None = None
     r_plus: float = 100.0

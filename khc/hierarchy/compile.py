@@ -72,7 +72,15 @@ def write_artefact(compiled: Compiled, out: str | Path, sources: list[str]) -> N
     compiled.timings.stages["write"] = time.perf_counter() - t0
     from khc.fsutil import atomic_write_text
 
-    levels = {str(d): round(v["time_s"], 4) for d, v in compiled.hierarchy.stats["levels"].items()}
-    atomic_write_text(str(out) + ".timings.json", json.dumps(
-        {"stages": {k: round(v, 4) for k, v in compiled.timings.stages.items()},
-         "levels": levels}, indent=1) + "\n")
+    stats = compiled.hierarchy.stats
+    atomic_write_text(report_path(out), json.dumps({
+        "stages": {k: round(v, 4) for k, v in compiled.timings.stages.items()},
+        "solved": stats["solved"], "cached": stats["cached"],
+        "levels": {str(d): {"abstract_actions": v["abstract_actions"], "solved": v["solved"],
+                            "time_s": round(v["time_s"], 4)}
+                   for d, v in stats["levels"].items()}}, indent=1) + "\n")
+
+
+def report_path(artefact_path: str | Path) -> str:
+    """The compile report beside an artefact (times, solved and cached counts)."""
+    return str(artefact_path) + ".compile.json"

@@ -62,5 +62,4 @@ def load(path: str | Path) -> Hierarchy:
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise InputError(f"damaged artefact (inconsistent manifest: {exc})", path=str(path)) \
             from exc
-    stats = dict(m.get("stats", {}))
-    return Hierarchy(sst, bottom, tuple(models), tuple(actions), options, stats)
+    return Hierarchy(sst, bottom, tuple(models), tuple(actions), options, {})

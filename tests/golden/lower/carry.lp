@@ -91,5 +91,5 @@ out(2,L*1+0,J) :- may_2(S,0,V), not hasdet_2(S,0), st_2(S,L), vidx(1,V,J).
 nexec(2,L*1+0) :- nexec_2(S,0), st_2(S,L).
 #defined det_2/3. #defined may_2/3. #defined nexec_2/2. #defined hasdet_2/2.
 #defined trel/3. #defined orel/3. #defined viol/2. #defined hier/2. #defined out/3.
-#defined nexec/2. #defined abstract_/1. #defined int_/1. #defined conflict/2.
+#defined nexec/2. #defined abstract_/1. #defined conflict/2.
 #show conflict/2. #show nexec/2. #show out/3. #show trel/3. #show orel/3. #show viol/2. #show hier/2.

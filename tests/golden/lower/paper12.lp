@@ -156,5 +156,5 @@ out(0,L*4+3,J) :- may_0(S,3,V), not hasdet_0(S,3), st_0(S,L), vidx(0,V,J).
 nexec(0,L*4+3) :- nexec_0(S,3), st_0(S,L).
 #defined det_0/3. #defined may_0/3. #defined nexec_0/2. #defined hasdet_0/2.
 #defined trel/3. #defined orel/3. #defined viol/2. #defined hier/2. #defined out/3.
-#defined nexec/2. #defined abstract_/1. #defined int_/1. #defined conflict/2.
+#defined nexec/2. #defined abstract_/1. #defined conflict/2.
 #show conflict/2. #show nexec/2. #show out/3. #show trel/3. #show orel/3. #show viol/2. #show hier/2.
