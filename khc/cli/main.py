@@ -31,6 +31,7 @@ SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
     ("evaluate", "khc.cli.evaluate", "simulate a policy on a .pomdp model"),
     ("compile", "khc.cli.compile", "build the hierarchy of POMDPs of a world (.hpomdp)"),
     ("inspect", "khc.cli.inspect", "summarise a compiled .hpomdp artefact"),
+    ("run", "khc.cli.run", "plan and act on a task request with a compiled hierarchy"),
 )
 
 EXIT_OK = 0

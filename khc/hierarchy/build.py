@@ -104,6 +104,27 @@ class Hierarchy:
     options: Options
     stats: dict = field(default_factory=dict)
 
+    def plan(self, goal: str | int, *, start: str | int | None = None, belief=None,
+             max_steps: int | None = None, cache: dict | None = None):
+        """A :class:`khc.run.policy.HierarchicalPolicy` for ``goal`` (a state name, or
+        ``var=value,...``): ``act()``, ``observe(o)``, ``belief(level)``, ``done``.
+
+        ``start`` (a state) gives a point-mass initial belief; ``belief`` a vector over the
+        bottom states (default: uniform).
+        """
+        from khc.run.policy import HierarchicalPolicy, RunLimits, goal_index
+
+        n = self.bottom.model.n_states
+        b0 = None
+        if start is not None:
+            s0 = goal_index(self, start) if isinstance(start, str) else int(start)
+            b0 = np.zeros(n)
+            b0[s0] = 1.0
+        elif belief is not None:
+            b0 = np.asarray(belief, dtype=np.float64)
+        limits = RunLimits(max_steps=max_steps) if max_steps else None
+        return HierarchicalPolicy(self, goal, start=b0, limits=limits, cache=cache)
+
 
 def bottom_level(bottom: Bottom) -> LevelModel:
     m = bottom.model

@@ -30,6 +30,7 @@ from khc.pomdp.model import POMDP
 
 EXTRA, ABSB_G, ABSB_NG = "extra", "absb_g", "absb_ng"
 TERMINATE = "terminate"
+HELP = "help"
 NONE = "none"
 
 
@@ -81,12 +82,24 @@ class LocalPOMDP:
     def terminate(self) -> int:
         return len(self.actions)
 
+    @property
+    def help(self) -> int | None:
+        """The local index of ``help`` (local policies below level 1 only)."""
+        return len(self.actions) + 1 if self.model.n_actions > len(self.actions) + 1 else None
+
 
 def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
                 neighbours: tuple[np.ndarray, ...], rewards: Rewards, discount: float,
-                names: tuple[str, str]) -> LocalPOMDP:
+                names: tuple[str, str], *, local_policy: bool = False,
+                with_help: bool = False) -> LocalPOMDP:
     """The local POMDP of the abstract action from the node with ``children_i`` to the node
-    with ``children_j`` (both as indices of ``level``'s states)."""
+    with ``children_j`` (both as indices of ``level``'s states).
+
+    With ``local_policy`` it is instead the local policy of a task request (paper Algorithm 2):
+    ``children_i`` are the goal's siblings (the goal among them), ``children_j`` the goal alone;
+    ``terminate`` is rewarded from the goal only (``eq:help-R-mod-1``), and ``with_help`` adds
+    the ``help`` action that leaves ``extra`` (``eq:help-T-add-1`` … ``eq:help-R-add-2``).
+    """
     inside_children = np.sort(np.asarray(children_i, dtype=np.int64))
     child_set = set(inside_children.tolist())
     periph = sorted({int(n) for c in inside_children for n in neighbours[c]} - child_set)
@@ -107,8 +120,9 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
             acts.append(a)
             total = np.asarray(rows.sum(axis=1)).ravel()
             blocks.append((block, total))
-    nA = len(acts) + 1
-    term = nA - 1
+    nA = len(acts) + 1 + int(with_help)
+    term = len(acts)
+    helper = term + 1 if with_help else None
 
     # eq:def-observations-aa: what the local states can give under those actions
     obs_used: set[int] = set()
@@ -140,11 +154,20 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
     is_goal[goal] = True
     for s in range(n + 1):
         T[term, s, x_g if is_goal[s] else x_ng] = 1.0
+    if with_help:
+        T[term, x_extra, :] = 0.0
+        T[term, x_extra, x_extra] = 1.0                        # eq:help-T-mod-1
+        T[helper, :, x_ng] = 1.0                               # eq:help-T-add-1
+        T[helper, x_g, :] = 0.0
+        T[helper, x_g, x_g] = 1.0                              # eq:help-T-add-2
+        Z[helper, :, o_none] = 1.0                             # eq:help-O-add
     Z[term, :, o_none] = 1.0
 
-    R = _rewards(level, acts, states, len(inside_children), is_goal, rewards, nA, nS)
+    R = _rewards(level, acts, states, len(inside_children), is_goal, rewards, nA, nS,
+                 local_policy, helper)
     local_names = tuple(level.states[s] for s in states) + (EXTRA, ABSB_G, ABSB_NG)
-    action_names = tuple(level.actions[a] for a in acts) + (TERMINATE,)
+    action_names = tuple(level.actions[a] for a in acts) + (TERMINATE,) + \
+        ((HELP,) if with_help else ())
     obs_names = tuple(level.observations[o] for o in obs) + (NONE, EXTRA)
     start = np.zeros(nS)
     start[:len(inside_children)] = 1.0 / len(inside_children)
@@ -156,10 +179,11 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
 
 
 def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, n_children: int,
-             is_goal: np.ndarray, rw: Rewards, nA: int, nS: int) -> np.ndarray:
+             is_goal: np.ndarray, rw: Rewards, nA: int, nS: int, local_policy: bool = False,
+             helper: int | None = None) -> np.ndarray:
     n = len(states)
     x_extra, x_g = n, n + 1
-    term = nA - 1
+    term = len(acts)
     R = np.zeros((nA, nS, nS))
     not_extra = np.ones(nS, dtype=bool)
     not_extra[x_extra] = False
@@ -183,7 +207,14 @@ def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, n_children:
         R[k][:, avoid] = rw.minus                                         # eq:aa-r-3
         R[k][:, x_extra] = rw.minus                                       # eq:aa-r-4
         R[k][x_extra, :] = rw.minus                                       # eq:aa-r-5
-    for s in range(n + 1):                                                # eq:aa-r-1-2
-        R[term, s, :] = rw.minus if in_children[s] else rw.plus
+    for s in range(n + 1):
+        if local_policy:                                                  # eq:help-R-mod-1
+            R[term, s, :] = rw.plus if is_goal[s] else rw.minus
+        else:                                                             # eq:aa-r-1-2
+            R[term, s, :] = rw.minus if in_children[s] else rw.plus
     R[term, x_g, :] = rw.plus                                             # eq:aa-r-6
+    if helper is not None:                                                # eq:help-R-add-1
+        R[helper, :, :] = rw.minus
+        R[helper, x_extra, :] = rw.plus
+        R[term, x_extra, :] = rw.minus                                    # eq:help-R-add-2
     return R

@@ -1,0 +1,170 @@
+"""``khc run world.hpomdp --goal C12``: plan for a task request and act on it."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="plan and act on a task request with a compiled hierarchy",
+                       description="Build the hierarchical policy for a goal (paper Algorithm 2) "
+                       "and execute it (Algorithms 3-6) in a simulator or against an external "
+                       "environment (docs/run.md).")
+    p.add_argument("file", metavar="FILE", help="the .hpomdp artefact")
+    p.add_argument("--goal", required=True, help="goal state: a name (C12) or var=value,...")
+    start = p.add_mutually_exclusive_group()
+    start.add_argument("--start", help="start state (known to the robot); default: sampled")
+    p.add_argument("--belief", default=None,
+                   help="initial belief: 'known' (a point mass on the true start, the "
+                   "default), 'uniform', or a JSON file {state: probability}")
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="concrete step bound (default: 2 x states + 20)")
+    p.add_argument("--env", default="sim", help="'sim' (default), 'stdio' (JSON lines on "
+                   "stdin/stdout), or a command to start an environment process")
+    p.add_argument("--trace", metavar="FILE", help="write every step as JSON lines")
+    p.add_argument("--format", choices=("text", "json"), default="text")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import khc
+    from khc.errors import UsageError
+    from khc.run.env import JsonLinesEnvironment
+    from khc.run.episodes import ShortestPaths, summarise
+    from khc.run.policy import RunLimits, goal_index
+    from khc.run.runner import run_episode
+
+    if args.episodes < 1:
+        raise UsageError("--episodes must be at least 1")
+    h = khc.load(args.file)
+    model = h.bottom.model
+    goal = goal_index(h, args.goal)
+    start = goal_index(h, args.start) if args.start else None
+    belief = args.belief or "known"
+    if belief not in ("known", "uniform"):
+        belief = _belief_file(belief, model)
+    elif belief == "known" and start is None and args.env != "sim":
+        raise UsageError("an external environment's start is unknown to khc: give --start, or "
+                         "--belief uniform")
+    limits = RunLimits(max_steps=args.max_steps) if args.max_steps else None
+    rng = np.random.default_rng(args.seed)
+    paths = ShortestPaths(model)
+    cache: dict = {}
+    out = sys.stderr if args.env == "stdio" else sys.stdout
+    trace = open(args.trace, "w", encoding="utf-8") if args.trace else None
+    episodes = []
+    verbose = args.episodes == 1 and args.format == "text"
+    try:
+        for k in range(args.episodes):
+            s0 = start if start is not None else _sample_start(rng, model.n_states, goal, paths)
+            env = None
+            if args.env == "stdio":
+                env = JsonLinesEnvironment.stdio(model)
+            elif args.env != "sim":
+                env = JsonLinesEnvironment.spawn(args.env, model)
+            if verbose:
+                print(f"goal {model.states[goal]}, start {model.states[s0]}, belief "
+                      f"{belief if isinstance(belief, str) else 'from file'}", file=out)
+            step_fn = _stepper(h, out, trace, k, verbose)
+            ep, policy = run_episode(h, goal, s0, belief=belief, env=env, rng=rng,
+                                     limits=limits, cache=cache, paths=paths, on_step=step_fn)
+            episodes.append(ep)
+            if verbose:
+                verdict = "reached the goal" if ep.success else \
+                    f"failed ({ep.failure or 'ended elsewhere'})"
+                print(f"{verdict}: {ep.steps} steps, final state {model.states[ep.final]}, "
+                      f"shortest path {ep.sp_initial:g}, planning {ep.planning_time_s * 1e3:.1f}"
+                      " ms", file=out)
+    finally:
+        if trace:
+            trace.close()
+    summary = summarise(episodes)
+    if args.format == "json":
+        print(json.dumps(summary, sort_keys=True), file=out)
+    elif not verbose:
+        _print_summary(summary, out)
+    return 0 if all(e.success for e in episodes) or args.episodes > 1 else 1
+
+
+def _stepper(h, out, trace, episode: int, verbose: bool):
+    depth = h.sst.depth
+    shown = [0]
+
+    def on_step(policy, stack, action, obs, state) -> None:
+        if trace:
+            trace.write(json.dumps({
+                "episode": episode, "step": policy.steps, "action": action, "observation": obs,
+                "state": state, "control": stack,
+                "most_likely": {str(d): _argmax_name(policy, d) for d in range(1, depth + 1)},
+            }) + "\n")
+        if verbose:
+            likely = " ".join(_argmax_name(policy, d) for d in range(1, depth + 1))
+            print(f"{policy.steps:>4}  {' > '.join(stack):<46} {action:<8} obs {obs:<7} "
+                  f"true {state or '?':<7} most likely {likely}", file=out)
+            for ev in policy.trace[shown[0]:]:
+                if ev.kind in ("terminate", "help"):
+                    move = "down to level %d" % (ev.level + 1) if ev.kind == "terminate" \
+                        else "up to level %d" % (ev.level - 1)
+                    if ev.kind == "terminate" and ev.level == depth:
+                        move = "done"
+                    print(f"      {ev.policy}: {ev.kind} (control passes {move})", file=out)
+            shown[0] = len(policy.trace)
+
+    return on_step
+
+
+def _argmax_name(policy, level: int) -> str:
+    b = policy.level_belief(level)
+    return policy.h.sst.levels[level].names[int(np.argmax(b))]
+
+
+def _sample_start(rng, n: int, goal: int, paths) -> int:
+    d = paths.to(goal)
+    candidates = np.flatnonzero(np.isfinite(d) & (d > 0))
+    if not len(candidates):
+        candidates = np.asarray([s for s in range(n) if s != goal] or [goal])
+    return int(rng.choice(candidates))
+
+
+def _belief_file(path: str, model) -> np.ndarray:
+    from khc.errors import InputError
+
+    try:
+        doc = json.loads(open(path, encoding="utf-8").read())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read the belief: {exc}", path=path) from exc
+    if not isinstance(doc, dict):
+        raise InputError("a belief file is a JSON object {state: probability}", path=path)
+    b = np.zeros(model.n_states)
+    for name, p in doc.items():
+        if name not in model.states:
+            raise InputError(f"unknown state {name!r} in the belief", path=path)
+        if not isinstance(p, (int, float)) or p < 0:
+            raise InputError(f"probability of {name!r} is not a non-negative number", path=path)
+        b[model.states.index(name)] = p
+    if b.sum() <= 0:
+        raise InputError("the belief has no mass", path=path)
+    return b / b.sum()
+
+
+def _print_summary(s: dict, out) -> None:
+    def f(x, fmt="{:.3f}"):
+        return "-" if x is None else fmt.format(x)
+
+    print(f"episodes            {s['episodes']}", file=out)
+    print(f"success ratio       {f(s['success_ratio'])}", file=out)
+    print(f"path relative cost  {f(s['path_relative_cost_mean'])} "
+          f"(std {f(s['path_relative_cost_std'])})", file=out)
+    print(f"relative error      {f(s['relative_error_mean'])} "
+          f"(std {f(s['relative_error_std'])})", file=out)
+    print(f"planning time       {f(s['planning_time_s_mean'] and s['planning_time_s_mean'] * 1e3, '{:.1f}')}"
+          f" ms mean, {f(s['planning_time_s_median'] and s['planning_time_s_median'] * 1e3, '{:.1f}')} ms median", file=out)
+    print(f"steps               {f(s['steps_mean'], '{:.1f}')} mean", file=out)
+    if s["failures"]:
+        print(f"failures            {s['failures']}", file=out)

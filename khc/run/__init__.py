@@ -1,0 +1,1 @@
+"""Task requests: hierarchical policies, environments, episodes and their metrics."""

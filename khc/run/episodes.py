@@ -1,0 +1,118 @@
+"""Episodes and the paper's metrics (``eq:ev-sr``, ``eq:ev-rc``, ``eq:ev-re``).
+
+Shortest paths are counted on the bottom POMDP's most likely transitions: from each state, the
+most likely successor of each action (when it is another state) is one step; a breadth-first
+search gives SP(s, g) for every s. That works for any KB, not only grid worlds.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import shortest_path
+
+from khc.pomdp.model import POMDP
+
+
+def most_likely_graph(model: POMDP) -> sp.csr_array:
+    rows, cols = [], []
+    for t in model.T:
+        m = sp.csr_array(t)
+        for s in range(model.n_states):
+            lo, hi = m.indptr[s], m.indptr[s + 1]
+            if hi > lo:
+                j = int(m.indices[lo + int(np.argmax(m.data[lo:hi]))])
+                if j != s:
+                    rows.append(s)
+                    cols.append(j)
+    n = model.n_states
+    return sp.csr_array((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+
+
+class ShortestPaths:
+    """SP(s, goal) by breadth-first search, one goal at a time (cached)."""
+
+    def __init__(self, model: POMDP) -> None:
+        self.graph = most_likely_graph(model)
+        self._to: dict[int, np.ndarray] = {}
+
+    def to(self, goal: int) -> np.ndarray:
+        if goal not in self._to:
+            # distances *to* the goal: search the reversed graph from it
+            d = shortest_path(self.graph.T, unweighted=True, indices=goal)
+            self._to[goal] = d
+        return self._to[goal]
+
+    def __call__(self, s: int, goal: int) -> float:
+        return float(self.to(goal)[s])
+
+
+@dataclass(frozen=True, slots=True)
+class Episode:
+    start: int
+    goal: int
+    final: int
+    steps: int
+    success: bool
+    sp_initial: float
+    sp_final: float
+    planning_time_s: float
+    failure: str | None
+
+    @property
+    def path_relative_cost(self) -> float | None:
+        """``eq:ev-rc``: concrete actions over SP(initial, goal), for successful runs."""
+        if not self.success or self.sp_initial <= 0:
+            return None
+        return self.steps / self.sp_initial
+
+    @property
+    def relative_error(self) -> float | None:
+        """``eq:ev-re``: SP(final, goal) over SP(initial, goal)."""
+        if self.sp_initial <= 0 or not np.isfinite(self.sp_initial):
+            return None
+        return self.sp_final / self.sp_initial
+
+
+def _mean_std(xs: list[float]) -> tuple[float | None, float | None]:
+    if not xs:
+        return None, None
+    return statistics.fmean(xs), (statistics.pstdev(xs) if len(xs) > 1 else 0.0)
+
+
+def summarise(episodes: list[Episode]) -> dict:
+    """The metrics over a set of runs (the keys ``khc run --format json`` prints)."""
+    n = len(episodes)
+    prc = [e.path_relative_cost for e in episodes if e.path_relative_cost is not None]
+    rel = [e.relative_error for e in episodes if e.relative_error is not None]
+    plan = [e.planning_time_s for e in episodes]
+    prc_m, prc_s = _mean_std(prc)
+    rel_m, rel_s = _mean_std(rel)
+    plan_m, plan_s = _mean_std(plan)
+    failures: dict[str, int] = {}
+    for e in episodes:
+        if e.failure:
+            kind = e.failure.split(":")[0].split(" (")[0]
+            failures[kind] = failures.get(kind, 0) + 1
+    return {
+        "episodes": n,
+        "success_ratio": sum(e.success for e in episodes) / n if n else None,  # eq:ev-sr
+        "path_relative_cost_mean": prc_m, "path_relative_cost_std": prc_s,
+        "relative_error_mean": rel_m, "relative_error_std": rel_s,
+        "planning_time_s_mean": plan_m, "planning_time_s_std": plan_s,
+        "planning_time_s_median": statistics.median(plan) if plan else None,
+        "steps_mean": statistics.fmean(e.steps for e in episodes) if n else None,
+        "failures": failures,
+    }
+
+
+@dataclass
+class Timer:
+    t0: float = field(default_factory=time.perf_counter)
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0

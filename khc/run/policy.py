@@ -1,0 +1,371 @@
+"""Hierarchical policies for task requests (paper section 6).
+
+:func:`plan` is Algorithm 2: one local policy per SST level below the root, along the goal's
+hierarchical state. :class:`HierarchicalPolicy` executes them (Algorithms 3–6) step by step:
+``act()`` gives the next concrete action, ``observe(o)`` takes what the robot perceived, and
+``done`` says when it has finished. The recursion of Algorithm 4 (a policy whose actions are
+abstract actions runs their policies, down to concrete actions) is a Python generator, so the
+same code serves the simulator, an external robot and an embedding program.
+
+Guards make every run end: a bound on concrete steps, a bound on how often one policy may
+choose the same abstract action in a row without a concrete step in between ("stuck"), and a
+bound on control passing up and down between levels without a concrete step ("bouncing").
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Generator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from khc.errors import UsageError
+from khc.hierarchy.build import Hierarchy, Options
+from khc.hierarchy.local import LocalPOMDP, build_local
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class Policy:
+    """A solved local POMDP: an abstract action's, or one level's local policy of a request.
+
+    ``level`` is the SST level of its states; its actions (but ``terminate``/``help``) are the
+    actions of that level's model.
+    """
+
+    name: str
+    level: int
+    local: LocalPOMDP
+    alphas: np.ndarray
+    alpha_actions: np.ndarray
+
+    @property
+    def extra(self) -> int:
+        return self.local.extra
+
+
+@dataclass(frozen=True, slots=True)
+class RunLimits:
+    max_steps: int
+    stuck: int = 10
+    bounce: int = 0  # 0: 4 x the number of levels
+
+    def bounce_limit(self, depth: int) -> int:
+        return self.bounce or 4 * depth
+
+
+@dataclass
+class Event:
+    """One entry of a run's trace (``--trace``)."""
+
+    step: int
+    kind: str           # "action", "terminate", "help", "fail", "done"
+    level: int
+    policy: str
+    action: str | None = None
+    observation: str | None = None
+    detail: str | None = None
+
+
+def goal_index(h: Hierarchy, goal: str) -> int:
+    """The bottom state a goal names: a state name (``C12``) or ``var=value,...``."""
+    states = h.bottom.model.states
+    if goal in states:
+        return states.index(goal)
+    if "=" in goal:
+        wanted = dict(part.split("=", 1) for part in goal.split(",") if "=" in part)
+        unknown = sorted(set(wanted) - set(h.bottom.variables))
+        if unknown:
+            raise UsageError(f"unknown variable {unknown[0]!r} in goal {goal!r}; the variables "
+                             f"are {', '.join(h.bottom.variables)}")
+        vals = []
+        for v in h.bottom.variables:
+            if v not in wanted:
+                raise UsageError(f"goal {goal!r} gives no value for variable {v!r}")
+            names = [str(x) for x in h.bottom.values[v]]
+            if wanted[v] not in names:
+                raise UsageError(f"{wanted[v]!r} is not a value of {v!r}" +
+                                 _hint(wanted[v], names))
+            vals.append(names.index(wanted[v]))
+        match = np.flatnonzero((h.bottom.state_values == np.asarray(vals)).all(axis=1))
+        if not len(match):
+            raise UsageError(f"goal {goal!r} is a state the constraints rule out")
+        return int(match[0])
+    raise UsageError(f"unknown state {goal!r}" + _hint(goal, states))
+
+
+def _hint(name: str, names) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(name, list(names), n=1, cutoff=0.5)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+# ---------------------------------------------------------------------------------- planning
+def hierarchical_state(h: Hierarchy, goal: int) -> list[int]:
+    """Node indices from the root (level 0) down to the goal state (``[root, B2, R3, S6, C12]``)."""
+    return list(reversed(h.sst.ancestors(goal)))
+
+
+def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=None
+                ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Solve a local POMDP with the compile options' backend; returns alphas, their actions and
+    the seconds computing them took (also when ``cache``, a dict, already held them)."""
+    from khc.hierarchy.build import content_key
+    from khc.solvers import solve
+    from khc.solvers.result import Settings
+
+    key = "lp-" + content_key(local, options, steps)
+    if cache is not None and key in cache:
+        # the time reported is that of computing the policy, never of fetching it
+        return cache[key]
+    t0 = time.perf_counter()
+    result = solve(local.model, options.solver,
+                   Settings(time_limit=options.time_limit, precision=options.precision,
+                            belief_points=options.belief_points,
+                            max_iterations=options.max_iterations, seed=options.seed))
+    elapsed = time.perf_counter() - t0
+    alphas = np.asarray(result.policy.alphas)
+    actions = np.asarray(result.policy.actions)
+    if cache is not None:
+        cache[key] = (alphas, actions, elapsed)
+    return alphas, actions, elapsed
+
+
+def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[list[Policy], float]:
+    """Algorithm 2: the local policies for reaching ``goal``, top level first, and the seconds
+    spent building and solving them."""
+    if isinstance(goal, str):
+        goal = goal_index(h, goal)
+    t0 = time.perf_counter()
+    fetched = 0.0  # time the cache saved: added back, so the planning time is the computing time
+    gh = hierarchical_state(h, goal)
+    out: list[Policy] = []
+    opts = h.options
+    for i in range(1, h.sst.depth + 1):
+        level, above = h.sst.levels[i], h.sst.levels[i - 1]
+        siblings = above.children_of(level)[gh[i - 1]]
+        model = h.models[i]
+        local = build_local(model, siblings, {gh[i]}, level.neighbours, opts.rewards(),
+                            opts.discount, (level.names[gh[i]], level.names[gh[i]]),
+                            local_policy=True, with_help=i > 1)
+        t_solve = time.perf_counter()
+        alphas, actions, spent = solve_local(local, opts, model.steps, cache)
+        fetched += max(spent - (time.perf_counter() - t_solve), 0.0)
+        out.append(Policy(f"LP{i}:{level.names[gh[i]]}", i, local, alphas, actions))
+    return out, time.perf_counter() - t0 + fetched
+
+
+# --------------------------------------------------------------------------------- execution
+def entropy_weighted(alphas: np.ndarray, extra: int, outside: np.ndarray) -> np.ndarray:
+    """Algorithm 5: divide each alpha vector's ``extra`` entry by ``1 + |alpha·E/E_max|``, where
+    E is the entropy of the belief mass outside the local states (normalised) and E_max that of
+    a uniform distribution over them."""
+    n = len(outside)
+    total = float(outside.sum())
+    if n <= 1 or total <= 0.0:
+        return alphas
+    p = outside[outside > 0] / total
+    e = float(-(p * np.log2(p)).sum())
+    e_max = math.log2(n)
+    if e <= 0.0:
+        return alphas
+    out = alphas.copy()
+    col = out[:, extra]
+    out[:, extra] = col / (1.0 + np.abs(col * (e / e_max)))
+    return out
+
+
+def local_belief(level_belief: np.ndarray, states: np.ndarray, n_local: int) -> np.ndarray:
+    """``eq:map-b-1`` … ``eq:map-b-3``: the local states keep their mass, ``extra`` gets the
+    rest, the absorbing states none."""
+    b = np.zeros(n_local)
+    inside = level_belief[states]
+    b[:len(states)] = inside
+    b[len(states)] = max(float(level_belief.sum() - inside.sum()), 0.0)
+    return b
+
+
+class RunFailure(Exception):
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+class HierarchicalPolicy:
+    """A plan for one goal, executed step by step against any environment.
+
+    >>> # policy = khc.load("world.hpomdp").plan("C12", start="C1")
+    >>> # while not policy.done: policy.observe(robot.do(policy.act()))
+    """
+
+    def __init__(self, h: Hierarchy, goal: int | str, *, start: np.ndarray | None = None,
+                 limits: RunLimits | None = None, cache: dict | None = None) -> None:
+        self.h = h
+        self.goal = goal_index(h, goal) if isinstance(goal, str) else int(goal)
+        self.policies, self.planning_time = plan(h, self.goal, cache=cache)
+        n = h.bottom.model.n_states
+        self.bottom_belief = np.full(n, 1.0 / n) if start is None else \
+            np.asarray(start, dtype=np.float64) / float(np.sum(start))
+        self.limits = limits or RunLimits(max_steps=2 * n + 20)
+        self._ancestors = self._ancestor_maps()
+        self._by_level = {d: [a for a in h.actions if a.level == d]
+                          for d in range(1, h.sst.depth)}
+        self._aa_policies: dict[tuple[int, int], Policy] = {}
+        self.steps = 0
+        #: names of the policies in control, outermost first (the run's call stack)
+        self.stack: list[str] = []
+        self.trace: list[Event] = []
+        self.done = False
+        self.failure: str | None = None
+        self._pending: int | None = None
+        self._gen = self._run()
+        self._advance(None)
+
+    # -- the API ------------------------------------------------------------------------------
+    def act(self) -> str | None:
+        """The next concrete action to perform (``None`` once done)."""
+        if self.done:
+            return None
+        return self.h.bottom.model.actions[self._pending]
+
+    def observe(self, observation: str | int) -> None:
+        """What the robot perceived after the last action."""
+        if self.done:
+            raise UsageError("the policy is done; it takes no more observations")
+        obs = self.h.bottom.model.observations
+        if isinstance(observation, str):
+            if observation not in obs:
+                raise UsageError(f"unknown observation {observation!r}" + _hint(observation, obs))
+            observation = obs.index(observation)
+        self._update(self._pending, int(observation))
+        self._advance(int(observation))
+
+    def belief(self, level: int | None = None) -> dict[str, float]:
+        """The global belief at ``level`` (default: the bottom), as name → probability."""
+        level = self.h.sst.depth if level is None else level
+        b = self.level_belief(level)
+        names = self.h.sst.levels[level].names
+        return {names[i]: float(b[i]) for i in np.flatnonzero(b)}
+
+    def level_belief(self, level: int) -> np.ndarray:
+        """Algorithm 3: the bottom belief summed up the tree to ``level``."""
+        if level == self.h.sst.depth:
+            return self.bottom_belief
+        return np.bincount(self._ancestors[level], weights=self.bottom_belief,
+                           minlength=self.h.sst.levels[level].size)
+
+    def believes_at_goal(self) -> bool:
+        return int(np.argmax(self.bottom_belief)) == self.goal
+
+    # -- internals ------------------------------------------------------------------------------
+    def _ancestor_maps(self) -> dict[int, np.ndarray]:
+        sst = self.h.sst
+        maps = {sst.depth: np.arange(sst.levels[-1].size)}
+        for d in range(sst.depth - 1, 0, -1):
+            maps[d] = sst.levels[d + 1].parent[maps[d + 1]]
+        return maps
+
+    def _advance(self, observation: int | None) -> None:
+        try:
+            self._pending = self._gen.send(observation) if observation is not None \
+                else next(self._gen)
+        except StopIteration:
+            self.done = True
+            self._pending = None
+        except RunFailure as exc:
+            self.failure = exc.reason
+            self.trace.append(Event(self.steps, "fail", 0, "", detail=exc.reason))
+            self.done = True
+            self._pending = None
+
+    def _update(self, action: int, observation: int) -> None:
+        m = self.h.bottom.model
+        b = m.T[action].T @ self.bottom_belief
+        z = m.Z[action][:, [observation]]
+        b = b * (z.toarray().ravel() if hasattr(z, "toarray") else np.asarray(z).ravel())
+        total = b.sum()
+        if total <= 0:  # the observation is impossible under the model: restart from uniform
+            b = np.full(m.n_states, 1.0 / m.n_states)
+        else:
+            b = b / total
+        self.bottom_belief = b
+        self.steps += 1
+        self._since_step_bounces = 0
+
+    def _aa_policy(self, level: int, k: int) -> Policy:
+        key = (level, k)
+        if key not in self._aa_policies:
+            aa = self._by_level[level][k]
+            self._aa_policies[key] = Policy(aa.name, level + 1, aa.local, aa.alphas,
+                                            aa.alpha_actions)
+        return self._aa_policies[key]
+
+    def _run(self) -> Generator[int, int, None]:
+        """Algorithm 6: run the local policies top-down; terminate passes control down, help
+        up."""
+        i = 0
+        self._since_step_bounces = 0
+        bounce_limit = self.limits.bounce_limit(self.h.sst.depth)
+        while i < len(self.policies):
+            outcome = yield from self._execute(self.policies[i])
+            self.trace.append(Event(self.steps, outcome, self.policies[i].level,
+                                    self.policies[i].name))
+            if outcome == "terminate":
+                i += 1
+            else:
+                i = max(i - 1, 0)
+            self._since_step_bounces += 1
+            if self._since_step_bounces > bounce_limit:
+                raise RunFailure(f"control bounced between levels {self._since_step_bounces} "
+                                 "times without a concrete step")
+        self.trace.append(Event(self.steps, "done", self.h.sst.depth, self.policies[-1].name))
+
+    def _execute(self, pol: Policy) -> Generator[int, int, str]:
+        """Algorithm 4: run one policy until it chooses terminate (or help)."""
+        depth = self.h.sst.depth
+        local = pol.local
+        term, helper = local.terminate, local.help
+        last, repeats = None, 0
+        self.stack.append(pol.name)
+        try:
+            return (yield from self._loop(pol, local, term, helper, depth))
+        finally:
+            self.stack.pop()
+
+    def _loop(self, pol: Policy, local: LocalPOMDP, term: int, helper: int | None,
+              depth: int) -> Generator[int, int, str]:
+        last, repeats = None, 0
+        while True:
+            level_b = self.level_belief(pol.level)
+            b = local_belief(level_b, local.states, local.model.n_states)
+            outside = np.delete(level_b, local.states)
+            alphas = entropy_weighted(pol.alphas, local.extra, outside)
+            a = int(pol.alpha_actions[int(np.argmax(alphas @ b))])
+            if a == term:
+                return "terminate"
+            if helper is not None and a == helper:
+                return "help"
+            level_action = int(local.actions[a])
+            if pol.level == depth:
+                if self.steps >= self.limits.max_steps:
+                    raise RunFailure(f"no goal after {self.steps} steps (the step bound)")
+                name = self.h.bottom.model.actions[level_action]
+                obs = yield level_action
+                self.trace.append(Event(self.steps, "action", pol.level, pol.name, name,
+                                        self.h.bottom.model.observations[obs]))
+                last, repeats = None, 0
+                continue
+            steps_before = self.steps
+            if level_action == last:
+                repeats += 1
+                if repeats >= self.limits.stuck:
+                    raise RunFailure(f"stuck: {pol.name} chose "
+                                     f"{self._by_level[pol.level][level_action].name} "
+                                     f"{repeats + 1} times in a row")
+            else:
+                last, repeats = level_action, 0
+            yield from self._execute(self._aa_policy(pol.level, level_action))
+            if self.steps > steps_before:
+                repeats = 0

@@ -1,0 +1,54 @@
+"""One episode: plan for a goal, act in an environment until done, measure."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from khc.run.env import Environment, Simulator
+from khc.run.episodes import Episode, ShortestPaths
+from khc.run.policy import HierarchicalPolicy, RunLimits
+
+#: called after each concrete step with the policy, the stack of policies that chose the
+#: action (outermost first), the action, the observation and the true state (if known)
+StepFn = Callable[[HierarchicalPolicy, list, str, str, str | None], None]
+
+
+def start_belief(n_states: int, start: int, belief) -> np.ndarray:
+    """``known``: a point mass on the true start; ``uniform``; or a given vector."""
+    if isinstance(belief, str):
+        if belief == "uniform":
+            return np.full(n_states, 1.0 / n_states)
+        b = np.zeros(n_states)
+        b[start] = 1.0
+        return b
+    return np.asarray(belief, dtype=np.float64)
+
+
+def run_episode(h, goal: int, start: int, *, belief="known", env: Environment | None = None,
+                rng: np.random.Generator | None = None, limits: RunLimits | None = None,
+                cache: dict | None = None, paths: ShortestPaths | None = None,
+                on_step: StepFn | None = None) -> tuple[Episode, HierarchicalPolicy]:
+    model = h.bottom.model
+    rng = rng if rng is not None else np.random.default_rng(0)
+    env = env or Simulator(model, start, rng)
+    policy = HierarchicalPolicy(h, goal, start=start_belief(model.n_states, start, belief),
+                                limits=limits, cache=cache)
+    try:
+        while not policy.done:
+            action = policy.act()
+            stack = list(policy.stack)
+            obs = env.step(action)
+            policy.observe(obs)
+            if on_step:
+                on_step(policy, stack, action, obs, env.state)
+    finally:
+        env.close()
+    paths = paths or ShortestPaths(model)
+    final_name = env.state
+    final = model.states.index(final_name) if final_name is not None \
+        else int(np.argmax(policy.bottom_belief))
+    sp_initial, sp_final = paths(start, goal), paths(final, goal)
+    return Episode(start, goal, final, policy.steps, final == goal and policy.failure is None,
+                   sp_initial, sp_final, policy.planning_time, policy.failure), policy
