@@ -282,14 +282,15 @@ class HierarchicalPolicy:
 
     def _update(self, action: int, observation: int) -> None:
         m = self.h.bottom.model
-        b = m.T[action].T @ self.bottom_belief
         z = m.Z[action][:, [observation]]
-        b = b * (z.toarray().ravel() if hasattr(z, "toarray") else np.asarray(z).ravel())
+        z = z.toarray().ravel() if hasattr(z, "toarray") else np.asarray(z).ravel()
+        b = (m.T[action].T @ self.bottom_belief) * z
         total = b.sum()
-        if total <= 0:  # the observation is impossible under the model: restart from uniform
-            b = np.full(m.n_states, 1.0 / m.n_states)
-        else:
-            b = b / total
+        if total <= 0:
+            # the observation is impossible where the robot believed it was (it was moved, or
+            # the model is wrong): relocalise from the observation alone
+            b, total = z.astype(np.float64), float(z.sum())
+        b = b / total if total > 0 else np.full(m.n_states, 1.0 / m.n_states)
         self.bottom_belief = b
         self.steps += 1
         self._since_step_bounces = 0

@@ -1,0 +1,254 @@
+"""Task requests (paper section 6): planning, the global belief, local beliefs, entropy
+weighting, help/terminate control flow, episodes and metrics, external environments."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import khc
+from khc.errors import UsageError
+from khc.hierarchy import artefact
+from khc.hierarchy.local import EXTRA, HELP, TERMINATE
+from khc.run.episodes import Episode, ShortestPaths, summarise
+from khc.run.policy import entropy_weighted, hierarchical_state, local_belief, plan
+from khc.run.runner import run_episode
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER12 = ROOT / "examples" / "paper12.kh"
+
+
+@pytest.fixture(scope="module")
+def p12(tmp_path_factory):
+    h = khc.compile_file(PAPER12, cache_dir=False, precision=5.0, simulations=50)
+    out = tmp_path_factory.mktemp("run") / "p12.hpomdp"
+    artefact.write(h, out, [str(PAPER12)])
+    return khc.load(out), out
+
+
+def _idx(h, name: str) -> int:
+    return h.bottom.model.states.index(name)
+
+
+# ---- Algorithm 2 ------------------------------------------------------------------------------
+def test_hierarchical_state_of_c12(p12) -> None:
+    h, _ = p12
+    gh = hierarchical_state(h, _idx(h, "C12"))
+    assert [h.sst.levels[d].names[i] for d, i in enumerate(gh)] == \
+        ["root", "B2", "R3", "S6", "C12"]
+
+
+def test_local_policies_of_a_request(p12) -> None:
+    h, _ = p12
+    policies, seconds = plan(h, "C12")
+    assert [p.name for p in policies] == ["LP1:B2", "LP2:R3", "LP3:S6", "LP4:C12"]
+    assert seconds > 0
+    top, bottom_lp = policies[0], policies[-1]
+    # level 1: every building, no help (nothing above to ask)
+    assert top.local.model.states[:2] == ("B1", "B2") and HELP not in top.local.model.actions
+    # the bottom LP: C12's siblings (C11, C12) and their neighbours; help leaves extra
+    m = bottom_lp.local.model
+    # C11's neighbours C9 (above) and C8 (left, in room R2), C12's C10 (above)
+    assert m.states[:5] == ("C11", "C12", "C8", "C9", "C10")
+    assert m.actions[-2:] == (TERMINATE, HELP)
+    T, R = np.stack(m.T), np.stack(m.R)
+    s, a = {n: i for i, n in enumerate(m.states)}, {n: i for i, n in enumerate(m.actions)}
+    assert T[a[HELP], s["C11"], s["absb_ng"]] == 1.0                # eq:help-T-add-1
+    assert T[a[HELP], s["absb_g"], s["absb_g"]] == 1.0              # eq:help-T-add-2
+    assert T[a[TERMINATE], s[EXTRA], s[EXTRA]] == 1.0               # eq:help-T-mod-1
+    assert T[a[TERMINATE], s["C12"], s["absb_g"]] == 1.0            # eq:help-T-mod-2
+    assert T[a[TERMINATE], s["C11"], s["absb_ng"]] == 1.0           # eq:help-T-mod-3
+    assert R[a[HELP], s[EXTRA], 0] == 100 and R[a[HELP], s["C11"], 0] == -100  # eq:help-R-add-1
+    assert R[a["up"], s[EXTRA], 0] == -100                          # eq:help-R-add-2
+    assert R[a[TERMINATE], s["C12"], 0] == 100                      # eq:help-R-mod-1
+    assert R[a[TERMINATE], s["C11"], 0] == -100
+
+
+# ---- Algorithm 3, eq:map-b, Algorithm 5 -------------------------------------------------------
+def test_global_belief_sums_up_the_tree(p12) -> None:
+    h, _ = p12
+    b = np.zeros(12)
+    b[_idx(h, "C1")], b[_idx(h, "C6")], b[_idx(h, "C12")] = 0.5, 0.3, 0.2
+    policy = h.plan("C12", belief=b)
+    assert policy.belief(3) == pytest.approx({"S1": 0.5, "S3": 0.3, "S6": 0.2})
+    assert policy.belief(2) == pytest.approx({"R1": 0.5, "R2": 0.3, "R3": 0.2})
+    assert policy.belief(1) == pytest.approx({"B1": 0.8, "B2": 0.2})
+    assert policy.belief() == pytest.approx({"C1": 0.5, "C6": 0.3, "C12": 0.2})
+
+
+def test_local_belief_mapping() -> None:
+    level = np.array([0.1, 0.2, 0.3, 0.4])
+    b = local_belief(level, np.array([2, 0]), 5)  # two local states + extra + two absorbing
+    assert b.tolist() == pytest.approx([0.3, 0.1, 0.6, 0.0, 0.0])  # eq:map-b-1..3
+
+
+def test_entropy_weighting() -> None:
+    alphas = np.array([[1.0, 10.0, -20.0], [2.0, 3.0, 40.0]])
+    extra = 2
+    # all outside mass on one state: zero entropy, alpha unchanged
+    same = entropy_weighted(alphas, extra, np.array([0.0, 0.7, 0.0]))
+    assert np.array_equal(same, alphas)
+    # uniform outside mass: E / E_max = 1, alpha[extra] / (1 + |alpha[extra]|)
+    w = entropy_weighted(alphas, extra, np.array([0.2, 0.2, 0.2, 0.2]))
+    assert w[:, extra] == pytest.approx([-20.0 / 21.0, 40.0 / 41.0])
+    assert np.array_equal(w[:, :extra], alphas[:, :extra])
+    # half the maximum entropy
+    p = np.array([0.5, 0.5, 0.0, 0.0])
+    e, e_max = 1.0, math.log2(4)
+    w = entropy_weighted(alphas, extra, p)
+    assert w[0, extra] == pytest.approx(-20.0 / (1 + 20.0 * e / e_max))
+
+
+# ---- Algorithms 4 and 6: control flow ---------------------------------------------------------
+def test_a_run_reaches_c12_with_control_passing_down(p12) -> None:
+    h, _ = p12
+    ep, policy = run_episode(h, _idx(h, "C12"), _idx(h, "C1"), belief="known",
+                             rng=np.random.default_rng(1))
+    assert ep.success and ep.final == _idx(h, "C12")
+    downs = [e.policy for e in policy.trace if e.kind == "terminate"]
+    assert downs[-4:] == ["LP1:B2", "LP2:R3", "LP3:S6", "LP4:C12"]
+    acting = [e.policy for e in policy.trace if e.kind == "action"]
+    assert any(name.startswith("S") for name in acting)  # section actions moved it
+
+
+def test_leaving_a_section_makes_control_go_up_then_down(p12) -> None:
+    """A forced observation sequence: while the bottom LP works in S6, the observations say the
+    robot is back in S1 (far outside the LP's local states): the LP asks for help, control
+    goes up, and comes back down once the upper levels have brought it back."""
+    h, _ = p12
+    m = h.bottom.model
+    policy = h.plan("C12", start="C11")
+    # first the LPs hand control down to the bottom LP (the robot is in S6 already)
+    forced = ["C1", "C1", "C1"]
+    seen_help = False
+    for k in range(60):
+        if policy.done:
+            break
+        policy.act()
+        obs = forced[k] if k < len(forced) else _likely_obs(policy)
+        policy.observe(obs)
+        seen_help |= any(e.kind == "help" for e in policy.trace)
+    kinds = [(e.kind, e.policy) for e in policy.trace if e.kind in ("help", "terminate")]
+    assert seen_help, kinds
+    first_help = next(i for i, (k, _) in enumerate(kinds) if k == "help")
+    assert any(k == "terminate" for k, _ in kinds[first_help:])
+    assert m.n_states == 12
+
+
+def _likely_obs(policy) -> str:
+    """The observation of the most likely state (so the run continues sensibly)."""
+    return policy.h.bottom.model.observations[int(np.argmax(policy.bottom_belief))]
+
+
+def test_every_run_ends(p12) -> None:
+    h, _ = p12
+    policy = h.plan("C12", start="C1", max_steps=5)
+    for _ in range(100):
+        if policy.done:
+            break
+        policy.act()
+        policy.observe("C1")  # the robot never seems to move
+    assert policy.done and policy.failure
+
+
+def test_api_errors(p12) -> None:
+    h, _ = p12
+    with pytest.raises(UsageError, match="unknown state 'C13'; did you mean"):
+        h.plan("C13")
+    policy = h.plan("C12", start="C1")
+    policy.act()
+    with pytest.raises(UsageError, match="unknown observation"):
+        policy.observe("nowhere")
+
+
+# ---- metrics ----------------------------------------------------------------------------------
+def test_metric_formulas_by_hand() -> None:
+    eps = [Episode(0, 5, 5, 8, True, 4.0, 0.0, 0.01, None),
+           Episode(1, 5, 3, 20, False, 5.0, 2.0, 0.03, "stuck: x"),
+           Episode(2, 5, 5, 6, True, 6.0, 0.0, 0.02, None)]
+    s = summarise(eps)
+    assert s["success_ratio"] == pytest.approx(2 / 3)                     # eq:ev-sr
+    assert s["path_relative_cost_mean"] == pytest.approx((8 / 4 + 6 / 6) / 2)  # eq:ev-rc
+    assert s["relative_error_mean"] == pytest.approx((0 + 2 / 5 + 0) / 3)     # eq:ev-re
+    assert s["planning_time_s_mean"] == pytest.approx(0.02)
+    assert s["failures"] == {"stuck": 1}
+
+
+def test_shortest_paths_by_bfs(p12) -> None:
+    h, _ = p12
+    sp = ShortestPaths(h.bottom.model)
+    assert sp(_idx(h, "C1"), _idx(h, "C12")) == 6
+    assert sp(_idx(h, "C12"), _idx(h, "C12")) == 0
+    assert sp(_idx(h, "C3"), _idx(h, "C2")) == 2
+
+
+# ---- the CLI and the JSON-lines protocol ------------------------------------------------------
+def test_cli_single_run_trace(p12, run_khc, tmp_path) -> None:
+    _, out = p12
+    trace = tmp_path / "t.jsonl"
+    code, text, err = run_khc("run", str(out), "--goal", "C12", "--start", "C1", "--seed", "1",
+                              "--trace", str(trace))
+    assert code == 0, err
+    assert "reached the goal" in text and "LP1:B2 > B1_to_B2" in text
+    rows = [json.loads(line) for line in trace.read_text().splitlines()]
+    assert rows[-1]["state"] == "C12" and rows[0]["control"][0] == "LP1:B2"
+
+
+def test_cli_episodes_json(p12, run_khc) -> None:
+    _, out = p12
+    code, text, err = run_khc("run", str(out), "--goal", "C12", "--episodes", "20",
+                              "--format", "json", "--seed", "2")
+    assert code == 0, err
+    doc = json.loads(text)
+    for key in ("episodes", "success_ratio", "path_relative_cost_mean",
+                "path_relative_cost_std", "relative_error_mean", "relative_error_std",
+                "planning_time_s_mean", "steps_mean"):
+        assert key in doc
+    assert doc["episodes"] == 20
+
+
+def test_cli_unknown_goal(p12, run_khc) -> None:
+    _, out = p12
+    code, _, err = run_khc("run", str(out), "--goal", "C99")
+    assert code == 2 and "unknown state 'C99'" in err
+
+
+def _env_command(out: Path, *extra: str) -> str:
+    script = ROOT / "examples" / "env_corridor.py"
+    return " ".join([sys.executable, str(script), str(out), "C1", *extra])
+
+
+def test_external_environment_end_to_end(p12, run_khc, monkeypatch) -> None:
+    _, out = p12
+    monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    code, text, err = run_khc("run", str(out), "--goal", "C12", "--start", "C1",
+                              "--env", _env_command(out))
+    assert code == 0, err
+    assert "reached the goal" in text
+
+
+def test_external_environment_malformed_reply(p12, run_khc, monkeypatch) -> None:
+    _, out = p12
+    monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    code, _, err = run_khc("run", str(out), "--goal", "C12", "--start", "C1",
+                           "--env", _env_command(out, "--bad"))
+    assert code == 2
+    assert "not JSON" in err and "Traceback" not in err
+
+
+def test_external_environment_that_never_answers(p12, monkeypatch) -> None:
+    from khc.errors import InputError
+    from khc.run.env import JsonLinesEnvironment
+
+    h, _ = p12
+    env = JsonLinesEnvironment.spawn(f"{sys.executable} -c 'import time; time.sleep(30)'",
+                                     h.bottom.model, timeout=0.5)
+    with pytest.raises(InputError, match="no reply"):
+        env.step("up")
+    env.process.kill()
