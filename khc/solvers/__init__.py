@@ -2,7 +2,7 @@
 
 >>> from khc.solvers import available
 >>> available()
-('sarsop', 'perseus', 'pbvi', 'fib', 'qmdp')
+('sarsop', 'perseus', 'pbvi', 'fib', 'qmdp', 'dense')
 
 Use :func:`solve` (or :func:`get` for the backend object). Each backend's ``supports(model)``
 returns ``True`` or a one-line reason; :func:`solve` raises :class:`khc.errors.UsageError` with
@@ -31,6 +31,8 @@ REGISTRY: dict[str, tuple[str, str, str]] = {
              "point-based value iteration with belief-set expansion (Pineau et al. 2003)"),
     "fib": ("khc.solvers.fib", "FIBSolver", "fast informed bound (upper bound, one vector per action)"),
     "qmdp": ("khc.solvers.qmdp", "QMDPSolver", "QMDP (MDP upper bound, one vector per action)"),
+    "dense": ("khc.solvers.dense", "DenseSolver",
+              "vectorised point-based value iteration for small dense models (khc's local POMDPs)"),
 }
 DEFAULT = "sarsop"
 

@@ -14,8 +14,8 @@ from khc.solvers.result import Settings
 
 from .conftest import load, tiger
 
-ALL = ("sarsop", "perseus", "pbvi", "fib", "qmdp")
-BOUNDED = ("sarsop", "perseus", "pbvi")
+ALL = ("sarsop", "perseus", "pbvi", "fib", "qmdp", "dense")
+BOUNDED = ("sarsop", "perseus", "pbvi", "dense")
 
 
 @pytest.mark.parametrize("solver", ALL)

@@ -1,0 +1,309 @@
+"""Point-based value iteration for small dense models, vectorised over beliefs, actions and
+observations (khc's local POMDPs: ~8–40 states, a few tens of actions and observations).
+
+* **Lower bound**: alpha vectors, started from the blind-policy vectors (exact fixed-action
+  values ``(I - gamma T_a)^-1 R_a``, :meth:`Prepared.blind_lower_bound`), which already hold the
+  long tails of absorbing states, then improved by point-based backups. One backup of the whole
+  belief set is a handful of numpy array operations: the successor joint ``Pr(s2, o | b, a)`` for
+  every belief and action at once, the best vector at every reachable ``(b, a, o)`` from one
+  matrix product, the best action per belief, and its vector. No Python loop runs over beliefs,
+  actions or observations.
+* **Belief set**: every state's corner belief and the start belief, their successors under every
+  action (one round), then successors under the current greedy action (the beliefs the greedy
+  policy visits from the corners and the start), added round after round until the set is closed
+  (rounded to 1e-9), or it holds ``belief_points`` (default :data:`MAX_BELIEFS`) beliefs, or
+  :data:`MAX_ROUNDS` rounds were made.
+* **Sweeps**: a belief keeps its old vector where the backup does not improve it, so the values at
+  the belief points never decrease; sweeps stop when the largest change at a point is below
+  ``precision * (1 - gamma)``.
+* **Upper bound**: the fast informed bound iterated from the MDP values (as :mod:`fib`, here on
+  the dense arrays in one batched product per iteration). Every iterate is an upper bound, so it
+  is cut off after :data:`FIB_ITERATIONS` iterations or a share of the time limit.
+
+Fully deterministic (no sampling): the same model gives the same vectors, whatever the seed.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from khc.errors import InputError, UsageError
+from khc.pomdp.model import as_dense
+from khc.solvers._core import PROB_EPS, Prepared
+from khc.solvers.base import Clock, Solver
+from khc.solvers.result import Progress, Settings
+
+#: The largest model this backend takes (states); beyond it use sarsop or perseus.
+MAX_STATES = 400
+#: Largest ``A * S * S`` (the stacked transition array, float64 entries).
+MAX_T_ENTRIES = 8_000_000
+#: Default cap on the belief set.
+MAX_BELIEFS = 1000
+#: Greedy expansion rounds after the first (all-action) one.
+MAX_ROUNDS = 60
+#: A belief is expanded while its weight (discounted reach probability) times its gap
+#: (MDP upper bound minus lower bound) exceeds this share of the precision.
+EXPAND_SHARE = 0.05
+#: Entries of the per-chunk ``(beliefs, A, S, O)`` joint array.
+CHUNK_ENTRIES = 1_000_000
+#: FIB iterations at most, and the share of the time limit they may use.
+FIB_ITERATIONS = 200
+FIB_SHARE = 0.1
+#: Decimals beliefs are rounded to when deciding whether two are the same.
+DECIMALS = 9
+
+
+class DenseSolver(Solver):
+    name = "dense"
+
+    def supports(self, model, settings=None):
+        ok = super().supports(model, settings)
+        if ok is not True:
+            return ok
+        nS, nA = model.n_states, model.n_actions
+        if nS > MAX_STATES:
+            return (f"solver 'dense' is for models of at most {MAX_STATES} states "
+                    f"(this one has {nS}); use sarsop or perseus")
+        if nA * nS * nS > MAX_T_ENTRIES:
+            return (f"solver 'dense' holds the transitions as one dense array: {nA} actions x "
+                    f"{nS}^2 states is too large; use sarsop or perseus")
+        return True
+
+    def solve(self, model, settings=None, progress=None):
+        # as Solver.solve, with the light preparation (no per-observation blocks: the backups
+        # here work on the stacked arrays, and building the blocks costs more than a solve)
+        settings = settings or Settings()
+        ok = self.supports(model, settings)
+        if ok is not True:
+            cls = InputError if str(ok).startswith("the model is invalid") else UsageError
+            raise cls(str(ok))
+        clock = Clock(settings.time_limit)
+        return self._solve(model, _Light(model), settings, clock, progress or (lambda p: None))
+
+    def _solve(self, model, prep, settings, clock, progress):
+        d = _Arrays(prep)
+        g = prep.gamma
+        prec = settings.precision
+        tol = prec * (1.0 - g)
+        max_beliefs = settings.belief_points or MAX_BELIEFS
+        max_iter = settings.max_iterations or 10**9
+        history: list[Progress] = []
+
+        G = prep.blind_lower_bound()
+        acts = np.arange(prep.nA)
+        Qu = prep.mdp_q()                  # upper bound vectors (FIB tightens them at the end)
+        # the belief set: corners and start; start and the start's support (where the hierarchy
+        # starts its runs) have weight 1, the other corners 0 (expanded only when reached)
+        B = np.vstack([prep.start[None, :], np.eye(prep.nS)])
+        w = np.concatenate([[1.0], (prep.start > 0).astype(float)])
+        B, w = _merge(np.zeros((0, prep.nS)), np.zeros(0), B, w, max_beliefs)
+        expanded = np.zeros(len(B), dtype=bool)
+        thresh = EXPAND_SHARE * prec
+        status, it, rounds = "iteration_limit", 0, 0
+        lower = float((G @ prep.start).max())
+        while True:
+            # -- sweeps until the values at the points settle
+            converged = False
+            while it < max_iter:
+                it += 1
+                newG, newA, v = d.backup(B, G)
+                cur = B @ G.T
+                kold = cur.argmax(axis=1)
+                old = cur[np.arange(len(B)), kold]
+                worse = v < old
+                newG[worse] = G[kold[worse]]
+                newA[worse] = acts[kold[worse]]
+                G, acts = _unique_vectors(newG, newA)
+                if float(np.max(v - old, initial=0.0)) <= tol or g == 0.0:
+                    converged = True
+                    break
+                if clock.out():
+                    break
+            lower = float((G @ prep.start).max())
+            if not history or lower > history[-1].lower + 1e-12:
+                rec = Progress(clock.elapsed(), lower, float((Qu @ prep.start).max()),
+                               len(G), len(B))
+                history.append(rec)
+                progress(rec)
+            if not converged:
+                status = "time_limit" if it < max_iter else "iteration_limit"
+                break
+            if clock.out():
+                status = "time_limit"
+                break
+            # -- expand, under the greedy action, the beliefs whose weighted gap may still
+            # matter at the start belief
+            V = B @ G.T
+            gap = (B @ Qu.T).max(axis=1) - V.max(axis=1)
+            todo = np.flatnonzero(~expanded & (w * gap > thresh))
+            if not len(todo) or rounds >= MAX_ROUNDS or len(B) >= max_beliefs:
+                status = "converged"
+                break
+            rounds += 1
+            greedy = acts[V[todo].argmax(axis=1)]
+            nb, nw = d.successors(B[todo], w[todo], greedy)
+            expanded[todo] = True
+            size = len(B)
+            B, w = _merge(B, w, nb, nw * g, max_beliefs)
+            expanded = np.concatenate([expanded, np.zeros(len(B) - size, dtype=bool)])
+        upper = d.fib(Qu, clock, prec, lower)
+        if upper - lower <= prec and status == "converged":
+            status = "precision_reached"
+        return self._result(model, prep, settings, clock, G, acts, upper=upper, iterations=it,
+                            status=status, beliefs=len(B), history=history)
+
+
+class _Light(Prepared):
+    """:class:`Prepared` without the per-observation blocks (``obs``), which this backend does
+    not use; everything :meth:`Prepared.blind_lower_bound` and :meth:`Prepared.mdp_q` need."""
+
+    def __init__(self, model) -> None:  # noqa: super().__init__ builds the blocks
+        self.model = model
+        self.nS, self.nA, self.nO = model.n_states, model.n_actions, model.n_observations
+        self.gamma = float(model.discount)
+        self.R = np.ascontiguousarray(model.expected_reward(), dtype=float)
+        self.sparse = False
+        self.T = tuple(np.ascontiguousarray(as_dense(t), dtype=float) for t in model.T)
+        self.Tt = tuple(np.ascontiguousarray(t.T) for t in self.T)
+        self.Z = tuple(np.ascontiguousarray(as_dense(z), dtype=float) for z in model.Z)
+        self.start = np.asarray(model.start, dtype=float)
+
+
+class _Arrays:
+    """The model as stacked dense arrays, and the batched operations on belief sets."""
+
+    def __init__(self, prep) -> None:
+        self.nS, self.nA, self.nO = prep.nS, prep.nA, prep.nO
+        self.gamma = prep.gamma
+        self.T = np.ascontiguousarray(np.stack([as_dense(t) for t in prep.T]), dtype=float)
+        self.Z = np.ascontiguousarray(np.stack(prep.Z), dtype=float)           # (A, S, O)
+        self.R = prep.R                                                        # (A, S)
+        self.prep = prep
+        self.chunk = max(1, CHUNK_ENTRIES // max(1, self.nA * self.nS * self.nO))
+
+    def backup(self, B: np.ndarray, G: np.ndarray):
+        """Point-based backup of every row of ``B`` against ``G``: ``(alphas, actions, values)``."""
+        N = len(B)
+        out_alpha = np.empty((N, self.nS))
+        out_act = np.empty(N, dtype=np.int64)
+        out_val = np.empty(N)
+        for lo in range(0, N, self.chunk):
+            a, act, v = self._backup(B[lo:lo + self.chunk], G)
+            out_alpha[lo:lo + len(a)], out_act[lo:lo + len(a)], out_val[lo:lo + len(a)] = a, act, v
+        return out_alpha, out_act, out_val
+
+    def _backup(self, B, G):
+        N, nA, nO = len(B), self.nA, self.nO
+        g = self.gamma
+        BT = np.einsum("ns,ast->nat", B, self.T)                    # (N, A, S)
+        P = BT[:, :, :, None] * self.Z[None]                          # (N, A, S, O)
+        po = P.sum(axis=2)                                            # (N, A, O)
+        n_i, a_i, o_i = np.nonzero(po > PROB_EPS)
+        vals = P[n_i, a_i, :, o_i] @ G.T                              # (M, K)
+        kbest = vals.argmax(axis=1)
+        best = vals[np.arange(len(kbest)), kbest]
+        # value of each (belief, action): expected reward + gamma * sum_o max_k Pr(o) b_o . g_k
+        q = B @ self.R.T                                              # (N, A)
+        q += g * np.bincount(n_i * nA + a_i, weights=best, minlength=N * nA).reshape(N, nA)
+        act = q.argmax(axis=1)
+        v = q[np.arange(N), act]
+        # the chosen action's vector: unreachable observations take the vector best at b T_a
+        rows = np.arange(N)
+        kf = (BT[rows, act] @ G.T).argmax(axis=1)                     # (N,)
+        k = np.repeat(kf[:, None], nO, axis=1)                        # (N, O)
+        sel = a_i == act[n_i]
+        k[n_i[sel], o_i[sel]] = kbest[sel]
+        Za = self.Z[act]                                              # (N, S, O)
+        W = np.einsum("nto,not->nt", Za, G[k])                        # (N, S)
+        alpha = self.R[act] + g * np.einsum("nst,nt->ns", self.T[act], W)
+        return alpha, act, v
+
+    def successors(self, B: np.ndarray, w: np.ndarray, actions: np.ndarray | None):
+        """The beliefs reachable in one step from ``B``, under every action (``None``) or under
+        ``actions[n]`` from row ``n``; one row per observation of positive probability, with its
+        weight ``w[n] * Pr(o | b, a)``."""
+        outB, outW = [], []
+        for lo in range(0, len(B), self.chunk):
+            Bc, wc = B[lo:lo + self.chunk], w[lo:lo + self.chunk]
+            if actions is None:
+                BT = np.einsum("ns,ast->nat", Bc, self.T)             # (N, A, S)
+                P = BT[:, :, :, None] * self.Z[None]                  # (N, A, S, O)
+                P = P.transpose(0, 1, 3, 2).reshape(len(Bc), -1, self.nS)
+            else:
+                act = actions[lo:lo + self.chunk]
+                BT = np.einsum("ns,nst->nt", Bc, self.T[act])         # (N, S)
+                P = (BT[:, :, None] * self.Z[act]).transpose(0, 2, 1)  # (N, O, S)
+            po = P.sum(axis=2)
+            n_i, j_i = np.nonzero(po > PROB_EPS)
+            outB.append(P[n_i, j_i] / po[n_i, j_i, None])
+            outW.append(wc[n_i] * po[n_i, j_i])
+        if not outB:
+            return np.zeros((0, self.nS)), np.zeros(0)
+        return np.vstack(outB), np.concatenate(outW)
+
+    def fib(self, Q: np.ndarray, clock, precision: float, lower: float) -> float:
+        """An upper bound at the start belief: FIB iterates from the MDP values ``Q`` (each one
+        a bound), until they settle, the gap to ``lower`` is within ``precision``, or the time
+        share runs out. One iteration is a few array operations over the nonzeros of ``Z``."""
+        start = self.prep.start
+        g = self.gamma
+        up = float((Q @ start).max())
+        if g == 0.0 or up - lower <= precision:
+            return up
+        Zt = self.Z.transpose(0, 2, 1)                                  # (A, O, S)
+        a_i, o_i, s_i = np.nonzero(Zt > 0)                               # sorted by (a, o)
+        M = self.T[a_i, :, s_i] * Zt[a_i, o_i, s_i][:, None]             # (NZ, S)
+        gid = a_i * self.nO + o_i
+        first = np.flatnonzero(np.r_[True, gid[1:] != gid[:-1]])         # group starts
+        act_first = np.searchsorted(a_i[first], np.arange(self.nA))     # every action has one
+        tol = precision * (1.0 - g) / g * 0.1
+        deadline = min(clock.deadline, clock.t0 + FIB_SHARE * clock.limit)
+        for _ in range(FIB_ITERATIONS):
+            C = M[:, :, None] * Q.T[s_i][:, None, :]                     # (NZ, S, A')
+            best = np.add.reduceat(C, first, axis=0).max(axis=2)         # (groups, S)
+            new = np.minimum(self.R + g * np.add.reduceat(best, act_first, axis=0), Q)
+            delta = float(np.abs(new - Q).max())
+            Q = new
+            up = float((Q @ start).max())
+            if delta <= tol or up - lower <= precision or time.perf_counter() > deadline:
+                break
+        return up
+
+
+def _keys(X: np.ndarray) -> np.ndarray:
+    """One int64 hash per row of an int64 array (wrapping arithmetic: exact, deterministic)."""
+    n = X.shape[1]
+    mult = (np.arange(1, n + 1, dtype=np.int64) * np.int64(0x9E3779B97F4A7C15 - (1 << 64))) | 1
+    with np.errstate(over="ignore"):
+        return (X * mult).sum(axis=1) ^ (X[:, ::-1] * (mult + 2)).sum(axis=1)
+
+
+def _belief_keys(B: np.ndarray) -> np.ndarray:
+    return _keys(np.rint(B * 10.0**DECIMALS).astype(np.int64))
+
+
+def _merge(B: np.ndarray, w: np.ndarray, new: np.ndarray, nw: np.ndarray, cap: int):
+    """``B`` with the rows of ``new`` it does not hold yet (heaviest first, up to ``cap`` rows in
+    all); a repeated row keeps its largest weight."""
+    if not len(new) or len(B) >= cap:
+        return B, w
+    kb, kn = _belief_keys(B), _belief_keys(new)
+    order = np.lexsort((-nw, kn))                     # by key, heaviest first within a key
+    kn_s = kn[order]
+    firsts = order[np.r_[True, kn_s[1:] != kn_s[:-1]]]
+    fresh = firsts[~np.isin(kn[firsts], kb)]
+    fresh = fresh[np.argsort(-nw[fresh], kind="stable")][:cap - len(B)]
+    fresh = np.sort(fresh)
+    if not len(fresh):
+        return B, w
+    return np.vstack([B, new[fresh]]), np.concatenate([w, nw[fresh]])
+
+
+def _unique_vectors(G: np.ndarray, acts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct (vector, action) pairs, in order of first appearance."""
+    k = _keys(np.hstack([np.ascontiguousarray(G).view(np.int64), acts[:, None]]))
+    _, idx = np.unique(k, return_index=True)
+    idx = np.sort(idx)
+    return np.ascontiguousarray(G[idx]), acts[idx]
