@@ -45,12 +45,14 @@ MAX_BELIEFS = 1000
 MAX_ROUNDS = 60
 #: A belief is expanded while its weight (discounted reach probability) times its gap
 #: (MDP upper bound minus lower bound) exceeds this share of the precision.
-EXPAND_SHARE = 0.05
+EXPAND_SHARE = 1.0
 #: Entries of the per-chunk ``(beliefs, A, S, O)`` joint array.
 CHUNK_ENTRIES = 1_000_000
 #: FIB iterations at most, and the share of the time limit they may use.
 FIB_ITERATIONS = 200
 FIB_SHARE = 0.1
+#: From this many vectors on, a backup finds the best vector once per distinct successor belief.
+DEDUP_VECTORS = 32
 #: Decimals beliefs are rounded to when deciding whether two are the same.
 DECIMALS = 9
 
@@ -170,6 +172,13 @@ class _Light(Prepared):
         self.Z = tuple(np.ascontiguousarray(as_dense(z), dtype=float) for z in model.Z)
         self.start = np.asarray(model.start, dtype=float)
 
+    def blind_lower_bound(self, *, deadline=None) -> np.ndarray:
+        """As :meth:`Prepared.blind_lower_bound`, all actions in one batched solve."""
+        if self.gamma == 0.0:
+            return self.R.copy()
+        M = np.eye(self.nS)[None] - self.gamma * np.stack(self.T)
+        return np.linalg.solve(M, self.R[:, :, None])[:, :, 0]
+
 
 class _Arrays:
     """The model as stacked dense arrays, and the batched operations on belief sets."""
@@ -179,6 +188,8 @@ class _Arrays:
         self.gamma = prep.gamma
         self.T = np.ascontiguousarray(np.stack([as_dense(t) for t in prep.T]), dtype=float)
         self.Z = np.ascontiguousarray(np.stack(prep.Z), dtype=float)           # (A, S, O)
+        self.Tcat = np.ascontiguousarray(self.T.transpose(1, 0, 2).reshape(self.nS, -1))
+        self.Zt = np.ascontiguousarray(self.Z.transpose(0, 2, 1))               # (A, O, S)
         self.R = prep.R                                                        # (A, S)
         self.prep = prep
         self.chunk = max(1, CHUNK_ENTRIES // max(1, self.nA * self.nS * self.nO))
@@ -197,13 +208,24 @@ class _Arrays:
     def _backup(self, B, G):
         N, nA, nO = len(B), self.nA, self.nO
         g = self.gamma
-        BT = np.einsum("ns,ast->nat", B, self.T)                    # (N, A, S)
-        P = BT[:, :, :, None] * self.Z[None]                          # (N, A, S, O)
-        po = P.sum(axis=2)                                            # (N, A, O)
-        n_i, a_i, o_i = np.nonzero(po > PROB_EPS)
-        vals = P[n_i, a_i, :, o_i] @ G.T                              # (M, K)
-        kbest = vals.argmax(axis=1)
-        best = vals[np.arange(len(kbest)), kbest]
+        BT = (B @ self.Tcat).reshape(N, nA, self.nS)                  # (N, A, S)
+        po = np.matmul(BT.transpose(1, 0, 2), self.Z)                 # (A, N, O)
+        a_i, n_i, o_i = np.nonzero(po > PROB_EPS)
+        # Pr(s2, o | b, a) at the reachable (b, a, o) only, one row each: (M, S)
+        X = BT[n_i, a_i] * self.Zt[a_i, o_i]
+        if len(G) >= DEDUP_VECTORS:
+            # many (b, a, o) lead to the same belief: find the best vector once per belief
+            p_o = po[a_i, n_i, o_i]
+            X /= p_o[:, None]
+            _, first, inv = np.unique(_belief_keys(X), return_index=True, return_inverse=True)
+            vals = X[first] @ G.T                                     # (U, K)
+            ku = vals.argmax(axis=1)
+            kbest = ku[inv]
+            best = vals[np.arange(len(ku)), ku][inv] * p_o
+        else:
+            vals = X @ G.T                                            # (M, K)
+            kbest = vals.argmax(axis=1)
+            best = vals[np.arange(len(kbest)), kbest]
         # value of each (belief, action): expected reward + gamma * sum_o max_k Pr(o) b_o . g_k
         q = B @ self.R.T                                              # (N, A)
         q += g * np.bincount(n_i * nA + a_i, weights=best, minlength=N * nA).reshape(N, nA)
@@ -217,7 +239,7 @@ class _Arrays:
         k[n_i[sel], o_i[sel]] = kbest[sel]
         Za = self.Z[act]                                              # (N, S, O)
         W = np.einsum("nto,not->nt", Za, G[k])                        # (N, S)
-        alpha = self.R[act] + g * np.einsum("nst,nt->ns", self.T[act], W)
+        alpha = self.R[act] + g * np.matmul(self.T[act], W[:, :, None])[:, :, 0]
         return alpha, act, v
 
     def successors(self, B: np.ndarray, w: np.ndarray, actions: np.ndarray | None):
@@ -293,7 +315,7 @@ def _merge(B: np.ndarray, w: np.ndarray, new: np.ndarray, nw: np.ndarray, cap: i
     order = np.lexsort((-nw, kn))                     # by key, heaviest first within a key
     kn_s = kn[order]
     firsts = order[np.r_[True, kn_s[1:] != kn_s[:-1]]]
-    fresh = firsts[~np.isin(kn[firsts], kb)]
+    fresh = firsts[~np.isin(kn[firsts], kb, kind="sort")]
     fresh = fresh[np.argsort(-nw[fresh], kind="stable")][:cap - len(B)]
     fresh = np.sort(fresh)
     if not len(fresh):

@@ -1,0 +1,100 @@
+"""The dense backend: reference values, khc's local POMDPs against sarsop, determinism, limits."""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import time
+
+import numpy as np
+import pytest
+
+from khc.pomdp import cassandra
+from khc.solvers import get, solve
+from khc.solvers.result import Settings
+
+from .conftest import PRECISION, REFERENCE, load, tiger
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(__file__)))
+LOCAL = sorted(glob.glob(os.path.join(ROOT, "bench", "data", "local", "*.pomdp")))
+#: sarsop with a generous budget on the corpus (see the file's "_about").
+SARSOP = json.load(open(os.path.join(ROOT, "tests", "data", "local_sarsop.json"),
+                        encoding="utf-8"))["models"]
+#: The README prints the bounds rounded to 3 decimals (4 for Tiger and mcc): half a unit.
+ROUNDING = 5e-4
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCE))
+def test_bounds_bracket_the_reference(name):
+    lo, up = REFERENCE[name]
+    r = solve(load(name), "dense", Settings(time_limit=6, precision=1e-4))
+    assert r.lower <= up + ROUNDING, "a lower bound above the optimal value"
+    assert r.lower >= lo - PRECISION - ROUNDING, f"{r.lower} is more than {PRECISION} below {lo}"
+    assert r.upper is not None and r.upper >= lo - ROUNDING
+    assert r.lower_is_bound
+
+
+def test_tiger_by_hand():
+    r = solve(tiger(), "dense", Settings(precision=1e-3))
+    assert r.lower == pytest.approx(19.3711, abs=2e-3)
+    assert r.lower <= r.upper
+
+
+def test_corpus_is_there():
+    assert len(LOCAL) == 30 and {os.path.basename(p) for p in LOCAL} == set(SARSOP)
+
+
+@pytest.mark.parametrize("path", LOCAL, ids=os.path.basename)
+def test_local_pomdps_match_sarsop(path):
+    """Within 1% of sarsop's 20 s lower bound, never above its upper bound."""
+    ref = SARSOP[os.path.basename(path)]
+    r = solve(cassandra.read(path), "dense", Settings(precision=5.0, time_limit=2.0))
+    assert r.lower >= ref["lower"] - 0.01 * abs(ref["lower"])
+    assert r.lower <= ref["upper"] + 1e-3
+    assert r.lower <= r.upper + 1e-9
+    assert r.status in ("converged", "precision_reached")
+
+
+@pytest.mark.bench
+@pytest.mark.parametrize("path", LOCAL, ids=os.path.basename)
+def test_local_pomdps_match_live_sarsop(path):
+    """The same against a fresh sarsop run (slow: about 20 s per hard model)."""
+    m = cassandra.read(path)
+    s = solve(m, "sarsop", Settings(precision=0.5, time_limit=20.0))
+    r = solve(m, "dense", Settings(precision=5.0, time_limit=2.0))
+    assert r.lower >= s.lower - 0.01 * abs(s.lower)
+    assert r.lower <= s.upper + 1e-3
+
+
+def test_deterministic_whatever_the_seed():
+    m = cassandra.read(LOCAL[16])
+    a = solve(m, "dense", Settings(precision=5.0, seed=1))
+    b = solve(m, "dense", Settings(precision=5.0, seed=2))
+    assert a.policy.alphas.tobytes() == b.policy.alphas.tobytes()
+    assert a.policy.actions.tolist() == b.policy.actions.tolist()
+    assert a.lower == b.lower and a.upper == b.upper
+
+
+def test_honours_a_tiny_time_limit():
+    m = cassandra.read(LOCAL[18])  # one of the hard (sigma 1.0, level 3) models
+    solve(m, "dense", Settings(time_limit=0.5))  # warm up imports
+    t = time.perf_counter()
+    r = solve(m, "dense", Settings(time_limit=0.002, precision=1e-6))
+    assert time.perf_counter() - t < 0.05
+    assert r.status == "time_limit"
+    assert r.lower <= r.upper
+
+
+def test_iteration_limit():
+    r = solve(load("4x3.95.POMDP"), "dense", Settings(max_iterations=2, precision=1e-6))
+    assert r.iterations == 2 and r.status == "iteration_limit"
+
+
+def test_supports_says_why_not():
+    from khc.pomdp.model import from_dense
+    n = 500
+    m = from_dense([f"s{i}" for i in range(n)], ["a"], ["o"], np.eye(n)[None], np.ones((1, n, 1)),
+                   np.zeros((1, n)), 0.9)
+    reason = get("dense").supports(m)
+    assert isinstance(reason, str) and "states" in reason
