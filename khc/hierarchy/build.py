@@ -44,7 +44,7 @@ CACHE_FORMAT = 1
 class Options:
     """Compile options; every field is recorded in the artefact (docs/hierarchy.md)."""
 
-    solver: str = "sarsop"
+    solver: str = "dense"
     time_limit: float = 2.0
     precision: float = 5.0
     belief_points: int | None = None
