@@ -118,32 +118,28 @@ def test_a_run_reaches_c12_with_control_passing_down(p12) -> None:
 
 
 def test_leaving_a_section_makes_control_go_up_then_down(p12) -> None:
-    """A forced observation sequence: while the bottom LP works in S6, the observations say the
-    robot is back in S1 (far outside the LP's local states): the LP asks for help, control
-    goes up, and comes back down once the upper levels have brought it back."""
+    """A forced observation sequence: while the bottom LP works in S6, an observation says the
+    robot is in C1 (it was carried off, far outside the LP's local states). The LPs ask for
+    help one after the other, control goes up to the buildings, then comes back down as the
+    upper levels bring the robot back; the rest of the run is simulated from C1."""
+    from khc.run.env import Simulator
+
     h, _ = p12
-    m = h.bottom.model
     policy = h.plan("C12", start="C11")
-    # first the LPs hand control down to the bottom LP (the robot is in S6 already)
-    forced = ["C1", "C1", "C1"]
-    seen_help = False
-    for k in range(60):
+    policy.act()
+    policy.observe("C1")  # impossible from C11: the filter relocalises near C1
+    env = Simulator(h.bottom.model, _idx(h, "C1"), np.random.default_rng(4))
+    for _ in range(80):
         if policy.done:
             break
-        policy.act()
-        obs = forced[k] if k < len(forced) else _likely_obs(policy)
-        policy.observe(obs)
-        seen_help |= any(e.kind == "help" for e in policy.trace)
+        policy.observe(env.step(policy.act()))
     kinds = [(e.kind, e.policy) for e in policy.trace if e.kind in ("help", "terminate")]
-    assert seen_help, kinds
+    helps = [p for k, p in kinds if k == "help"]
+    assert helps[:3] == ["LP4:C12", "LP3:S6", "LP2:R3"], kinds
     first_help = next(i for i, (k, _) in enumerate(kinds) if k == "help")
-    assert any(k == "terminate" for k, _ in kinds[first_help:])
-    assert m.n_states == 12
-
-
-def _likely_obs(policy) -> str:
-    """The observation of the most likely state (so the run continues sensibly)."""
-    return policy.h.bottom.model.observations[int(np.argmax(policy.bottom_belief))]
+    assert [p for k, p in kinds[first_help:] if k == "terminate"][-4:] == \
+        ["LP1:B2", "LP2:R3", "LP3:S6", "LP4:C12"]
+    assert policy.failure is None and env.state == "C12"
 
 
 def test_every_run_ends(p12) -> None:

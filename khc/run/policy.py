@@ -338,12 +338,20 @@ class HierarchicalPolicy:
     def _loop(self, pol: Policy, local: LocalPOMDP, term: int, helper: int | None,
               depth: int) -> Generator[int, int, str]:
         last, repeats = None, 0
+        # Local actions (abstract actions) that returned without a concrete step since the
+        # belief last changed: running one again at the same belief cannot do anything else,
+        # so the policy takes its best other action (docs/run.md, "Executing a policy").
+        idle: set[int] = set()
         while True:
             level_b = self.level_belief(pol.level)
             b = local_belief(level_b, local.states, local.model.n_states)
             outside = np.delete(level_b, local.states)
             alphas = entropy_weighted(pol.alphas, local.extra, outside)
-            a = int(pol.alpha_actions[int(np.argmax(alphas @ b))])
+            values = alphas @ b
+            if idle:
+                values = np.where(np.isin(pol.alpha_actions, list(idle)), -np.inf, values)
+            a = term if not np.isfinite(values).any() else \
+                int(pol.alpha_actions[int(np.argmax(values))])
             if a == term:
                 return "terminate"
             if helper is not None and a == helper:
@@ -357,6 +365,7 @@ class HierarchicalPolicy:
                 self.trace.append(Event(self.steps, "action", pol.level, pol.name, name,
                                         self.h.bottom.model.observations[obs]))
                 last, repeats = None, 0
+                idle.clear()
                 continue
             steps_before = self.steps
             if level_action == last:
@@ -370,3 +379,6 @@ class HierarchicalPolicy:
             yield from self._execute(self._aa_policy(pol.level, level_action))
             if self.steps > steps_before:
                 repeats = 0
+                idle.clear()
+            else:
+                idle.add(a)
