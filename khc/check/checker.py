@@ -1074,27 +1074,9 @@ _NAME_RANGE = re.compile(r"([A-Za-z_][A-Za-z0-9_']*?)(\d+)\s*\.\.\s*\1(\d+)")
 def _names_in_statement(text: str, pos: int) -> set[str]:
     """The names written in the statement around offset ``pos`` (from the terminator before it
     to the one after it, as the parser drops it), with ``C1..C3`` expanded."""
-    bounds = [0]
-    i, n = 0, len(text)
-    while i < n:
-        c = text[i]
-        if c == "%" or text.startswith("//", i):
-            j = text.find("\n", i)
-            i = n if j < 0 else j
-            continue
-        if c == '"':
-            j = text.find('"', i + 1)
-            i = n if j < 0 else j + 1
-            continue
-        if text.startswith("..", i):
-            i += 2
-            continue
-        if c == ";" or (c == "." and not (text[i - 1:i].isdigit() and text[i + 1:i + 2].isdigit())):
-            bounds.append(i + 1)
-        i += 1
-    bounds.append(n)
-    start = max((b for b in bounds if b <= pos), default=0)
-    end = min((b for b in bounds if b > pos), default=n)
+    from khc.syntax.parser import statement_bounds
+
+    start, end = statement_bounds(text, pos)
     stmt = "\n".join(line.split("%")[0] for line in text[start:end].split("\n"))
     names = set(_WORD.findall(stmt))
     for prefix, lo, hi in _NAME_RANGE.findall(stmt):

@@ -438,7 +438,7 @@ def _example_parser() -> Lark:
     return Lark(_grammar(), parser="lalr")
 
 
-def _statement_bounds(text: str, pos: int) -> tuple[int, int]:
+def statement_bounds(text: str, pos: int) -> tuple[int, int]:
     """The extent of the statement holding ``pos``: from just after the previous terminator
     (';' or a rule's '.') to just after the next one. Comments and ranges ('..') are skipped."""
     terminators = _terminator_positions(text)
@@ -527,13 +527,13 @@ def parse_text(text: str, path: str) -> ParseResult:
                 span = _point_at(path, current, missing[1])
             diags.append(Diagnostic.make(code, message, span))
             pos = span.start
-            start, end = _statement_bounds(current, pos)
+            start, end = statement_bounds(current, pos)
             if missing is not None:
                 # blank the unterminated statement only: the next one starts at the token
                 # the parser stopped at, and is checked as usual
                 tok = err.token
                 end = len(current) if tok.type == "$END" else tok.start_pos
-                start = _statement_bounds(current, max(missing[1] - 1, 0))[0]
+                start = statement_bounds(current, max(missing[1] - 1, 0))[0]
             if start >= end or current[start:end].strip() == "":
                 header, stmts = None, ()
                 break
