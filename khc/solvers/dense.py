@@ -294,12 +294,25 @@ class _Arrays:
         return up
 
 
+def _mix(z: np.ndarray) -> np.ndarray:
+    """The splitmix64 finaliser, elementwise on a uint64 array (wrapping arithmetic)."""
+    z = z ^ (z >> np.uint64(30))
+    z *= np.uint64(0xBF58476D1CE4E5B9)
+    z ^= z >> np.uint64(27)
+    z *= np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
 def _keys(X: np.ndarray) -> np.ndarray:
-    """One int64 hash per row of an int64 array (wrapping arithmetic: exact, deterministic)."""
+    """One 64-bit hash per row of an int64 array: every entry, offset by its column, goes
+    through a mixing function before the row sum (exact, deterministic). A linear hash (a
+    weighted sum of the entries) is not enough: two beliefs with the same mass on the same
+    linear combinations of states collide, and the backups then share one successor vector
+    between different beliefs."""
     n = X.shape[1]
-    mult = (np.arange(1, n + 1, dtype=np.int64) * np.int64(0x9E3779B97F4A7C15 - (1 << 64))) | 1
+    col = np.arange(1, n + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
     with np.errstate(over="ignore"):
-        return (X * mult).sum(axis=1) ^ (X[:, ::-1] * (mult + 2)).sum(axis=1)
+        return _mix(_mix(X.view(np.uint64) + col).sum(axis=1)).view(np.int64)
 
 
 def _belief_keys(B: np.ndarray) -> np.ndarray:

@@ -98,3 +98,13 @@ def test_supports_says_why_not():
                    np.zeros((1, n)), 0.9)
     reason = get("dense").supports(m)
     assert isinstance(reason, str) and "states" in reason
+
+
+def test_belief_keys_tell_apart_beliefs_a_linear_hash_confuses():
+    """The old weighted-sum hash gave these the same key (same total, same first moment, same
+    mass on even states); the backups then shared one successor vector between them and the
+    sweeps never settled (the solve ran to its time limit)."""
+    from khc.solvers.dense import _belief_keys
+    B = np.array([[0.5, 0, 0, 0.5], [0, 0.5, 0.5, 0], [0.25, 0.25, 0.25, 0.25]])
+    assert len(set(_belief_keys(B).tolist())) == 3
+    assert _belief_keys(B).tolist() == _belief_keys(B.copy()).tolist()
