@@ -51,8 +51,6 @@ CHUNK_ENTRIES = 1_000_000
 #: FIB iterations at most, and the share of the time limit they may use.
 FIB_ITERATIONS = 200
 FIB_SHARE = 0.1
-#: From this many vectors on, a backup finds the best vector once per distinct successor belief.
-DEDUP_VECTORS = 32
 #: Decimals beliefs are rounded to when deciding whether two are the same.
 DECIMALS = 9
 
@@ -108,9 +106,10 @@ class DenseSolver(Solver):
         while True:
             # -- sweeps until the values at the points settle
             converged = False
+            P = d.prepare(B)
             while it < max_iter:
                 it += 1
-                newG, newA, v = d.backup(B, G)
+                newG, newA, v = d.backup(P, G)
                 cur = B @ G.T
                 kold = cur.argmax(axis=1)
                 old = cur[np.arange(len(B)), kold]
@@ -180,6 +179,16 @@ class _Light(Prepared):
         return np.linalg.solve(M, self.R[:, :, None])[:, :, 0]
 
 
+class _Chunk:
+    """One chunk of a prepared belief set (:meth:`_Arrays.prepare`)."""
+
+    __slots__ = ("B", "BT", "a_i", "n_i", "o_i", "p_o", "X", "inv", "q0")
+
+    def __init__(self, B, BT, a_i, n_i, o_i, p_o, X, inv, q0) -> None:
+        self.B, self.BT, self.a_i, self.n_i, self.o_i = B, BT, a_i, n_i, o_i
+        self.p_o, self.X, self.inv, self.q0 = p_o, X, inv, q0
+
+
 class _Arrays:
     """The model as stacked dense arrays, and the batched operations on belief sets."""
 
@@ -194,49 +203,55 @@ class _Arrays:
         self.prep = prep
         self.chunk = max(1, CHUNK_ENTRIES // max(1, self.nA * self.nS * self.nO))
 
-    def backup(self, B: np.ndarray, G: np.ndarray):
-        """Point-based backup of every row of ``B`` against ``G``: ``(alphas, actions, values)``."""
-        N = len(B)
-        out_alpha = np.empty((N, self.nS))
-        out_act = np.empty(N, dtype=np.int64)
-        out_val = np.empty(N)
-        for lo in range(0, N, self.chunk):
-            a, act, v = self._backup(B[lo:lo + self.chunk], G)
-            out_alpha[lo:lo + len(a)], out_act[lo:lo + len(a)], out_val[lo:lo + len(a)] = a, act, v
-        return out_alpha, out_act, out_val
-
-    def _backup(self, B, G):
-        N, nA, nO = len(B), self.nA, self.nO
-        g = self.gamma
-        BT = (B @ self.Tcat).reshape(N, nA, self.nS)                  # (N, A, S)
-        po = np.matmul(BT.transpose(1, 0, 2), self.Z)                 # (A, N, O)
-        a_i, n_i, o_i = np.nonzero(po > PROB_EPS)
-        # Pr(s2, o | b, a) at the reachable (b, a, o) only, one row each: (M, S)
-        X = BT[n_i, a_i] * self.Zt[a_i, o_i]
-        if len(G) >= DEDUP_VECTORS:
-            # many (b, a, o) lead to the same belief: find the best vector once per belief
+    def prepare(self, B: np.ndarray) -> list:
+        """What the backups of the belief set ``B`` need that does not depend on the vectors,
+        computed once per belief set (the sweeps of a round all back up the same beliefs): per
+        chunk of beliefs, ``b T_a``, the reachable ``(b, a, o)`` and the distinct successor
+        beliefs they lead to."""
+        nA, nS = self.nA, self.nS
+        out = []
+        for lo in range(0, len(B), self.chunk):
+            Bc = B[lo:lo + self.chunk]
+            N = len(Bc)
+            BT = (Bc @ self.Tcat).reshape(N, nA, nS)                  # (N, A, S)
+            po = np.matmul(BT.transpose(1, 0, 2), self.Z)             # (A, N, O)
+            a_i, n_i, o_i = np.nonzero(po > PROB_EPS)
             p_o = po[a_i, n_i, o_i]
+            # the successor belief of each reachable (b, a, o), one row each: (M, S); many
+            # (b, a, o) lead to the same belief, the best vector is found once per belief
+            X = BT[n_i, a_i] * self.Zt[a_i, o_i]
             X /= p_o[:, None]
             _, first, inv = np.unique(_belief_keys(X), return_index=True, return_inverse=True)
-            vals = X[first] @ G.T                                     # (U, K)
-            ku = vals.argmax(axis=1)
-            kbest = ku[inv]
-            best = vals[np.arange(len(ku)), ku][inv] * p_o
-        else:
-            vals = X @ G.T                                            # (M, K)
-            kbest = vals.argmax(axis=1)
-            best = vals[np.arange(len(kbest)), kbest]
+            out.append(_Chunk(Bc, BT, a_i, n_i, o_i, p_o, np.ascontiguousarray(X[first]),
+                              inv.reshape(-1), Bc @ self.R.T))
+        return out
+
+    def backup(self, P: list, G: np.ndarray):
+        """Point-based backup of every belief of ``P`` (:meth:`prepare`) against ``G``:
+        ``(alphas, actions, values)``."""
+        res = [self._backup(c, G) for c in P]
+        if len(res) == 1:
+            return res[0]
+        return tuple(np.concatenate(x) for x in zip(*res))
+
+    def _backup(self, c, G):
+        N, nA, nO = len(c.B), self.nA, self.nO
+        g = self.gamma
+        vals = c.X @ G.T                                              # (U, K)
+        ku = vals.argmax(axis=1)
+        kbest = ku[c.inv]
+        best = vals[np.arange(len(ku)), ku][c.inv] * c.p_o
         # value of each (belief, action): expected reward + gamma * sum_o max_k Pr(o) b_o . g_k
-        q = B @ self.R.T                                              # (N, A)
-        q += g * np.bincount(n_i * nA + a_i, weights=best, minlength=N * nA).reshape(N, nA)
+        q = c.q0 + g * np.bincount(c.n_i * nA + c.a_i, weights=best,
+                                   minlength=N * nA).reshape(N, nA)
         act = q.argmax(axis=1)
         v = q[np.arange(N), act]
         # the chosen action's vector: unreachable observations take the vector best at b T_a
         rows = np.arange(N)
-        kf = (BT[rows, act] @ G.T).argmax(axis=1)                     # (N,)
+        kf = (c.BT[rows, act] @ G.T).argmax(axis=1)                   # (N,)
         k = np.repeat(kf[:, None], nO, axis=1)                        # (N, O)
-        sel = a_i == act[n_i]
-        k[n_i[sel], o_i[sel]] = kbest[sel]
+        sel = c.a_i == act[c.n_i]
+        k[c.n_i[sel], c.o_i[sel]] = kbest[sel]
         Za = self.Z[act]                                              # (N, S, O)
         W = np.einsum("nto,not->nt", Za, G[k])                        # (N, S)
         alpha = self.R[act] + g * np.matmul(self.T[act], W[:, :, None])[:, :, 0]
