@@ -53,6 +53,8 @@ FIB_ITERATIONS = 200
 FIB_SHARE = 0.1
 #: Decimals beliefs are rounded to when deciding whether two are the same.
 DECIMALS = 9
+#: Sweeps on a belief set that will still grow stop at this multiple of the final tolerance.
+ROUND_TOL = 20.0
 
 
 class DenseSolver(Solver):
@@ -93,7 +95,9 @@ class DenseSolver(Solver):
 
         G = prep.blind_lower_bound()
         acts = np.arange(prep.nA)
-        Qu = prep.mdp_q()                  # upper bound vectors (FIB tightens them at the end)
+        # upper bound vectors: the MDP values tightened by FIB first (the gaps that decide the
+        # belief set's growth and the actions a backup may skip are taken against them)
+        _, Qu = d.fib(prep.mdp_q(), clock, prec, float((G @ prep.start).max()), ret_q=True)
         # the belief set: corners and start; start and the start's support (where the hierarchy
         # starts its runs) have weight 1, the other corners 0 (expanded only when reached)
         B = np.vstack([prep.start[None, :], np.eye(prep.nS)])
@@ -103,10 +107,21 @@ class DenseSolver(Solver):
         thresh = EXPAND_SHARE * prec
         status, it, rounds = "iteration_limit", 0, 0
         lower = float((G @ prep.start).max())
+        loose = True
+        P = None
         while True:
             # -- sweeps until the values at the points settle
             converged = False
-            P = d.prepare(B)
+            if P is None:
+                # an action whose upper bound at a belief is below the lower bound there cannot
+                # be the backup's choice (its backed-up value is at most its upper bound) for
+                # the whole round (the lower bound only grows): its successors are not needed
+                low = (B @ G.T).max(axis=1)
+                ub = B @ Qu.T
+                keep = ub >= low[:, None] - 1e-9
+                keep[np.arange(len(B)), ub.argmax(axis=1)] = True
+                P = d.prepare(B, keep)
+            stop = tol * (ROUND_TOL if loose else 1.0)
             while it < max_iter:
                 it += 1
                 newG, newA, v = d.backup(P, G)
@@ -117,7 +132,7 @@ class DenseSolver(Solver):
                 newG[worse] = G[kold[worse]]
                 newA[worse] = acts[kold[worse]]
                 G, acts = _unique_vectors(newG, newA)
-                if float(np.max(v - old, initial=0.0)) <= tol or g == 0.0:
+                if float(np.max(v - old, initial=0.0)) <= stop or g == 0.0:
                     converged = True
                     break
                 if clock.out():
@@ -140,8 +155,12 @@ class DenseSolver(Solver):
             gap = (B @ Qu.T).max(axis=1) - V.max(axis=1)
             todo = np.flatnonzero(~expanded & (w * gap > thresh))
             if not len(todo) or rounds >= MAX_ROUNDS or len(B) >= max_beliefs:
+                if loose:
+                    loose = False          # the last belief set: sweep on to the precision
+                    continue
                 status = "converged"
                 break
+            P = None
             rounds += 1
             greedy = acts[V[todo].argmax(axis=1)]
             nb, nw = d.successors(B[todo], w[todo], greedy)
@@ -203,7 +222,7 @@ class _Arrays:
         self.prep = prep
         self.chunk = max(1, CHUNK_ENTRIES // max(1, self.nA * self.nS * self.nO))
 
-    def prepare(self, B: np.ndarray) -> list:
+    def prepare(self, B: np.ndarray, keep: np.ndarray) -> list:
         """What the backups of the belief set ``B`` need that does not depend on the vectors,
         computed once per belief set (the sweeps of a round all back up the same beliefs): per
         chunk of beliefs, ``b T_a``, the reachable ``(b, a, o)`` and the distinct successor
@@ -211,19 +230,21 @@ class _Arrays:
         nA, nS = self.nA, self.nS
         out = []
         for lo in range(0, len(B), self.chunk):
-            Bc = B[lo:lo + self.chunk]
+            Bc, kc = B[lo:lo + self.chunk], keep[lo:lo + self.chunk]
             N = len(Bc)
             BT = (Bc @ self.Tcat).reshape(N, nA, nS)                  # (N, A, S)
             po = np.matmul(BT.transpose(1, 0, 2), self.Z)             # (A, N, O)
-            a_i, n_i, o_i = np.nonzero(po > PROB_EPS)
+            a_i, n_i, o_i = np.nonzero((po > PROB_EPS) & kc.T[:, :, None])
             p_o = po[a_i, n_i, o_i]
             # the successor belief of each reachable (b, a, o), one row each: (M, S); many
             # (b, a, o) lead to the same belief, the best vector is found once per belief
             X = BT[n_i, a_i] * self.Zt[a_i, o_i]
             X /= p_o[:, None]
             _, first, inv = np.unique(_belief_keys(X), return_index=True, return_inverse=True)
+            q0 = Bc @ self.R.T
+            q0[~kc] = -np.inf
             out.append(_Chunk(Bc, BT, a_i, n_i, o_i, p_o, np.ascontiguousarray(X[first]),
-                              inv.reshape(-1), Bc @ self.R.T))
+                              inv.reshape(-1), q0))
         return out
 
     def backup(self, P: list, G: np.ndarray):
@@ -280,7 +301,7 @@ class _Arrays:
             return np.zeros((0, self.nS)), np.zeros(0)
         return np.vstack(outB), np.concatenate(outW)
 
-    def fib(self, Q: np.ndarray, clock, precision: float, lower: float) -> float:
+    def fib(self, Q: np.ndarray, clock, precision: float, lower: float, ret_q=False):
         """An upper bound at the start belief: FIB iterates from the MDP values ``Q`` (each one
         a bound), until they settle, the gap to ``lower`` is within ``precision``, or the time
         share runs out. One iteration is a few array operations over the nonzeros of ``Z``."""
@@ -288,7 +309,7 @@ class _Arrays:
         g = self.gamma
         up = float((Q @ start).max())
         if g == 0.0 or up - lower <= precision:
-            return up
+            return (up, Q) if ret_q else up
         Zt = self.Z.transpose(0, 2, 1)                                  # (A, O, S)
         a_i, o_i, s_i = np.nonzero(Zt > 0)                               # sorted by (a, o)
         M = self.T[a_i, :, s_i] * Zt[a_i, o_i, s_i][:, None]             # (NZ, S)
@@ -306,7 +327,7 @@ class _Arrays:
             up = float((Q @ start).max())
             if delta <= tol or up - lower <= precision or time.perf_counter() > deadline:
                 break
-        return up
+        return (up, Q) if ret_q else up
 
 
 def _mix(z: np.ndarray) -> np.ndarray:

@@ -108,3 +108,22 @@ def test_belief_keys_tell_apart_beliefs_a_linear_hash_confuses():
     B = np.array([[0.5, 0, 0, 0.5], [0, 0.5, 0.5, 0], [0.25, 0.25, 0.25, 0.25]])
     assert len(set(_belief_keys(B).tolist())) == 3
     assert _belief_keys(B).tolist() == _belief_keys(B.copy()).tolist()
+
+
+HARD = sorted(glob.glob(os.path.join(ROOT, "bench", "data", "hard", "*.pomdp")))
+
+
+@pytest.mark.parametrize("path", HARD[4:7], ids=os.path.basename)
+def test_hard_models_settle_well_below_the_limit_deterministically(path):
+    """σ = 1.0 models that used to run to the 2 s limit (sweeps that never settled)."""
+    m = cassandra.read(path)
+    s = Settings(precision=5.0, time_limit=2.0)
+    solve(m, "dense", s)
+    t = time.perf_counter()
+    a = solve(m, "dense", s)
+    assert time.perf_counter() - t < 0.5
+    assert a.status in ("converged", "precision_reached")
+    assert a.lower <= a.upper + 1e-9
+    b = solve(m, "dense", s)
+    assert a.policy.alphas.tobytes() == b.policy.alphas.tobytes()
+    assert a.policy.actions.tolist() == b.policy.actions.tolist()
