@@ -95,9 +95,11 @@ class DenseSolver(Solver):
 
         G = prep.blind_lower_bound()
         acts = np.arange(prep.nA)
-        # upper bound vectors: the MDP values tightened by FIB first (the gaps that decide the
-        # belief set's growth and the actions a backup may skip are taken against them)
-        _, Qu = d.fib(prep.mdp_q(), clock, prec, float((G @ prep.start).max()), ret_q=True)
+        # upper bound vectors: the MDP values, tightened by FIB after the first round where the
+        # gap at the start is still above the precision (the gaps that decide the belief set's
+        # growth and the actions a backup may skip are taken against them)
+        Qu = prep.mdp_q()
+        tightened = False
         # the belief set: corners and start; start and the start's support (where the hierarchy
         # starts its runs) have weight 1, the other corners 0 (expanded only when reached)
         B = np.vstack([prep.start[None, :], np.eye(prep.nS)])
@@ -151,6 +153,9 @@ class DenseSolver(Solver):
                 break
             # -- expand, under the greedy action, the beliefs whose weighted gap may still
             # matter at the start belief
+            if not tightened:
+                tightened = True
+                _, Qu = d.fib(Qu, clock, prec, lower, ret_q=True)
             V = B @ G.T
             gap = (B @ Qu.T).max(axis=1) - V.max(axis=1)
             todo = np.flatnonzero(~expanded & (w * gap > thresh))
