@@ -15,7 +15,10 @@ observations (khc's local POMDPs: ~8–40 states, a few tens of actions and obse
   :data:`MAX_ROUNDS` rounds were made.
 * **Sweeps**: a belief keeps its old vector where the backup does not improve it, so the values at
   the belief points never decrease; sweeps stop when the largest change at a point is below
-  ``precision * (1 - gamma)``.
+  ``precision * (1 - gamma)`` (:data:`ROUND_TOL` times that on a belief set that will still
+  grow). The vector-independent part of a backup (``b T_a``, the reachable ``(b, a, o)``, the
+  distinct successor beliefs) is prepared once per belief set, and actions whose upper bound at a
+  belief is below its lower bound are left out for the round (they cannot be chosen).
 * **Upper bound**: the fast informed bound iterated from the MDP values (as :mod:`fib`, here on
   the dense arrays in one batched product per iteration). Every iterate is an upper bound, so it
   is cut off after :data:`FIB_ITERATIONS` iterations or a share of the time limit.
