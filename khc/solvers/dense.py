@@ -15,7 +15,10 @@ observations (khc's local POMDPs: ~8–40 states, a few tens of actions and obse
   :data:`MAX_ROUNDS` rounds were made.
 * **Sweeps**: a belief keeps its old vector where the backup does not improve it, so the values at
   the belief points never decrease; sweeps stop when the largest change at a point is below
-  ``precision * (1 - gamma)``.
+  ``precision * (1 - gamma)`` (:data:`ROUND_TOL` times that on a belief set that will still
+  grow). The vector-independent part of a backup (``b T_a``, the reachable ``(b, a, o)``, the
+  distinct successor beliefs) is prepared once per belief set, and actions whose upper bound at a
+  belief is below its lower bound are left out for the round (they cannot be chosen).
 * **Upper bound**: the fast informed bound iterated from the MDP values (as :mod:`fib`, here on
   the dense arrays in one batched product per iteration). Every iterate is an upper bound, so it
   is cut off after :data:`FIB_ITERATIONS` iterations or a share of the time limit.
@@ -51,10 +54,10 @@ CHUNK_ENTRIES = 1_000_000
 #: FIB iterations at most, and the share of the time limit they may use.
 FIB_ITERATIONS = 200
 FIB_SHARE = 0.1
-#: From this many vectors on, a backup finds the best vector once per distinct successor belief.
-DEDUP_VECTORS = 32
 #: Decimals beliefs are rounded to when deciding whether two are the same.
 DECIMALS = 9
+#: Sweeps on a belief set that will still grow stop at this multiple of the final tolerance.
+ROUND_TOL = 20.0
 
 
 class DenseSolver(Solver):
@@ -95,7 +98,11 @@ class DenseSolver(Solver):
 
         G = prep.blind_lower_bound()
         acts = np.arange(prep.nA)
-        Qu = prep.mdp_q()                  # upper bound vectors (FIB tightens them at the end)
+        # upper bound vectors: the MDP values, tightened by FIB after the first round where the
+        # gap at the start is still above the precision (the gaps that decide the belief set's
+        # growth and the actions a backup may skip are taken against them)
+        Qu = prep.mdp_q()
+        tightened = False
         # the belief set: corners and start; start and the start's support (where the hierarchy
         # starts its runs) have weight 1, the other corners 0 (expanded only when reached)
         B = np.vstack([prep.start[None, :], np.eye(prep.nS)])
@@ -105,12 +112,24 @@ class DenseSolver(Solver):
         thresh = EXPAND_SHARE * prec
         status, it, rounds = "iteration_limit", 0, 0
         lower = float((G @ prep.start).max())
+        loose = True
+        P = None
         while True:
             # -- sweeps until the values at the points settle
             converged = False
+            if P is None:
+                # an action whose upper bound at a belief is below the lower bound there cannot
+                # be the backup's choice (its backed-up value is at most its upper bound) for
+                # the whole round (the lower bound only grows): its successors are not needed
+                low = (B @ G.T).max(axis=1)
+                ub = B @ Qu.T
+                keep = ub >= low[:, None] - 1e-9
+                keep[np.arange(len(B)), ub.argmax(axis=1)] = True
+                P = d.prepare(B, keep)
+            stop = tol * (ROUND_TOL if loose else 1.0)
             while it < max_iter:
                 it += 1
-                newG, newA, v = d.backup(B, G)
+                newG, newA, v = d.backup(P, G)
                 cur = B @ G.T
                 kold = cur.argmax(axis=1)
                 old = cur[np.arange(len(B)), kold]
@@ -118,7 +137,7 @@ class DenseSolver(Solver):
                 newG[worse] = G[kold[worse]]
                 newA[worse] = acts[kold[worse]]
                 G, acts = _unique_vectors(newG, newA)
-                if float(np.max(v - old, initial=0.0)) <= tol or g == 0.0:
+                if float(np.max(v - old, initial=0.0)) <= stop or g == 0.0:
                     converged = True
                     break
                 if clock.out():
@@ -137,12 +156,19 @@ class DenseSolver(Solver):
                 break
             # -- expand, under the greedy action, the beliefs whose weighted gap may still
             # matter at the start belief
+            if not tightened:
+                tightened = True
+                _, Qu = d.fib(Qu, clock, prec, lower, ret_q=True)
             V = B @ G.T
             gap = (B @ Qu.T).max(axis=1) - V.max(axis=1)
             todo = np.flatnonzero(~expanded & (w * gap > thresh))
             if not len(todo) or rounds >= MAX_ROUNDS or len(B) >= max_beliefs:
+                if loose:
+                    loose = False          # the last belief set: sweep on to the precision
+                    continue
                 status = "converged"
                 break
+            P = None
             rounds += 1
             greedy = acts[V[todo].argmax(axis=1)]
             nb, nw = d.successors(B[todo], w[todo], greedy)
@@ -180,6 +206,16 @@ class _Light(Prepared):
         return np.linalg.solve(M, self.R[:, :, None])[:, :, 0]
 
 
+class _Chunk:
+    """One chunk of a prepared belief set (:meth:`_Arrays.prepare`)."""
+
+    __slots__ = ("B", "BT", "a_i", "n_i", "o_i", "p_o", "X", "inv", "q0")
+
+    def __init__(self, B, BT, a_i, n_i, o_i, p_o, X, inv, q0) -> None:
+        self.B, self.BT, self.a_i, self.n_i, self.o_i = B, BT, a_i, n_i, o_i
+        self.p_o, self.X, self.inv, self.q0 = p_o, X, inv, q0
+
+
 class _Arrays:
     """The model as stacked dense arrays, and the batched operations on belief sets."""
 
@@ -194,49 +230,57 @@ class _Arrays:
         self.prep = prep
         self.chunk = max(1, CHUNK_ENTRIES // max(1, self.nA * self.nS * self.nO))
 
-    def backup(self, B: np.ndarray, G: np.ndarray):
-        """Point-based backup of every row of ``B`` against ``G``: ``(alphas, actions, values)``."""
-        N = len(B)
-        out_alpha = np.empty((N, self.nS))
-        out_act = np.empty(N, dtype=np.int64)
-        out_val = np.empty(N)
-        for lo in range(0, N, self.chunk):
-            a, act, v = self._backup(B[lo:lo + self.chunk], G)
-            out_alpha[lo:lo + len(a)], out_act[lo:lo + len(a)], out_val[lo:lo + len(a)] = a, act, v
-        return out_alpha, out_act, out_val
-
-    def _backup(self, B, G):
-        N, nA, nO = len(B), self.nA, self.nO
-        g = self.gamma
-        BT = (B @ self.Tcat).reshape(N, nA, self.nS)                  # (N, A, S)
-        po = np.matmul(BT.transpose(1, 0, 2), self.Z)                 # (A, N, O)
-        a_i, n_i, o_i = np.nonzero(po > PROB_EPS)
-        # Pr(s2, o | b, a) at the reachable (b, a, o) only, one row each: (M, S)
-        X = BT[n_i, a_i] * self.Zt[a_i, o_i]
-        if len(G) >= DEDUP_VECTORS:
-            # many (b, a, o) lead to the same belief: find the best vector once per belief
+    def prepare(self, B: np.ndarray, keep: np.ndarray) -> list:
+        """What the backups of the belief set ``B`` need that does not depend on the vectors,
+        computed once per belief set (the sweeps of a round all back up the same beliefs): per
+        chunk of beliefs, ``b T_a``, the reachable ``(b, a, o)`` and the distinct successor
+        beliefs they lead to."""
+        nA, nS = self.nA, self.nS
+        out = []
+        for lo in range(0, len(B), self.chunk):
+            Bc, kc = B[lo:lo + self.chunk], keep[lo:lo + self.chunk]
+            N = len(Bc)
+            BT = (Bc @ self.Tcat).reshape(N, nA, nS)                  # (N, A, S)
+            po = np.matmul(BT.transpose(1, 0, 2), self.Z)             # (A, N, O)
+            a_i, n_i, o_i = np.nonzero((po > PROB_EPS) & kc.T[:, :, None])
             p_o = po[a_i, n_i, o_i]
+            # the successor belief of each reachable (b, a, o), one row each: (M, S); many
+            # (b, a, o) lead to the same belief, the best vector is found once per belief
+            X = BT[n_i, a_i] * self.Zt[a_i, o_i]
             X /= p_o[:, None]
             _, first, inv = np.unique(_belief_keys(X), return_index=True, return_inverse=True)
-            vals = X[first] @ G.T                                     # (U, K)
-            ku = vals.argmax(axis=1)
-            kbest = ku[inv]
-            best = vals[np.arange(len(ku)), ku][inv] * p_o
-        else:
-            vals = X @ G.T                                            # (M, K)
-            kbest = vals.argmax(axis=1)
-            best = vals[np.arange(len(kbest)), kbest]
+            q0 = Bc @ self.R.T
+            q0[~kc] = -np.inf
+            out.append(_Chunk(Bc, BT, a_i, n_i, o_i, p_o, np.ascontiguousarray(X[first]),
+                              inv.reshape(-1), q0))
+        return out
+
+    def backup(self, P: list, G: np.ndarray):
+        """Point-based backup of every belief of ``P`` (:meth:`prepare`) against ``G``:
+        ``(alphas, actions, values)``."""
+        res = [self._backup(c, G) for c in P]
+        if len(res) == 1:
+            return res[0]
+        return tuple(np.concatenate(x) for x in zip(*res))
+
+    def _backup(self, c, G):
+        N, nA, nO = len(c.B), self.nA, self.nO
+        g = self.gamma
+        vals = c.X @ G.T                                              # (U, K)
+        ku = vals.argmax(axis=1)
+        kbest = ku[c.inv]
+        best = vals[np.arange(len(ku)), ku][c.inv] * c.p_o
         # value of each (belief, action): expected reward + gamma * sum_o max_k Pr(o) b_o . g_k
-        q = B @ self.R.T                                              # (N, A)
-        q += g * np.bincount(n_i * nA + a_i, weights=best, minlength=N * nA).reshape(N, nA)
+        q = c.q0 + g * np.bincount(c.n_i * nA + c.a_i, weights=best,
+                                   minlength=N * nA).reshape(N, nA)
         act = q.argmax(axis=1)
         v = q[np.arange(N), act]
         # the chosen action's vector: unreachable observations take the vector best at b T_a
         rows = np.arange(N)
-        kf = (BT[rows, act] @ G.T).argmax(axis=1)                     # (N,)
+        kf = (c.BT[rows, act] @ G.T).argmax(axis=1)                   # (N,)
         k = np.repeat(kf[:, None], nO, axis=1)                        # (N, O)
-        sel = a_i == act[n_i]
-        k[n_i[sel], o_i[sel]] = kbest[sel]
+        sel = c.a_i == act[c.n_i]
+        k[c.n_i[sel], c.o_i[sel]] = kbest[sel]
         Za = self.Z[act]                                              # (N, S, O)
         W = np.einsum("nto,not->nt", Za, G[k])                        # (N, S)
         alpha = self.R[act] + g * np.matmul(self.T[act], W[:, :, None])[:, :, 0]
@@ -265,7 +309,7 @@ class _Arrays:
             return np.zeros((0, self.nS)), np.zeros(0)
         return np.vstack(outB), np.concatenate(outW)
 
-    def fib(self, Q: np.ndarray, clock, precision: float, lower: float) -> float:
+    def fib(self, Q: np.ndarray, clock, precision: float, lower: float, ret_q=False):
         """An upper bound at the start belief: FIB iterates from the MDP values ``Q`` (each one
         a bound), until they settle, the gap to ``lower`` is within ``precision``, or the time
         share runs out. One iteration is a few array operations over the nonzeros of ``Z``."""
@@ -273,7 +317,7 @@ class _Arrays:
         g = self.gamma
         up = float((Q @ start).max())
         if g == 0.0 or up - lower <= precision:
-            return up
+            return (up, Q) if ret_q else up
         Zt = self.Z.transpose(0, 2, 1)                                  # (A, O, S)
         a_i, o_i, s_i = np.nonzero(Zt > 0)                               # sorted by (a, o)
         M = self.T[a_i, :, s_i] * Zt[a_i, o_i, s_i][:, None]             # (NZ, S)
@@ -291,15 +335,28 @@ class _Arrays:
             up = float((Q @ start).max())
             if delta <= tol or up - lower <= precision or time.perf_counter() > deadline:
                 break
-        return up
+        return (up, Q) if ret_q else up
+
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    """The splitmix64 finaliser, elementwise on a uint64 array (wrapping arithmetic)."""
+    z = z ^ (z >> np.uint64(30))
+    z *= np.uint64(0xBF58476D1CE4E5B9)
+    z ^= z >> np.uint64(27)
+    z *= np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
 
 
 def _keys(X: np.ndarray) -> np.ndarray:
-    """One int64 hash per row of an int64 array (wrapping arithmetic: exact, deterministic)."""
+    """One 64-bit hash per row of an int64 array: every entry, offset by its column, goes
+    through a mixing function before the row sum (exact, deterministic). A linear hash (a
+    weighted sum of the entries) is not enough: two beliefs with the same mass on the same
+    linear combinations of states collide, and the backups then share one successor vector
+    between different beliefs."""
     n = X.shape[1]
-    mult = (np.arange(1, n + 1, dtype=np.int64) * np.int64(0x9E3779B97F4A7C15 - (1 << 64))) | 1
+    col = np.arange(1, n + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
     with np.errstate(over="ignore"):
-        return (X * mult).sum(axis=1) ^ (X[:, ::-1] * (mult + 2)).sum(axis=1)
+        return _mix(_mix(X.view(np.uint64) + col).sum(axis=1)).view(np.int64)
 
 
 def _belief_keys(B: np.ndarray) -> np.ndarray:
