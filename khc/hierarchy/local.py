@@ -108,33 +108,37 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
     nS = n + 3
     x_extra, x_g, x_ng = n, n + 1, n + 2
 
-    # eq:def-actions-aa: actions that move a local state to another local state
+    # eq:def-actions-aa: actions that move a local state to another local state. An abstract
+    # action of the level changes only its source node, so only those starting at a local
+    # state can (the others are the identity there, eq:T-not-s0).
+    local_pos = np.full(len(level.states), -1, dtype=np.int64)
+    local_pos[states] = np.arange(n)
+    candidates = range(len(level.actions)) if (level.source < 0).all() else \
+        np.flatnonzero(np.isin(level.source, states))
     acts: list[int] = []
-    blocks: list[np.ndarray] = []
-    for a in range(len(level.actions)):
-        rows = level.T[a][states]
-        block = rows[:, states].toarray() if sp.issparse(rows) else rows[:, states]
-        moved = block.copy()
-        np.fill_diagonal(moved, 0.0)
-        if (moved > 0).any():
-            acts.append(a)
-            total = np.asarray(rows.sum(axis=1)).ravel()
+    blocks: list[tuple[np.ndarray, np.ndarray]] = []
+    for a in candidates:
+        r, c, v = _rows(level.T[a], states)
+        total = np.bincount(r, weights=v, minlength=n)
+        inside = local_pos[c]
+        keep = inside >= 0
+        block = np.zeros((n, n))
+        np.add.at(block, (r[keep], inside[keep]), v[keep])
+        if ((inside != r) & keep & (v > 0)).any():
+            acts.append(int(a))
             blocks.append((block, total))
     nA = len(acts) + 1 + int(with_help)
     term = len(acts)
     helper = term + 1 if with_help else None
 
     # eq:def-observations-aa: what the local states can give under those actions
-    obs_used: set[int] = set()
-    zblocks = []
-    for a in acts:
-        zr = sp.csr_array(level.Z[a][states])
-        obs_used |= set(zr.indices.tolist())
-        zblocks.append(zr)
-    obs = np.asarray(sorted(obs_used), dtype=np.int64)
+    zrows = [_rows(level.Z[a], states) for a in acts]
+    obs = np.unique(np.concatenate([c[v > 0] for _, c, v in zrows])) if zrows else \
+        np.zeros(0, dtype=np.int64)
     nO = len(obs) + 2
     o_none, o_extra = nO - 2, nO - 1
-    obs_pos = {int(o): i for i, o in enumerate(obs)}
+    obs_pos = np.full(len(level.observations), -1, dtype=np.int64)
+    obs_pos[obs] = np.arange(len(obs))
 
     T = np.zeros((nA, nS, nS))
     Z = np.zeros((nA, nS, nO))
@@ -144,8 +148,8 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
         T[k, :n, x_extra] = np.clip(total - block.sum(axis=1), 0.0, None)  # eq:aa-t-2
         T[k, x_extra, x_extra] = 1.0                           # eq:aa-t-3
         T[k, x_g, x_g] = T[k, x_ng, x_ng] = 1.0               # eq:aa-t-4
-        zr = zblocks[k].tocoo()
-        Z[k, zr.row, [obs_pos[int(c)] for c in zr.col]] = zr.data   # eq:aa-o-1
+        zr, zc, zv = zrows[k]
+        np.add.at(Z[k], (zr[zv > 0], obs_pos[zc[zv > 0]]), zv[zv > 0])  # eq:aa-o-1
         Z[k, x_g, o_none] = Z[k, x_ng, o_none] = 1.0           # eq:aa-o-3
         Z[k, x_extra, o_extra] = 1.0                           # eq:aa-o-4
     # terminate: eq:aa-t-4, eq:aa-t-5, eq:aa-t-6, eq:aa-o-2
@@ -176,6 +180,19 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
                   {"abstract_action": f"{names[0]} -> {names[1]}"})
     return LocalPOMDP(model, states, len(inside_children), np.asarray(acts, dtype=np.int64),
                       obs, goal)
+
+
+def _rows(m, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The entries of ``rows`` of a csr matrix as (local row, column, value) arrays — one
+    vectorised gather instead of scipy's fancy indexing."""
+    m = m if isinstance(m, sp.csr_array) else sp.csr_array(m)
+    starts, ends = m.indptr[rows], m.indptr[np.asarray(rows) + 1]
+    counts = ends - starts
+    total = int(counts.sum())
+    offsets = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    idx = offsets + np.arange(total)
+    local_rows = np.repeat(np.arange(len(rows)), counts)
+    return local_rows, m.indices[idx].astype(np.int64), m.data[idx]
 
 
 def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, n_children: int,
