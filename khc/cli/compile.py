@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         print_diagnostics(list(exc.diagnostics), args.format)
         return 1
     print_diagnostics(list(compiled.diagnostics), "text")
-    write_artefact(compiled, out, _sources(args.file))
+    write_artefact(compiled, out)
     h = compiled.hierarchy
     summary = {"output": out, "levels": len(h.sst.levels) - 1,
                "abstract_actions": len(h.actions), "solved": h.stats["solved"],
@@ -92,13 +92,6 @@ def run(args: argparse.Namespace) -> int:
               f"{summary['cached']} from the cache) in {summary['time_s']:.2f} s",
               file=sys.stderr)
     return 0
-
-
-def _sources(path: str) -> list[str]:
-    from khc.check.loader import load
-
-    return [p if Path(p).is_file() else str(Path(path)) for p in
-            (f.path for f in load(path).files)]
 
 
 class _Progress:

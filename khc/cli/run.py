@@ -135,9 +135,11 @@ def _sample_start(rng, n: int, goal: int, paths) -> int:
 def _belief_file(path: str, model) -> np.ndarray:
     from khc.errors import InputError
 
+    from pathlib import Path
+
     try:
-        doc = json.loads(open(path, encoding="utf-8").read())
-    except (OSError, ValueError) as exc:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read the belief: {exc}", path=path) from exc
     if not isinstance(doc, dict):
         raise InputError("a belief file is a JSON object {state: probability}", path=path)

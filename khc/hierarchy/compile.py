@@ -27,6 +27,8 @@ class Compiled:
     hierarchy: Hierarchy
     diagnostics: tuple[Diagnostic, ...]
     timings: Timings
+    #: every source file that went into the KB, the world first (for the artefact's hashes)
+    sources: tuple[str, ...] = ()
 
 
 def options_from(**kw) -> Options:
@@ -61,14 +63,14 @@ def compile_world(path: str | Path, options: Options, *, jobs: int = 1,
     with timings.stage("build"):
         h = build_hierarchy(result.bottom, sst, options, jobs=jobs, cache=Cache(folder),
                             progress=progress)
-    return Compiled(h, result.diagnostics, timings)
+    return Compiled(h, result.diagnostics, timings, kb.sources)
 
 
-def write_artefact(compiled: Compiled, out: str | Path, sources: list[str]) -> None:
+def write_artefact(compiled: Compiled, out: str | Path) -> None:
     from khc.hierarchy import artefact
 
     t0 = time.perf_counter()
-    artefact.write(compiled.hierarchy, out, sources)
+    artefact.write(compiled.hierarchy, out, list(compiled.sources))
     compiled.timings.stages["write"] = time.perf_counter() - t0
     from khc.fsutil import atomic_write_text
 
