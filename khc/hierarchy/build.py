@@ -57,9 +57,11 @@ class Options:
     max_steps: int = 50
     seed: int = 0
     nonexec_penalty: bool = True
+    absb_ng_reward: float = 0.0
 
     def rewards(self) -> Rewards:
-        return Rewards(self.r_plus, self.r_minus, self.step_cost, self.nonexec_penalty)
+        return Rewards(self.r_plus, self.r_minus, self.step_cost, self.nonexec_penalty,
+                       self.absb_ng_reward)
 
     def solve_key(self) -> dict:
         """What a solved-and-simulated abstract action depends on besides its local POMDP."""

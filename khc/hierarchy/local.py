@@ -59,6 +59,9 @@ class Rewards:
     minus: float = -100.0
     step: float = -1.0
     nonexec_penalty: bool = True
+    #: reward of every step in ``absb_ng`` (0: a neutral sink; R- makes a wrong ``terminate``
+    #: cost as much, discounted, as a right one gains in ``absb_g``)
+    absb_ng: float = 0.0
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -230,6 +233,8 @@ def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, n_children:
         else:                                                             # eq:aa-r-1-2
             R[term, s, :] = rw.minus if in_children[s] else rw.plus
     R[term, x_g, :] = rw.plus                                             # eq:aa-r-6
+    if rw.absb_ng:
+        R[:, n + 2, :] = rw.absb_ng
     if helper is not None:                                                # eq:help-R-add-1
         R[helper, :, :] = rw.minus
         R[helper, x_extra, :] = rw.plus
