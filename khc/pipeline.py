@@ -8,13 +8,15 @@ fails early never pays for clingo or scipy.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from khc import diagnostics as D
 from khc.check import CheckResult, check_file
+from khc.check.checker import check_loaded
+from khc.check.loader import Loaded, load
 from khc.diagnostics import Diagnostic
 
 #: Warnings about what one world does not use of a module (a relation it gives no pairs, a
@@ -106,11 +108,18 @@ def _own(diags, root: str) -> list[Diagnostic]:
     return [d for d in diags if d.code not in WORLD_USE_WARNINGS or d.span.path == root]
 
 
-def lint_file(path: str | Path, *, text: str | None = None, ground: bool = True
+def lint_file(path: str | Path, *, text: str | None = None, ground: bool = True,
+              on_checked: Callable[[Loaded, CheckResult], None] | None = None
               ) -> tuple[Diagnostic, ...]:
     """Every diagnostic for one file: the checker's, and for a world that checks clean, those
-    of grounding and weighing too (unless ``ground=False``)."""
-    checked = check_file(path, text)
+    of grounding and weighing too (unless ``ground=False``).
+
+    ``on_checked(loaded, checked)`` is called once the check stage is done, before grounding
+    (the language server publishes the checker's diagnostics early and indexes the files)."""
+    loaded = load(path, text)
+    checked = check_loaded(loaded)
+    if on_checked is not None:
+        on_checked(loaded, checked)
     kb = checked.kb
     if not ground or kb is None or kb.kind != "world" or not kb.variables or not kb.actions:
         return checked.diagnostics
