@@ -190,8 +190,9 @@ def completions(ix: Index, path: str, text: str, offset: int) -> list[Completion
             return expr()
         if "->" in part:
             return values(sort)
+        want = (sort, sort if first == "transition" else ix.obs.get(mod or "", sort))
         rels = [c for c in names("relation")
-                if sort is None or ix.signatures.get(c.label, ())[:1] == (sort,)]
+                if sort is None or ix.signatures.get(c.label) == want]
         return rels + values(sort)
     if first == "pairs":
         if "=" not in stmt:

@@ -134,12 +134,10 @@ class Index:
         wanted = set(decls)
         name = decls[0].name
         out = [o for o in self.by_name.get(name, []) if wanted.intersection(self.resolve(o))]
-        seen = {(o.span.path, o.span.start, o.span.end) for o in out}
-        for d in decls:  # a value declared by a range: the range is its declaration
-            key = (d.span.path, d.span.start, d.span.end)
-            if key not in seen:
+        for d in decls:  # a value declared inside a range (C5 of C1..C12): the range
+            if not any(o.span.path == d.span.path and d.span.start <= o.span.start
+                       and o.span.end <= d.span.end for o in out):
                 out.append(Occ(name, d.span, "value", None, True))
-                seen.add(key)
         return sorted(out, key=lambda o: (o.span.path, o.span.start))
 
     def names_of(self, *kinds: str, scope: object = None) -> list[Decl]:

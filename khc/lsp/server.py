@@ -331,13 +331,27 @@ def definition(ls: KhServer, params: T.DefinitionParams):
 
 @server.feature(T.TEXT_DOCUMENT_REFERENCES)
 def references(ls: KhServer, params: T.ReferenceParams):
-    ix, occ, _, _ = ls.occurrence_at(params.text_document.uri, params.position)
+    """Uses in the file's own index and in every open world that imports it."""
+    uri = params.text_document.uri
+    ix, occ, key, _ = ls.occurrence_at(uri, params.position)
     if occ is None:
         return None
-    refs = ix.references(ix.resolve(occ))
-    if not params.context.include_declaration:
-        refs = [o for o in refs if not o.is_decl]
-    return [span_location(ix.texts, o.span) for o in refs]
+    out, seen = [], set()
+    others = [st.index for u, st in ls.states.items()
+              if u != uri and st.index is not None and st.index is not ix
+              and key in st.index.files]
+    for each in [ix, *others]:
+        here = occ if each is ix else each.at(key, occ.span.start)
+        if here is None:
+            continue
+        for o in each.references(each.resolve(here)):
+            if not params.context.include_declaration and o.is_decl:
+                continue
+            k = (o.span.path, o.span.start, o.span.end)
+            if k not in seen:
+                seen.add(k)
+                out.append(span_location(each.texts, o.span))
+    return out
 
 
 @server.feature(T.TEXT_DOCUMENT_HOVER)

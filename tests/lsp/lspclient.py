@@ -71,3 +71,23 @@ class Docs:
     async def pull(self, path: Path) -> T.RelatedFullDocumentDiagnosticReport:
         return await self.client.text_document_diagnostic_async(T.DocumentDiagnosticParams(
             T.TextDocumentIdentifier(uri=uri(path))))
+
+
+def position_of(path: Path, needle: str, nth: int = 0, offset: int = 0) -> T.Position:
+    """The position of the ``nth`` occurrence of ``needle`` in ``path`` (plus ``offset``
+    characters); ASCII files, so characters are UTF-16 units."""
+    text = path.read_text(encoding="utf-8")
+    i = -1
+    for _ in range(nth + 1):
+        i = text.index(needle, i + 1)
+    i += offset
+    line = text.count("\n", 0, i)
+    return T.Position(line, i - (text.rfind("\n", 0, i) + 1))
+
+
+def line_of(path: Path, needle: str) -> int:
+    """0-based line of the first line of ``path`` that starts with ``needle``."""
+    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines()):
+        if line.startswith(needle):
+            return n
+    raise AssertionError(f"no line starting {needle!r} in {path}")
