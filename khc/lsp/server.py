@@ -119,6 +119,12 @@ class DocState:
     index: Index | None = None
     key: str = ""
     kb: object | None = None
+    final: bool = False  # grounding and weighing done (or not needed) for ``version``
+    loaded: object | None = None  # the files as last linted, not yet indexed
+
+
+class _Superseded(Exception):
+    """Raised in the lint thread when a newer text arrived: this one is not worth grounding."""
 
 
 class KhProtocol(LanguageServerProtocol):
@@ -138,7 +144,7 @@ class KhServer(LanguageServer):
         self.states: dict[str, DocState] = {}
         self.tasks: dict[str, asyncio.Task] = {}
         self.dirty: set[str] = set()
-        self.published: dict[str, list[T.Diagnostic]] = {}
+        self._published = asyncio.Event()
 
     # -- linting ------------------------------------------------------------------------------
     def request_lint(self, uri: str) -> None:
@@ -148,14 +154,22 @@ class KhServer(LanguageServer):
             self.tasks[uri] = asyncio.ensure_future(self._lint_loop(uri))
 
     async def wait_linted(self, uri: str) -> None:
+        """Until the full diagnostics of the document's current text are published."""
         while True:
             task = self.tasks.get(uri)
-            if task is None or task.done():
-                if uri in self.dirty:
-                    self.request_lint(uri)
-                    continue
+            if uri in self.dirty and (task is None or task.done()):
+                self.request_lint(uri)
+                task = self.tasks[uri]
+            state = self.states.get(uri)
+            if uri not in self.dirty and state is not None and state.final and \
+                    state.version == self._doc_version(uri):
                 return
-            await asyncio.shield(task)
+            if task is None or task.done():
+                return
+            published = asyncio.ensure_future(self._published.wait())
+            await asyncio.wait({task, published}, return_when=asyncio.FIRST_COMPLETED)
+            published.cancel()
+            self._published.clear()
 
     async def _lint_loop(self, uri: str) -> None:
         loop = asyncio.get_running_loop()
@@ -167,6 +181,9 @@ class KhServer(LanguageServer):
             holder: dict = {}
 
             def early(loaded, checked, version=version, holder=holder):
+                # on the worker thread, between checking and grounding
+                if uri in self.dirty:
+                    raise _Superseded  # a newer text is waiting: do not ground this one
                 holder["loaded"], holder["kb"] = loaded, checked.kb
                 kb = checked.kb
                 grounds = (kb is not None and kb.kind == "world" and kb.variables
@@ -178,6 +195,8 @@ class KhServer(LanguageServer):
             try:
                 diags = await loop.run_in_executor(
                     self.pool, partial(lint_file, path, text=text, on_checked=early))
+            except _Superseded:
+                continue
             except InputError as exc:
                 self.window_log_message(T.LogMessageParams(T.MessageType.Warning, str(exc)))
                 diags = ()
@@ -190,14 +209,11 @@ class KhServer(LanguageServer):
                 continue  # a newer text is waiting: this result is stale
             loaded = holder.get("loaded")
             texts = dict(loaded.texts) if loaded is not None else {path_key(path): text}
-            ix = None
-            if loaded is not None:
-                try:
-                    ix = await loop.run_in_executor(self.pool, index, loaded)
-                except Exception:
-                    log.exception("index failed")
-            self._publish_result(uri, version, texts, diags, ix, holder.get("kb"),
+            self._publish_result(uri, version, texts, diags, None, holder.get("kb"),
                                  final=True)
+            state = self.states.get(uri)
+            if state is not None and state.version == version:
+                state.loaded = loaded  # indexed when navigation first needs it
 
     def _publish_result(self, uri, version, texts, diags, ix, kb, final: bool = False) -> None:
         doc_version = self._doc_version(uri)
@@ -214,6 +230,7 @@ class KhServer(LanguageServer):
         old = set(state.diagnostics)
         state.diagnostics = grouped
         state.version = version
+        state.final = final
         state.key = root_key
         if ix is not None:
             state.index = ix
@@ -221,6 +238,7 @@ class KhServer(LanguageServer):
             state.kb = kb
         for target in old | set(grouped):
             self._publish(target)
+        self._published.set()
 
     def _doc_version(self, uri: str) -> int | None:
         doc = self.workspace.text_documents.get(uri)
@@ -259,11 +277,15 @@ class KhServer(LanguageServer):
     # -- lookups ------------------------------------------------------------------------------
     def index_for(self, uri: str) -> tuple[Index | None, str, object | None]:
         state = self.states.get(uri)
+        if state is not None and state.loaded is not None:
+            state.index, state.loaded = index(state.loaded), None
         if state is not None and state.index is not None:
             return state.index, state.key, state.kb
         path = to_fs_path(uri)
         key = path_key(path)
         for st in self.states.values():  # a file another open world imports
+            if st.loaded is not None and key in st.loaded.texts:
+                st.index, st.loaded = index(st.loaded), None
             if st.index is not None and key in st.index.files:
                 return st.index, key, st.kb
         doc = self.workspace.text_documents.get(uri)
@@ -337,9 +359,12 @@ def references(ls: KhServer, params: T.ReferenceParams):
     if occ is None:
         return None
     out, seen = [], set()
-    others = [st.index for u, st in ls.states.items()
-              if u != uri and st.index is not None and st.index is not ix
-              and key in st.index.files]
+    others = []
+    for u, st in ls.states.items():
+        if u != uri and st.loaded is not None and key in st.loaded.texts:
+            st.index, st.loaded = index(st.loaded), None
+        if u != uri and st.index is not None and st.index is not ix and key in st.index.files:
+            others.append(st.index)
     for each in [ix, *others]:
         here = occ if each is ix else each.at(key, occ.span.start)
         if here is None:
