@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 
 
 async def _bench(files: dict[str, Path], repeat: int) -> dict[str, dict[str, list[float]]]:

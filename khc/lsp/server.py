@@ -145,10 +145,13 @@ class KhServer(LanguageServer):
         self.tasks: dict[str, asyncio.Task] = {}
         self.dirty: set[str] = set()
         self._published = asyncio.Event()
+        self.last_change: dict[str, float] = {}
+        self.lint_seconds: dict[str, float] = {}  # how long each document's last lint took
 
     # -- linting ------------------------------------------------------------------------------
     def request_lint(self, uri: str) -> None:
         self.dirty.add(uri)
+        self.last_change[uri] = asyncio.get_running_loop().time()
         task = self.tasks.get(uri)
         if task is None or task.done():
             self.tasks[uri] = asyncio.ensure_future(self._lint_loop(uri))
@@ -174,7 +177,13 @@ class KhServer(LanguageServer):
     async def _lint_loop(self, uri: str) -> None:
         loop = asyncio.get_running_loop()
         while uri in self.dirty:
+            # a short quiet period first, a tenth of this file's last lint time (at most
+            # 0.25 s): a burst of keystrokes is linted once, a small file at once
+            delay = min(0.25, 0.1 * self.lint_seconds.get(uri, 0.0))
+            while (wait := self.last_change.get(uri, 0.0) + delay - loop.time()) > 0:
+                await asyncio.sleep(wait)
             self.dirty.discard(uri)
+            started = loop.time()
             doc = self.workspace.get_text_document(uri)
             text, version = doc.source, doc.version
             path = to_fs_path(uri)
@@ -205,6 +214,7 @@ class KhServer(LanguageServer):
                 self.window_log_message(T.LogMessageParams(
                     T.MessageType.Error, f"khc internal error while linting {path}: {exc!r}"))
                 diags = ()
+            self.lint_seconds[uri] = loop.time() - started
             if uri in self.dirty:
                 continue  # a newer text is waiting: this result is stale
             loaded = holder.get("loaded")
