@@ -40,6 +40,9 @@ def register(sub) -> None:
                    help=f"step bound of each simulation ({d.max_steps})")
     p.add_argument("--no-nonexec-penalty", action="store_true",
                    help="do not give R- to actions that are not executable in a state")
+    p.add_argument("--absb-ng-reward", type=float, default=d.absb_ng_reward,
+                   help="reward of each step in absb_ng (default 0; R- makes a wrong "
+                   "terminate as costly as a right one is worth, docs/hierarchy.md)")
     p.add_argument("--seed", type=int, default=d.seed, help=f"({d.seed})")
     p.add_argument("--jobs", "-j", type=int, default=None,
                    help="processes solving abstract actions (default: all cores)")
@@ -62,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
         belief_points=args.belief_points, max_iterations=args.max_iterations,
         r_plus=args.r_plus, r_minus=args.r_minus, step_cost=args.step_cost,
         discount=args.discount, simulations=args.simulations, max_steps=args.max_steps,
-        seed=args.seed, nonexec_penalty=not args.no_nonexec_penalty)
+        seed=args.seed, nonexec_penalty=not args.no_nonexec_penalty,
+        absb_ng_reward=args.absb_ng_reward)
     from khc.solvers import get
     get(options.solver)  # an unknown solver is a usage error before any work
     jobs = args.jobs or os.cpu_count() or 1
