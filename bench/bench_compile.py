@@ -6,6 +6,10 @@ implementation's initialisation times (../shared/benchmarks/README.md, idle re-m
 
 Each configuration runs `khc gen` and then `khc compile --no-cache` in a fresh process (its peak
 memory is its own), then compiles once more with a warm cache to show what the cache saves.
+
+"init" is the compile's own stages (check, ground, weigh, SST, build, write), which is what the
+reference's timer covers (its constructor: loading the environment through building the
+hierarchy); "wall" adds starting Python and importing khc, clingo and scipy (~0.7 s).
 """
 
 from __future__ import annotations
@@ -58,16 +62,18 @@ def main(argv: list[str] | None = None) -> int:
             _run([*common, "--cache", str(cache)], env)
             warm, warm_wall, _ = _run([*common, "--cache", str(cache)], env)
             rows.append((spec, cold, wall, peak, warm, warm_wall))
-    print("| world | cells | abstract actions | solved (cold) | cold wall | build | peak | "
-          "warm wall (solved) | reference init | speed-up |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| world | cells | abstract actions | solved (cold) | init (cold) | of which build | "
+          "wall (cold) | peak | warm init (solved) | reference init | speed-up (init) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for spec, cold, wall, peak, warm, warm_wall in rows:
         ref = REFERENCE_INIT.get(spec)
         cells = {"2x2x2": 128, "3x2x2": 288, "3x3x2": 648, "3x3x3": 1458}[spec.split("@")[0]]
+        init = sum(cold["stages"].values())
+        warm_init = sum(warm["stages"].values())
         print(f"| {spec} | {cells} | {cold['abstract_actions']} | {cold['solved']} | "
-              f"{wall:.2f} s | {cold['stages'].get('build', 0):.2f} s | {peak:.0f} MiB | "
-              f"{warm_wall:.2f} s ({warm['solved']}) | {f'{ref:.1f} s' if ref else '-'} | "
-              f"{f'{ref / wall:.1f}x' if ref else '-'} |")
+              f"{init:.2f} s | {cold['stages'].get('build', 0):.2f} s | {wall:.2f} s | "
+              f"{peak:.0f} MiB | {warm_init:.2f} s ({warm['solved']}) | "
+              f"{f'{ref:.1f} s' if ref else '-'} | {f'{ref / init:.1f}x' if ref else '-'} |")
     return 0
 
 

@@ -122,7 +122,7 @@ def to_bytes(members: dict[str, bytes], manifest: dict) -> bytes:
             info = zipfile.ZipInfo(name, date_time=_EPOCH)
             info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
-            z.writestr(info, data, compresslevel=6)
+            z.writestr(info, data, compresslevel=1)
     return buf.getvalue()
 
 
