@@ -37,6 +37,8 @@ EPS_SHARE = 0.5
 MAX_DEPTH = 400
 #: Share of the time budget the FIB upper bound may use before the search starts.
 FIB_SHARE = 0.15
+#: Sawtooth points evaluated exactly per query belief (the most promising ones).
+TOP_POINTS = 64
 #: Minimum time between two progress reports (seconds).
 REPORT_EVERY = 0.2
 
@@ -111,10 +113,13 @@ class _Search:
         self.corner = self.Qf.max(axis=0)
         # sawtooth points: 1/b_m(s) (inf off the support), support bitmasks, and deltas
         self.n_pts = 0
+        self.n_dead = 0
         self.words = (nS + 63) // 64
         self.pt_inv = np.empty((64, nS))
         self.pt_mask = np.empty((64, self.words), dtype=np.uint64)
         self.pt_delta = np.empty(64)
+        self.pt_star = np.empty(64, dtype=np.int64)   # each point's largest entry s*
+        self.pt_star_inv = np.empty(64)               # 1 / b_m(s*)
         # trial depth cap: beyond the effective horizon a gap cannot matter at the root
         spread = float(self.corner.max() - blind.min()) + 1e-12
         if 0.0 < g < 1.0:
@@ -196,12 +201,24 @@ class _Search:
         if not self.n_pts:
             return fibv
         m = self.n_pts
+        n = B.shape[0]
         cq = B @ self.corner
-        # only points whose support lies inside the query's support have a positive ratio
+        # Any subset of the points gives a valid upper bound, so only the TOP_POINTS most
+        # promising points per query are evaluated exactly. A point whose support is not inside
+        # the query's has ratio 0; for the others b(s*)/b_m(s*), at the point's largest entry s*,
+        # bounds the ratio from above and ranks them.
         qm = self._mask(B)
-        cand = ((self.pt_mask[None, :m, :] & ~qm[:, None, :]) == 0).all(axis=2)   # (n, m)
-        q, c = np.nonzero(cand)
-        improve = np.zeros(B.shape[0])
+        inside = ((self.pt_mask[None, :m, :] & ~qm[:, None, :]) == 0).all(axis=2)   # (n, m)
+        score = np.where(inside, B[:, self.pt_star[:m]] * self.pt_star_inv[:m] * self.pt_delta[:m],
+                         0.0)
+        k = min(TOP_POINTS, m)
+        top = np.argpartition(score, k - 1, axis=1)[:, :k] if k < m else \
+            np.broadcast_to(np.arange(m), (n, m))
+        q = np.repeat(np.arange(n), k)
+        c = top.ravel()
+        live = score[q, c] < 0.0
+        q, c = q[live], c[live]
+        improve = np.zeros(n)
         if q.size:
             with np.errstate(invalid="ignore", over="ignore"):
                 # min_s b(s) / b_m(s) over supp(b_m); off it 0 * inf = nan, which fmin skips
@@ -218,18 +235,57 @@ class _Search:
 
     def _add_point(self, i: int, value: float) -> None:
         b = self.dense(i)
+        # delta <= 0: a point above the corner interpolation cannot lower the bound
+        delta = min(0.0, value - float(self.corner @ b))
+        self._drop_dominated(b, delta)  # first: it may compact the arrays
         if self.n_pts == len(self.pt_delta):
             n = 2 * self.n_pts
             self.pt_inv = np.resize(self.pt_inv, (n, self.p.nS))
             self.pt_mask = np.resize(self.pt_mask, (n, self.words))
             self.pt_delta = np.resize(self.pt_delta, n)
+            self.pt_star = np.resize(self.pt_star, n)
+            self.pt_star_inv = np.resize(self.pt_star_inv, n)
         with np.errstate(divide="ignore", over="ignore"):
             inv = np.where(b > 0, 1.0 / np.where(b > 0, b, 1.0), np.inf)
         self.pt_inv[self.n_pts] = inv
         self.pt_mask[self.n_pts] = self._mask(b[None, :])[0]
-        # delta <= 0: a point above the corner interpolation cannot lower the bound
-        self.pt_delta[self.n_pts] = min(0.0, value - float(self.corner @ b))
+        star = int(np.argmax(b))
+        self.pt_star[self.n_pts] = star
+        self.pt_star_inv[self.n_pts] = 1.0 / b[star]
+        self.pt_delta[self.n_pts] = delta
         self.n_pts += 1
+
+    def _drop_dominated(self, b: np.ndarray, delta: float) -> None:
+        """Retire the points that the new point ``(b, delta)`` alone bounds at least as tightly.
+
+        Point ``m`` is redundant when the new point's sawtooth at ``b_m``, ``corner.b_m +
+        delta * min_s b_m(s)/b(s)``, is not above its own value ``corner.b_m + delta_m``.
+        Retired points get ``delta = 0`` (no effect) and are compacted away in bulk.
+        """
+        m = self.n_pts
+        if m == 0 or delta >= 0.0:
+            return
+        J = np.flatnonzero(b > 0)
+        with np.errstate(divide="ignore", over="ignore"):
+            Pm = 1.0 / self.pt_inv[:m, J]            # b_m(s) on supp(b) (0 where inv = inf)
+            r = (Pm / b[J]).min(axis=1)
+        dead = delta * r <= self.pt_delta[:m] + 1e-12
+        dead &= self.pt_delta[:m] < 0.0
+        if dead.any():
+            self.pt_delta[:m][dead] = 0.0
+            self.n_dead += int(dead.sum())
+            if self.n_dead > 32 and 2 * self.n_dead > m:
+                self._compact()
+
+    def _compact(self) -> None:
+        m = self.n_pts
+        keep = np.flatnonzero(self.pt_delta[:m] < 0.0)
+        n = keep.size
+        for name in ("pt_inv", "pt_mask", "pt_delta", "pt_star", "pt_star_inv"):
+            arr = getattr(self, name)
+            arr[:n] = arr[keep]
+        self.n_pts = n
+        self.n_dead = 0
 
     # -- tree ------------------------------------------------------------------------------
     def expand(self, i: int) -> None:
@@ -247,8 +303,8 @@ class _Search:
         # children start from the (cheap) FIB bound; the sawtooth is applied lazily, when an
         # action becomes the best candidate (refresh_q)
         U = (allB @ self.Qf.T).max(axis=1) if len(allB) else np.zeros(0)
-        L = self.lower(allB) if len(allB) else np.zeros(0)
-        U = np.maximum(U, L)
+        # lower bounds of children are computed when a trial considers them
+        L = np.full(len(allB), -np.inf)
         Q = np.empty(p.nA)
         rb = p.R @ b
         pos = 0
