@@ -17,7 +17,7 @@ from khc.solvers.result import Progress
 
 #: Backup sweeps between two expansions (the paper's horizon per expansion).
 SWEEPS = 30
-MAX_BELIEFS = 2000
+MAX_BELIEFS = 10_000
 
 
 class PBVISolver(Solver):
@@ -94,18 +94,36 @@ class PBVISolver(Solver):
 
     @staticmethod
     def _expand(prep, rng, B, max_beliefs, clock):
-        new = []
-        for b in B:
-            cands = [nb for a in range(prep.nA)
-                     if (nb := step_belief(prep, rng, b, a)) is not None]
-            if not cands:
-                continue
-            C = np.array(cands)
-            pool = np.vstack([B] + ([np.array(new)] if new else []))
-            dist = np.abs(C[:, None, :] - pool[None, :, :]).sum(axis=2).min(axis=1)
-            k = int(dist.argmax())
-            if dist[k] > 1e-9:
-                new.append(C[k])
-            if len(B) + len(new) >= max_beliefs or clock.out():
+        """Add, for each belief, the sampled successor farthest from ``B`` (Euclidean distance,
+        computed with BLAS; the paper's L1 has no matrix form). At most doubles ``B``."""
+        room = max_beliefs - len(B)
+        cands, owner = [], []
+        for n, b in enumerate(B):
+            for a in range(prep.nA):
+                nb = step_belief(prep, rng, b, a)
+                if nb is not None:
+                    cands.append(nb)
+                    owner.append(n)
+            if clock.out():
                 break
+        if not cands or room <= 0:
+            return B
+        C = np.array(cands)
+        owner = np.array(owner)
+        bb = (B * B).sum(axis=1)
+        d2 = np.empty(len(C))
+        for lo in range(0, len(C), 1024):
+            c = C[lo:lo + 1024]
+            d2[lo:lo + 1024] = ((c * c).sum(axis=1)[:, None] + bb[None, :] - 2.0 * c @ B.T).min(axis=1)
+        # per owner, its farthest candidate
+        order = np.lexsort((-d2, owner))
+        first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
+        first = first[d2[first] > 1e-14]
+        first = first[np.argsort(-d2[first], kind="stable")][:room]
+        new, seen = [], set()
+        for i in first:
+            key = np.round(C[i], 9).tobytes()
+            if key not in seen:
+                seen.add(key)
+                new.append(C[i])
         return np.vstack([B] + ([np.array(new)] if new else []))

@@ -32,7 +32,9 @@ from khc.solvers.base import Solver
 from khc.solvers.result import Progress
 
 #: eps of a trial as a share of the current gap at the start belief.
-EPS_SHARE = 0.5
+#: Trials alternate between these shares: shallow trials (0.9) spread backups over the near
+#: beliefs, deep ones (0.5) reach rewards far ahead, which high discounts (mit, iff) need.
+EPS_SHARES = (0.9, 0.5)
 #: Hard cap on trial depth (a discount of 0.999 would otherwise allow thousands of steps).
 MAX_DEPTH = 400
 #: Share of the time budget the FIB upper bound may use before the search starts.
@@ -112,6 +114,7 @@ class _Search:
         self.Qf, _, _ = prep.fib(Qm, tol=tol, max_iter=100_000, deadline=deadline)
         self.corner = self.Qf.max(axis=0)
         # sawtooth points: 1/b_m(s) (inf off the support), support bitmasks, and deltas
+        self.n_trials = 0
         self.n_pts = 0
         self.n_dead = 0
         self.words = (nS + 63) // 64
@@ -203,35 +206,44 @@ class _Search:
         m = self.n_pts
         n = B.shape[0]
         cq = B @ self.corner
-        # Any subset of the points gives a valid upper bound, so only the TOP_POINTS most
-        # promising points per query are evaluated exactly. A point whose support is not inside
-        # the query's has ratio 0; for the others b(s*)/b_m(s*), at the point's largest entry s*,
-        # bounds the ratio from above and ranks them.
+        # Exact sawtooth by branch and bound. For a point whose support lies inside the query's,
+        # b(s*)/b_m(s*) at the point's largest entry s* is at least the true ratio, so
+        # score = delta_m * b(s*)/b_m(s*) <= the point's true (negative) improvement. The
+        # TOP_POINTS best-scoring points per query are evaluated first; then only the points
+        # whose score still beats the best improvement found can matter. Points whose support
+        # is not inside the query's have ratio 0 and never matter.
         qm = self._mask(B)
         inside = ((self.pt_mask[None, :m, :] & ~qm[:, None, :]) == 0).all(axis=2)   # (n, m)
         score = np.where(inside, B[:, self.pt_star[:m]] * self.pt_star_inv[:m] * self.pt_delta[:m],
                          0.0)
+        improve = np.zeros(n)
         k = min(TOP_POINTS, m)
-        top = np.argpartition(score, k - 1, axis=1)[:, :k] if k < m else \
-            np.broadcast_to(np.arange(m), (n, m))
-        q = np.repeat(np.arange(n), k)
-        c = top.ravel()
+        if k < m:
+            top = np.argpartition(score, k - 1, axis=1)[:, :k]
+            q = np.repeat(np.arange(n), k)
+            c = top.ravel()
+            self._improve(B, q, c, score, improve)
+            score[q, c] = 0.0                      # done: keep them out of the second pass
+        q, c = np.nonzero(score < improve[:, None] - 1e-15)
+        self._improve(B, q, c, score, improve)
+        return np.minimum(fibv, cq + improve)
+
+    def _improve(self, B, q, c, score, improve) -> None:
+        """``improve[q] = min(improve[q], delta_c * ratio(b_q, point c))`` for the pairs given."""
         live = score[q, c] < 0.0
         q, c = q[live], c[live]
-        improve = np.zeros(n)
-        if q.size:
-            with np.errstate(invalid="ignore", over="ignore"):
-                # min_s b(s) / b_m(s) over supp(b_m); off it 0 * inf = nan, which fmin skips
-                ratio = np.fmin.reduce(B[q] * self.pt_inv[c], axis=1)
-            np.minimum.at(improve, q, ratio * self.pt_delta[c])
-        return np.minimum(fibv, cq + improve)
+        if not q.size:
+            return
+        with np.errstate(invalid="ignore", over="ignore"):
+            # min_s b(s) / b_m(s) over supp(b_m); off it 0 * inf = nan, which fmin skips
+            ratio = np.fmin.reduce(B[q] * self.pt_inv[c], axis=1)
+        np.minimum.at(improve, q, ratio * self.pt_delta[c])
 
     def _mask(self, B: np.ndarray) -> np.ndarray:
         bits = np.packbits(B > 0, axis=1, bitorder="little")
-        pad = self.words * 8 - bits.shape[1]
-        if pad:
-            bits = np.pad(bits, ((0, 0), (0, pad)))
-        return np.ascontiguousarray(bits).view(np.uint64)
+        out = np.zeros((B.shape[0], self.words * 8), dtype=np.uint8)
+        out[:, :bits.shape[1]] = bits
+        return out.view(np.uint64)
 
     def _add_point(self, i: int, value: float) -> None:
         b = self.dense(i)
@@ -349,7 +361,9 @@ class _Search:
     # -- one trial ---------------------------------------------------------------------------
     def trial(self) -> None:
         g = self.p.gamma
-        eps = max(self.precision * 0.5, EPS_SHARE * self.gap_root())
+        self.n_trials += 1
+        share = EPS_SHARES[self.n_trials % len(EPS_SHARES)]
+        eps = max(self.precision * 0.5, share * self.gap_root())
         path = []
         i, t = 0, 0
         while True:
