@@ -86,14 +86,27 @@ class Prepared:
         return obs, po[obs], (P[:, obs] / po[obs]).T
 
     # -- value functions ---------------------------------------------------------------------
+    def columns(self, G: np.ndarray) -> list:
+        """Per action and observation, ``(G[:, J].T, G[:, J])`` for the states ``J`` that can
+        emit it: the gathers every backup against ``G`` needs (reusable while ``G`` is fixed)."""
+        out = []
+        for blocks in self.obs:
+            row = []
+            for blk in blocks:
+                sub = np.ascontiguousarray(G[:, blk.states])
+                row.append((np.ascontiguousarray(sub.T), sub))
+            out.append(row)
+        return out
+
     def backup(self, B: np.ndarray, G: np.ndarray, *, chunk: int = 256,
-               deadline: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               deadline: float | None = None, cols: list | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Point-based Bellman backup of every belief in ``B`` against alpha vectors ``G``.
 
         Returns ``(alphas (N, S), actions (N,), values (N,))``: for each belief the backed-up
         vector ``R[a] + gamma * sum_o T[a] diag(Z[a][:, o]) G[k*(b, a, o)]`` of its best action.
         Every returned vector is the value of a conditional plan, so a valid lower bound when the
-        vectors of ``G`` are. Past ``deadline`` (``time.perf_counter()``) the remaining chunks are
+        vectors of ``G`` are. ``cols`` is :meth:`columns` of ``G`` when the caller has it. Past ``deadline`` (``time.perf_counter()``) the remaining chunks are
         skipped and only the first rows (those backed up) are returned.
         """
         N = B.shape[0]
@@ -104,8 +117,8 @@ class Prepared:
             vals = B @ self.R.T
             out_act[:] = vals.argmax(axis=1)
             return self.R[out_act].copy(), out_act, vals[np.arange(N), out_act]
-        cols = [[np.ascontiguousarray(G[:, blk.states].T) for blk in blocks]
-                for blocks in self.obs]
+        if cols is None:
+            cols = self.columns(G)
         for lo in range(0, N, chunk):
             if deadline is not None and lo and time.perf_counter() >= deadline:
                 return out_alpha[:lo], out_act[:lo], out_val[:lo]
@@ -117,10 +130,10 @@ class Prepared:
             for a in range(self.nA):
                 BT = self.predict(Bc, a)
                 W = np.zeros((n, self.nS))
-                for blk, Gj in zip(self.obs[a], cols[a]):
+                for blk, (Gj, GjT) in zip(self.obs[a], cols[a]):
                     vals = (BT[:, blk.states] * blk.z) @ Gj       # (n, K)
                     idx = vals.argmax(axis=1)
-                    W[:, blk.states] += Gj.T[idx] * blk.z
+                    W[:, blk.states] += GjT[idx] * blk.z
                 alpha = self.R[a] + self.gamma * self.back(W, a)
                 v = np.einsum("ij,ij->i", alpha, Bc)
                 better = v > best_v

@@ -14,11 +14,12 @@ def initial_lower(prep: Prepared, horizon: int | None) -> tuple[np.ndarray, np.n
     return G, np.arange(prep.nA)
 
 
-def prune_at(G: np.ndarray, acts: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Keep only the vectors that are maximal at some belief of ``B`` (order preserved)."""
+def prune_at(G: np.ndarray, acts: np.ndarray, B) -> tuple[np.ndarray, np.ndarray]:
+    """Keep only the vectors that are maximal at some belief of ``B`` (dense or CSR rows;
+    order preserved)."""
     if G.shape[0] <= 1:
         return G, acts
-    keep = np.unique((B @ G.T).argmax(axis=1))
+    keep = np.unique(np.asarray(B @ G.T).argmax(axis=1))
     return G[keep], acts[keep]
 
 
@@ -36,13 +37,19 @@ def step_belief(prep: Prepared, rng: np.random.Generator, b: np.ndarray, a: int
 
 
 def random_walk_beliefs(prep: Prepared, rng: np.random.Generator, n: int, *,
-                        episode: int, deadline: float, clock_now) -> np.ndarray:
-    """``n`` distinct beliefs reached from the start by random actions (Perseus's belief set).
+                        episode: int, deadline: float, clock_now,
+                        seen: set[bytes] | None = None) -> np.ndarray:
+    """Up to ``n`` distinct beliefs reached from the start by random actions (Perseus's set).
 
-    Walks restart from the start belief every ``episode`` steps; duplicates (to 1e-9) are dropped.
+    Walks restart from the start belief every ``episode`` steps; duplicates (to 1e-9) are dropped,
+    also against the keys in ``seen`` (updated in place), so a set can be grown by later calls.
     """
-    out = [prep.start]
-    seen = {_key(prep.start)}
+    if seen is None:
+        seen = set()
+    out = []
+    if _key(prep.start) not in seen:
+        out.append(prep.start)
+        seen.add(_key(prep.start))
     b = prep.start
     steps = 0
     tries = stale = 0
@@ -64,7 +71,7 @@ def random_walk_beliefs(prep: Prepared, rng: np.random.Generator, n: int, *,
             stale = 0
         if (tries & 63) == 0 and clock_now() >= deadline:
             break
-    return np.array(out)
+    return np.array(out).reshape(len(out), prep.nS)
 
 
 def _key(b: np.ndarray) -> bytes:
