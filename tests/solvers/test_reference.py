@@ -27,7 +27,9 @@ def test_upper_bound_backends_bound_the_reference(name, solver):
 @pytest.mark.parametrize("solver", ["sarsop", "perseus", "pbvi"])
 def test_lower_bound_matches_reference(name, solver):
     lo, up = REFERENCE[name]
-    r = solve(load(name), solver, Settings(time_limit=6, precision=1e-4))
+    # belief sets capped so that the point-based runs converge in a second or two
+    points = {"pbvi": 1000, "perseus": 3000}.get(solver)
+    r = solve(load(name), solver, Settings(time_limit=6, precision=1e-4, belief_points=points))
     assert r.lower <= up + ROUNDING, "a lower bound above the optimal value"
     assert r.lower >= lo - PRECISION - ROUNDING, f"{r.lower} is more than {PRECISION} below {lo}"
     if r.upper is not None:

@@ -23,6 +23,6 @@ CASES = [  # (model, solver, seed, episodes, horizon)
 @pytest.mark.parametrize("name, solver, seed, episodes, horizon", CASES)
 def test_lower_bound_agrees_with_simulation(name, solver, seed, episodes, horizon):
     m = load(name)
-    r = solve(m, solver, Settings(time_limit=3, seed=seed))
+    r = solve(m, solver, Settings(time_limit=3, seed=seed, belief_points=1000))
     ev = evaluate(m, r.policy, episodes=episodes, horizon=horizon, seed=seed)
     assert ev.ci_low <= r.lower <= ev.ci_high, (r.lower, ev)
