@@ -41,10 +41,10 @@ import json, resource, sys, time
 from khc.pomdp import cassandra
 from khc.solvers import solve
 from khc.solvers.result import Settings
-path, solver, budget = sys.argv[1], sys.argv[2], float(sys.argv[3])
+path, solver, budget, precision = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
 m = cassandra.read(path)
 t = time.perf_counter()
-r = solve(m, solver, Settings(time_limit=budget, seed=0))
+r = solve(m, solver, Settings(time_limit=budget, precision=precision, seed=0))
 out = r.summary()
 out["wall_s"] = time.perf_counter() - t
 out["peak_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -52,10 +52,10 @@ print(json.dumps(out))
 """
 
 
-def run_one(model: str, solver: str, budget: float) -> dict:
+def run_one(model: str, solver: str, budget: float, precision: float) -> dict:
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.run([sys.executable, "-c", CHILD, os.path.join(DATA, model), solver,
-                           str(budget)], capture_output=True, text=True, env=env,
+                           str(budget), str(precision)], capture_output=True, text=True, env=env,
                           timeout=budget * 3 + 120)
     if proc.returncode != 0:
         return {"error": proc.stderr.strip().splitlines()[-1:] or ["failed"]}
@@ -71,18 +71,21 @@ def main(argv=None) -> int:
     ap.add_argument("--models", default=",".join(MODELS))
     ap.add_argument("--solvers", default=",".join(SOLVERS))
     ap.add_argument("--budgets", default="10,60", help="seconds, comma-separated")
+    ap.add_argument("--precision", type=float, default=1e-4,
+                    help="solver precision (default 1e-4: for pbvi/perseus it is a Bellman "
+                    "tolerance, and 1e-3 would stop them early while budget remains)")
     ap.add_argument("--out", default=os.path.join(HERE, "results", "solvers.md"))
     ap.add_argument("--json", default=None, help="also write the raw results here")
     args = ap.parse_args(argv)
     models = args.models.split(",")
     solvers = args.solvers.split(",")
     budgets = [float(b) for b in args.budgets.split(",")]
-    rows, raw = [], []
+    raw = []
     for model in models:
         for budget in budgets:
             for solver in solvers:
                 t = time.time()
-                r = run_one(model, solver, budget)
+                r = run_one(model, solver, budget, args.precision)
                 r.update(model=model, solver=solver, budget=budget)
                 raw.append(r)
                 print(f"{model} {solver} {budget:g}s -> {r.get('lower')} / {r.get('upper')} "
@@ -107,6 +110,14 @@ def main(argv=None) -> int:
     lines += ["", f"Best lower bound at {top:g} s against APPL SARSOP:", "",
               "| model | best khc lower (solver) | APPL 10 s | APPL 60 s | ≥ 10 s | ≥ 60 s |",
               "|---|---|---|---|---|---|"]
+
+    def cmp(x: float, ref: float) -> str:
+        if x >= ref:
+            return "yes"
+        # APPL's figures are rounded (3-4 significant decimals): say so rather than hide it
+        digits = len(str(ref).split(".")[1]) if "." in str(ref) else 0
+        return "equal at APPL's rounding" if round(x, digits) >= ref else "no"
+
     for model in models:
         cands = [r for r in raw if r["model"] == model and r["budget"] == top and "error" not in r]
         if not cands or model not in APPL:
@@ -114,8 +125,7 @@ def main(argv=None) -> int:
         best = max(cands, key=lambda r: r["lower"])
         (l10, _), (l60, _) = APPL[model]
         lines.append(f"| {model} | {best['lower']:.4f} ({best['solver']}) | {l10} | {l60} | "
-                     f"{'yes' if best['lower'] >= l10 else 'no'} | "
-                     f"{'yes' if best['lower'] >= l60 else 'no'} |")
+                     f"{cmp(best['lower'], l10)} | {cmp(best['lower'], l60)} |")
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines) + "\n")

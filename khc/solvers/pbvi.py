@@ -115,6 +115,8 @@ class PBVISolver(Solver):
         for lo in range(0, len(C), 1024):
             c = C[lo:lo + 1024]
             d2[lo:lo + 1024] = ((c * c).sum(axis=1)[:, None] + bb[None, :] - 2.0 * c @ B.T).min(axis=1)
+            if clock.out():
+                return B
         # per owner, its farthest candidate
         order = np.lexsort((-d2, owner))
         first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
