@@ -57,3 +57,14 @@ def test_discount_one_is_exit_2(tmp_path, capsys):
 def test_user_errors_exit_2(argv, capsys):
     assert main(argv) == 2
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_registry_and_cli_modules_import_no_numpy():
+    import subprocess
+    import sys
+    code = ("import sys, khc.solvers, khc.cli.solve, khc.cli.evaluate; "
+            "print('numpy' in sys.modules, 'scipy' in sys.modules)")
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root,
+                         env=dict(os.environ, PYTHONPATH=root)).stdout.split()
+    assert out == ["False", "False"]
