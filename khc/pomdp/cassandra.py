@@ -33,7 +33,6 @@ import math
 import os
 import re
 import tempfile
-from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
@@ -62,6 +61,10 @@ R_OBS_MAX_ENTRIES = 1 << 25
 #: by its sum: SARSOP fails on start vectors that sum to 0.999999. The threshold sits far above
 #: the rounding error of a renormalised vector, so reading what :func:`dumps` wrote is stable.
 START_RENORMALISE_ABOVE = 1e-10
+
+#: Largest count accepted in ``states:`` / ``actions:`` / ``observations:`` (a guard against
+#: a typo allocating gigabytes; the largest benchmark has 7681 states).
+MAX_ELEMENTS = 10_000_000
 
 RESERVED = frozenset(
     "discount values states actions observations T O R uniform identity reward cost start "
@@ -260,8 +263,8 @@ class _Sink:
                                 np.full(vv.size, tok, dtype=np.int64)))
         self.count += vv.size
 
-    def resolve(self, n_actions: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(keys, values, tokens, row_last_token)`` of the winning writes, sorted by key
+    def resolve(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(keys, values, statement tokens)`` of the winning writes, sorted by key
         ``(a * n_rows + r) * n_cols + c``; zero values are still present."""
         self._flush()
         if self.chunks:
@@ -289,7 +292,7 @@ class _Sink:
         last = np.ones(sk.size, dtype=bool)
         last[:-1] = sk[1:] != sk[:-1]
         win = order[last]
-        return keys[win], v[win], t[win], a
+        return keys[win], v[win], t[win]
 
 
 class _Parser:
@@ -306,6 +309,7 @@ class _Parser:
         self.numbered: dict[str, bool] = {}
         self.maps: dict[str, dict[str, int]] = {}
         self.start: np.ndarray | None = None
+        self.start_seen = False
 
     # -- errors ---------------------------------------------------------------------------
     def _offset(self, k: int) -> int:
@@ -365,6 +369,8 @@ class _Parser:
         if t[:1] not in _DIGITS:
             raise self.unexpected(j, what)
         v = float(t)
+        if not math.isfinite(v):
+            raise self.error(f"the number {t} is too large", j)
         return (-v if sign < 0 else v), j + 1
 
     def prob(self, k: int, what: str) -> float:
@@ -421,12 +427,17 @@ class _Parser:
                 if len(vals) == count and first_extra is None:
                     first_extra = j
                 v = float(u)
+                if not math.isfinite(v):
+                    raise self.error(f"the number {u} is too large", j + 1)
                 vals.append(-v if t == "-" else v)
                 j += 2
             elif t[:1] in _DIGITS:
                 if len(vals) == count and first_extra is None:
                     first_extra = j
-                vals.append(float(t))
+                v = float(t)
+                if not math.isfinite(v):
+                    raise self.error(f"the number {t} is too large", j)
+                vals.append(v)
                 j += 1
             else:
                 break
@@ -525,6 +536,9 @@ class _Parser:
             n = int(t)
             if n < 1:
                 raise self.error(f"a model needs at least one {kind}", j)
+            if n > MAX_ELEMENTS:
+                raise self.error(f"{n} {plural} is more than khc reads (at most {MAX_ELEMENTS})",
+                                 j)
             names = tuple(str(x) for x in range(n))
             self.numbered[kind] = True
             j += 1
@@ -671,8 +685,6 @@ class _Parser:
             else:
                 raise self.unexpected(i, "'T:', 'O:', 'R:' or the end of the file")
 
-    start_seen = False
-
     def tz_statement(self, i: int, sink: _Sink, label: str, cmap: dict[str, int],
                      n_cols: int) -> int:
         """A T or O statement at token ``i`` (any form); returns the next index."""
@@ -768,14 +780,10 @@ class _Parser:
         return j
 
     # -- building the model ---------------------------------------------------------------
-    def eof_index(self) -> int:
-        return self.n
-
-    def matrices(self, sink: _Sink, what: str, col_kind: str,
-                 col_names: Sequence[str]) -> tuple[Matrix, ...]:
+    def matrices(self, sink: _Sink, what: str) -> tuple[Matrix, ...]:
         nA, nS = self.nA, self.nS
         n_cols = sink.n_cols
-        keys, vals, toks, _ = sink.resolve(nA)
+        keys, vals, toks = sink.resolve()
         rows = keys // n_cols
         sums = np.bincount(rows, weights=vals, minlength=nA * nS)
         bad = np.flatnonzero(np.abs(sums - 1.0) > EPSILON)
@@ -787,7 +795,7 @@ class _Parser:
             here = rows == row
             if not here.any():
                 raise self.error(f"{what} has no entries for action '{an}', {state_word} '{sn}': "
-                                 f"every {what} row must sum to 1", self.eof_index())
+                                 f"every {what} row must sum to 1", self.n)
             last = int(toks[here].max())
             raise self.error(f"{what} row for action '{an}', {state_word} '{sn}' sums to "
                              f"{float(sums[row]):.10g}, not 1 (tolerance {EPSILON}); the last "
@@ -811,8 +819,8 @@ class _Parser:
         return tuple(out)
 
     def build(self) -> POMDP:
-        T = self.matrices(self.T, "T", "state", self.names["state"])
-        Z = self.matrices(self.Z, "O", "observation", self.names["observation"])
+        T = self.matrices(self.T, "T")
+        Z = self.matrices(self.Z, "O")
         R, R_obs = self.rewards(T, Z)
         return POMDP(self.names["state"], self.names["action"], self.names["observation"],
                      T, Z, R, float(self.discount), np.asarray(self.start, dtype=np.float64),
