@@ -39,6 +39,12 @@ def run(args) -> int:
     settings = Settings(time_limit=args.time_limit, precision=args.precision,
                         belief_points=args.belief_points, max_iterations=args.max_iterations,
                         seed=args.seed, horizon=args.horizon)
+    if args.output:  # fail before a long solve, not after it
+        import os
+        from khc.errors import UsageError
+        parent = os.path.dirname(os.path.abspath(args.output))
+        if not os.path.isdir(parent):
+            raise UsageError(f"cannot write policy {args.output!r}: no directory {parent!r}")
     model = read_model(args.model)
     text = args.format == "text"
     live = _live_table() if text and sys.stdout.isatty() else None

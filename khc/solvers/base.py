@@ -84,8 +84,9 @@ class Solver:
         policy = AlphaPolicy(alphas, actions, tuple(model.actions),
                              {"solver": self.name, "source": model.meta.get("source", "")})
         lower = policy.value(prep.start)
-        if upper is not None and self.gives_lower_bound:
-            upper = max(upper, lower)  # round-off only; both are bounds
+        if upper is not None and self.gives_lower_bound \
+                and lower - 1e-9 * max(1.0, abs(lower)) <= upper < lower:
+            upper = lower  # round-off only; a larger crossing is left visible (it would be a bug)
         return SolveResult(self.name, policy, float(lower),
                            None if upper is None else float(upper), int(iterations),
                            clock.elapsed(), status, settings, prep.gamma,

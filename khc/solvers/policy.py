@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from khc.errors import InputError
+from khc.errors import InputError, UsageError
 
 FORMAT_VERSION = 1
 
@@ -86,9 +86,12 @@ class AlphaPolicy:
         header = {"format": "khc-alpha-policy", "version": FORMAT_VERSION,
                   "action_names": list(self.action_names) if self.action_names else None,
                   "meta": dict(self.meta)}
-        with open(path, "wb") as fh:
-            np.savez(fh, alphas=self.alphas, actions=self.actions,
-                     header=np.array(json.dumps(header, sort_keys=True)))
+        try:
+            with open(path, "wb") as fh:
+                np.savez(fh, alphas=self.alphas, actions=self.actions,
+                         header=np.array(json.dumps(header, sort_keys=True)))
+        except OSError as exc:
+            raise UsageError(f"cannot write policy {os.fspath(path)!r}: {exc.strerror}") from None
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "AlphaPolicy":

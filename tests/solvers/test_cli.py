@@ -52,6 +52,7 @@ def test_discount_one_is_exit_2(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv", [["solve", "/nonexistent.pomdp"],
+                                  ["solve", TIGER, "-o", "/nonexistent/dir/p.npz"],
                                   ["solve", TIGER, "--time-limit", "-1"],
                                   ["evaluate", TIGER, "/nonexistent.npz"]])
 def test_user_errors_exit_2(argv, capsys):

@@ -90,3 +90,9 @@ def test_policy_checked_against_model():
     with pytest.raises(InputError):
         p.check_model(4, 2)
     p.check_model(4, 3, ("a", "b", "c"))
+
+
+def test_unwritable_policy_path_is_a_usage_error(tmp_path):
+    from khc.errors import UsageError
+    with pytest.raises(UsageError):
+        _policy().save(tmp_path)  # a directory
