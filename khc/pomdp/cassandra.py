@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 import os
 import re
-from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
@@ -708,7 +707,7 @@ class _Parser:
                 return i + 6
             if t == "identity":
                 raise self.error("the keyword 'identity' is allowed only for a whole T matrix "
-                                 f"('T: a identity'), not a row", i + 5)
+                                 "('T: a identity'), not a row", i + 5)
             if t in _SECTION_START:
                 raise self.error(f"{what} needs {n_cols} probabilities, 'uniform'"
                                  + (" or 'reset'" if label == "T" else "")

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Generator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -328,7 +328,6 @@ class HierarchicalPolicy:
         depth = self.h.sst.depth
         local = pol.local
         term, helper = local.terminate, local.help
-        last, repeats = None, 0
         self.stack.append(pol.name)
         try:
             return (yield from self._loop(pol, local, term, helper, depth))

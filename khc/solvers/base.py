@@ -70,8 +70,12 @@ class Solver:
             cls = InputError if str(ok).startswith("the model is invalid") else UsageError
             raise cls(str(ok))
         clock = Clock(settings.time_limit)
-        prep = Prepared(model)
+        prep = self.prepare(model)
         return self._solve(model, prep, settings, clock, progress or (lambda p: None))
+
+    def prepare(self, model: POMDP) -> Prepared:
+        """The model's arrays as the backend's backups use them (a backend may prepare less)."""
+        return Prepared(model)
 
     def _solve(self, model: POMDP, prep: Prepared, settings: Settings, clock: Clock,
                progress: ProgressFn) -> SolveResult:

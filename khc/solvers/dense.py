@@ -32,11 +32,10 @@ import time
 
 import numpy as np
 
-from khc.errors import InputError, UsageError
 from khc.pomdp.model import as_dense
 from khc.solvers._core import PROB_EPS, Prepared
-from khc.solvers.base import Clock, Solver
-from khc.solvers.result import Progress, Settings
+from khc.solvers.base import Solver
+from khc.solvers.result import Progress
 
 #: The largest model this backend takes (states); beyond it use sarsop or perseus.
 MAX_STATES = 400
@@ -76,16 +75,10 @@ class DenseSolver(Solver):
                     f"{nS}^2 states is too large; use sarsop or perseus")
         return True
 
-    def solve(self, model, settings=None, progress=None):
-        # as Solver.solve, with the light preparation (no per-observation blocks: the backups
-        # here work on the stacked arrays, and building the blocks costs more than a solve)
-        settings = settings or Settings()
-        ok = self.supports(model, settings)
-        if ok is not True:
-            cls = InputError if str(ok).startswith("the model is invalid") else UsageError
-            raise cls(str(ok))
-        clock = Clock(settings.time_limit)
-        return self._solve(model, _Light(model), settings, clock, progress or (lambda p: None))
+    def prepare(self, model):
+        # the light preparation: no per-observation blocks (the backups here work on the
+        # stacked arrays, and building the blocks costs more than a solve)
+        return _Light(model)
 
     def _solve(self, model, prep, settings, clock, progress):
         d = _Arrays(prep)

@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from khc.solvers._core import PROB_EPS, Prepared
+from khc.solvers._core import Prepared
 from khc.solvers.base import Solver
 from khc.solvers.result import Progress
 

@@ -13,7 +13,7 @@ import pytest
 
 from khc.pipeline import lint_file
 from tests.kbcorpus import all_corpus_files, expectations_at
-from tests.lsp.lspclient import ROOT, Docs, uri
+from tests.lsp.lspclient import ROOT, Docs
 
 pytestmark = pytest.mark.asyncio(loop_scope="module")
 
