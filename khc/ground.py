@@ -82,12 +82,14 @@ def ground(program: AspProgram, kb_sizes: dict[int, tuple[int, int]]) -> Diagram
         # One string for the whole model, split by one regex per predicate: about twice as
         # fast as reading 10^5 symbols' arguments one by one through the API.
         shown = str(model)
-    nexec = _by_first(_ints(shown, "nexec", 2))
-    outs = _ints(shown, "out", 3)
-    viol = _by_first(_ints(shown, "viol", 2))
-    conflicts = _by_first(_ints(shown, "conflict", 2))
-    rels = np.concatenate([_ints(shown, "trel", 3), _ints(shown, "orel", 3)])
-    hier = [(_string(a), _string(b)) for a, b in _HIER.findall(shown)]
+    found = _int_atoms(shown)
+    nexec = _by_first(_as_array(found, "nexec", 2))
+    outs = _as_array(found, "out", 3)
+    viol = _by_first(_as_array(found, "viol", 2))
+    conflicts = _by_first(_as_array(found, "conflict", 2))
+    rels = np.concatenate([_as_array(found, "trel", 3), _as_array(found, "orel", 3)])
+    hier = [(_string(a), _string(b)) for a, b in _HIER.findall(shown)] \
+        if program.hierarchy_relation is not None else []
     results = []
     for g in program.groups:
         n_local, n_act = kb_sizes[g.index]
@@ -112,12 +114,24 @@ def ground(program: AspProgram, kb_sizes: dict[int, tuple[int, int]]) -> Diagram
 _HIER = re.compile(r'\bhier\(("(?:[^"\\]|\\.)*"|-?\d+),("(?:[^"\\]|\\.)*"|-?\d+)\)')
 
 
-def _ints(shown: str, name: str, arity: int) -> np.ndarray:
-    """``(n, arity)`` int64 array of the arguments of every ``name/arity`` atom in ``shown``."""
-    found = re.findall(rf"\b{name}\(([-0-9,]+)\)", shown)
-    if not found:
+_INT_ATOM = re.compile(r"\b(nexec|out|trel|orel|viol|conflict)\(([-0-9,]+)\)")
+
+
+def _int_atoms(shown: str) -> dict[str, list[str]]:
+    """The argument texts of every integer atom khc shows, by predicate: one regex pass over
+    the model's text."""
+    out: dict[str, list[str]] = {}
+    for name, args in _INT_ATOM.findall(shown):
+        out.setdefault(name, []).append(args)
+    return out
+
+
+def _as_array(found: dict[str, list[str]], name: str, arity: int) -> np.ndarray:
+    """``(n, arity)`` int64 array of the arguments of every ``name/arity`` atom."""
+    rows = found.get(name)
+    if not rows:
         return np.zeros((0, arity), dtype=np.int64)
-    flat = np.array(",".join(found).split(","), dtype=np.int64)
+    flat = np.array(",".join(rows).split(","), dtype=np.int64)
     return flat.reshape(-1, arity)
 
 

@@ -70,6 +70,9 @@ class AspProgram:
     observations: dict[str, tuple[str | int, ...]]
     #: the hierarchy relation, shown when rules derive it
     hierarchy_relation: str | None
+    #: (relation, variable, "transition" | "observation") of a table entry → the index of the
+    #: shown relation that holds its pairs (``table_relations``)
+    relation_index: dict[tuple[str, str, str], int]
 
 
 # ---------------------------------------------------------------------------- name mangling
@@ -259,24 +262,31 @@ def lower(kb: K.KB) -> AspProgram:
     e.emit("% relations of the basic-module tables, as value indices")
     table_relations: list[TableRelation] = []
     seen: dict[tuple[str, str, str], int] = {}
+    relation_index: dict[tuple[str, str, str], int] = {}
     for kind, tables in (("transition", kb.transitions), ("observation", kb.observations)):
         for act, entries in tables.items():
             variable = kb.actions[act].variable
+            var = kb.variables[variable]
             for entry in entries:
                 if not isinstance(entry, K.RelationEntry):
                     continue
-                k = (entry.relation, variable, kind)
-                if k in seen:
-                    continue
-                seen[k] = len(table_relations)
-                table_relations.append(TableRelation(seen[k], entry.relation, variable, kind))
-                vi = var_index[variable]
-                if kind == "transition":
-                    e.emit(f"trel({seen[k]},I,J) :- {rel(entry.relation)}(V,W), vidx({vi},V,I), "
-                           f"vidx({vi},W,J).", entry.span)
-                else:
-                    e.emit(f"orel({seen[k]},I,J) :- {rel(entry.relation)}(V,O), vidx({vi},V,I), "
-                           f"oidx({vi},O,J).", entry.span)
+                # an observation set that is the variable's own sort indexes its values the
+                # same way: the pairs are the transition relation's, shown once
+                shown_kind = "transition" if kind == "transition" or var.obs_sort == var.sort \
+                    else "observation"
+                k = (entry.relation, variable, shown_kind)
+                if k not in seen:
+                    seen[k] = len(table_relations)
+                    table_relations.append(TableRelation(seen[k], entry.relation, variable,
+                                                         shown_kind))
+                    vi = var_index[variable]
+                    if shown_kind == "transition":
+                        e.emit(f"trel({seen[k]},I,J) :- {rel(entry.relation)}(V,W), "
+                               f"vidx({vi},V,I), vidx({vi},W,J).", entry.span)
+                    else:
+                        e.emit(f"orel({seen[k]},I,J) :- {rel(entry.relation)}(V,O), "
+                               f"vidx({vi},V,I), oidx({vi},O,J).", entry.span)
+                relation_index[(entry.relation, variable, kind)] = seen[k]
 
     gs = groups(kb)
     for g in gs:
@@ -285,7 +295,7 @@ def lower(kb: K.KB) -> AspProgram:
     source_map = (*([None] * HEADER_LINES), *e.spans, None, None, None)
     return AspProgram(text, source_map, gs, tuple(table_relations), values, observations,
                       kb.hierarchy.relation if kb.hierarchy and kb.hierarchy.parent is None
-                      else None)
+                      else None, relation_index)
 
 
 def _emit_group(e: _Emitter, kb: K.KB, g: Group, var_index: dict[str, int]) -> None:

@@ -223,8 +223,7 @@ def _weights(kb: K.KB, diagram: Diagram, action: str, kind: str, n_rows: int, n_
     """``W[v, w]``: the summed entries of ``action`` for the pair ``(v, w)``."""
     table = (kb.transitions if kind == "transition" else kb.observations).get(action, ())
     variable = kb.actions[action].variable
-    rel_index = {(r.relation, r.variable, r.kind): r.index
-                 for r in diagram.program.table_relations}
+    rel_index = diagram.program.relation_index
     rows, cols, data = [], [], []
     for e in table:
         if isinstance(e, K.RelationEntry):
@@ -275,8 +274,7 @@ def _report_unweighed(kb, action, out_global, weighted, nonexec, names, values, 
 def _report_unused(kb, diagram, action, outcomes, vk, diags) -> None:
     """KH908: a transition entry that weighs no outcome in any state of the world."""
     variable = kb.actions[action].variable
-    rel_index = {(r.relation, r.variable, r.kind): r.index
-                 for r in diagram.program.table_relations}
+    rel_index = diagram.program.relation_index
     n_k = outcomes.shape[1]
     pairs = set(zip(vk[outcomes.tocoo().row].tolist(), outcomes.tocoo().col.tolist())) \
         if any(isinstance(e, K.ValueEntry) for e in kb.transitions.get(action, ())) else set()

@@ -40,9 +40,7 @@ trel(2,I,J) :- r_step_right(V,W), vidx(0,V,I), vidx(0,W,J).
 trel(3,I,J) :- r_gets(V,W), vidx(1,V,I), vidx(1,W,J).
 trel(4,I,J) :- r_same_load(V,W), vidx(1,V,I), vidx(1,W,J).
 trel(5,I,J) :- r_loses(V,W), vidx(1,V,I), vidx(1,W,J).
-orel(6,I,J) :- r_same_cell(V,O), vidx(0,V,I), oidx(0,O,J).
-orel(7,I,J) :- r_same_load(V,O), vidx(1,V,I), oidx(1,O,J).
-orel(8,I,J) :- r_other_load(V,O), vidx(1,V,I), oidx(1,O,J).
+trel(6,I,J) :- r_other_load(V,W), vidx(1,V,I), vidx(1,W,J).
 % group 0: footprint (robot_loc); actions right
 st_0(V0,L) :- vidx(0,V0,I0), L=I0.
 val_0(V0,0,V0) :- st_0(V0,_).

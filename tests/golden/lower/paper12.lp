@@ -110,15 +110,10 @@ trel(1,I,J) :- r_current_cell(V,W), vidx(0,V,I), vidx(0,W,J).
 trel(2,I,J) :- r_go_down(V,W), vidx(0,V,I), vidx(0,W,J).
 trel(3,I,J) :- r_go_left(V,W), vidx(0,V,I), vidx(0,W,J).
 trel(4,I,J) :- r_go_right(V,W), vidx(0,V,I), vidx(0,W,J).
-orel(5,I,J) :- r_current_cell(V,O), vidx(0,V,I), oidx(0,O,J).
-orel(6,I,J) :- r_go_up(V,O), vidx(0,V,I), oidx(0,O,J).
-orel(7,I,J) :- r_go_down(V,O), vidx(0,V,I), oidx(0,O,J).
-orel(8,I,J) :- r_go_left(V,O), vidx(0,V,I), oidx(0,O,J).
-orel(9,I,J) :- r_go_right(V,O), vidx(0,V,I), oidx(0,O,J).
-orel(10,I,J) :- r_see_up_left(V,O), vidx(0,V,I), oidx(0,O,J).
-orel(11,I,J) :- r_see_up_right(V,O), vidx(0,V,I), oidx(0,O,J).
-orel(12,I,J) :- r_see_down_left(V,O), vidx(0,V,I), oidx(0,O,J).
-orel(13,I,J) :- r_see_down_right(V,O), vidx(0,V,I), oidx(0,O,J).
+trel(5,I,J) :- r_see_up_left(V,W), vidx(0,V,I), vidx(0,W,J).
+trel(6,I,J) :- r_see_up_right(V,W), vidx(0,V,I), vidx(0,W,J).
+trel(7,I,J) :- r_see_down_left(V,W), vidx(0,V,I), vidx(0,W,J).
+trel(8,I,J) :- r_see_down_right(V,W), vidx(0,V,I), vidx(0,W,J).
 % group 0: footprint (robot_loc); actions up, down, left, right
 st_0(V0,L) :- vidx(0,V0,I0), L=I0.
 val_0(V0,0,V0) :- st_0(V0,_).
