@@ -9,20 +9,37 @@ import contextlib
 import os
 import tempfile
 
+from khc.errors import InputError
+
+
+def check_writable(path: str | os.PathLike[str]) -> None:
+    """Fail early (before long work) when ``path`` cannot be written."""
+    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
+    if not os.path.isdir(folder):
+        raise InputError("cannot write: no such folder", path=os.fspath(path))
+    if not os.access(folder, os.W_OK):
+        raise InputError("cannot write: the folder is not writable", path=os.fspath(path))
+
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically; :class:`InputError` (exit 2) when it cannot."""
     target = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(target))
-    fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise InputError(f"cannot write: {exc.strerror or exc}", path=target) from exc
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, target)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise InputError(f"cannot write: {exc.strerror or exc}", path=target) from exc
         raise
 
 

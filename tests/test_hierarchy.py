@@ -324,6 +324,12 @@ def test_compile_errors_exit_1_with_diagnostics(tmp_path, run_khc) -> None:
     assert not (tmp_path / "x.hpomdp").exists()
 
 
+@pytest.mark.parametrize("command", ["compile", "pomdp", "asp"])
+def test_unwritable_output_is_refused_in_one_line(tmp_path, run_khc, command) -> None:
+    code, _, err = run_khc(command, str(PAPER12), "-o", str(tmp_path / "no" / "such" / "x"))
+    assert code == 2 and "cannot write" in err and "Traceback" not in err
+
+
 def test_unknown_solver_is_a_usage_error(tmp_path, run_khc) -> None:
     code, _, err = run_khc("compile", str(PAPER12), "-o", str(tmp_path / "x.hpomdp"),
                            "--solver", "nope")

@@ -209,6 +209,13 @@ def test_cli_episodes_json(p12, run_khc) -> None:
     assert doc["episodes"] == 20
 
 
+def test_cli_unwritable_trace(p12, run_khc, tmp_path) -> None:
+    _, out = p12
+    code, _, err = run_khc("run", str(out), "--goal", "C12", "--start", "C1",
+                           "--trace", str(tmp_path / "missing" / "t.jsonl"))
+    assert code == 2 and "cannot write the trace" in err
+
+
 def test_cli_unknown_goal(p12, run_khc) -> None:
     _, out = p12
     code, _, err = run_khc("run", str(out), "--goal", "C99")

@@ -73,6 +73,9 @@ def run(args: argparse.Namespace) -> int:
     if jobs < 1:
         raise UsageError("--jobs must be at least 1")
     out = args.output or str(Path(args.file).with_suffix(".hpomdp"))
+    from khc.fsutil import check_writable
+
+    check_writable(out)
     cache = False if args.no_cache else (Path(args.cache) if args.cache else True)
     t0 = time.perf_counter()
     try:

@@ -28,6 +28,10 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0.0 <= args.discount <= 1.0:
         raise UsageError(f"--discount {args.discount} is outside [0, 1]")
+    if args.output != "-":
+        from khc.fsutil import check_writable
+
+        check_writable(args.output)
     result = bottom_pomdp(args.file, discount=args.discount)
     print_diagnostics(list(result.diagnostics), args.format)
     if args.timings:

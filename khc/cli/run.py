@@ -57,7 +57,10 @@ def run(args: argparse.Namespace) -> int:
     paths = ShortestPaths(model)
     cache: dict = {}
     out = sys.stderr if args.env == "stdio" else sys.stdout
-    trace = open(args.trace, "w", encoding="utf-8") if args.trace else None
+    try:
+        trace = open(args.trace, "w", encoding="utf-8") if args.trace else None  # noqa: SIM115
+    except OSError as exc:
+        raise UsageError(f"cannot write the trace {args.trace}: {exc.strerror or exc}") from exc
     episodes = []
     verbose = args.episodes == 1 and args.format == "text"
     try:
