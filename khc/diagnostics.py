@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 
-@dataclass(frozen=True, slots=True, order=True)
-class Span:
+class Span(NamedTuple):
     """A region of one source file. Lines and columns are 1-based; ``end_column`` is exclusive.
 
-    ``start``/``end`` are character offsets into the file's text (for editors).
+    ``start``/``end`` are character offsets into the file's text (for editors). A named tuple
+    rather than a frozen dataclass: immutable, ordered and hashable all the same, and the AST of
+    a large world holds ~10^5 of them, which a tuple builds several times faster.
     """
 
     path: str

@@ -177,9 +177,10 @@ class KhServer(LanguageServer):
     async def _lint_loop(self, uri: str) -> None:
         loop = asyncio.get_running_loop()
         while uri in self.dirty:
-            # a short quiet period first, a tenth of this file's last lint time (at most
-            # 0.25 s): a burst of keystrokes is linted once, a small file at once
-            delay = min(0.25, 0.1 * self.lint_seconds.get(uri, 0.0))
+            # a short quiet period first, a twentieth of this file's last lint time (at most
+            # 0.1 s): a burst of keystrokes is checked once, a small file at once (a lint a
+            # newer text supersedes stops before grounding anyway)
+            delay = min(0.1, 0.05 * self.lint_seconds.get(uri, 0.0))
             while (wait := self.last_change.get(uri, 0.0) + delay - loop.time()) > 0:
                 await asyncio.sleep(wait)
             self.dirty.discard(uri)

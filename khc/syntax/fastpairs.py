@@ -22,11 +22,11 @@ _HEAD = re.compile(r"\bpairs(\s+)([A-Za-z_][A-Za-z0-9_']*)(\s*)=(\s*)\{")
 _TOKEN = re.compile(r"(\s+|%[^\n]*|//[^\n]*)|([(),};])|(-?[0-9]+)|([A-Za-z_][A-Za-z0-9_']*)|(.)",
                     re.S)
 _LEXICAL = re.compile(r'"[^"\n]*"|%[^\n]*|//[^\n]*')
-_TUPLE = re.compile(r"\(([^()]*)\)")
-_ITEM = re.compile(r"[A-Za-z_][A-Za-z0-9_']*|-?[0-9]+")
-_GAP_FIRST = re.compile(r"\s*")
-_GAP = re.compile(r"\s*,\s*")
-_INSIDE = re.compile(r"\s*(?:[A-Za-z_][A-Za-z0-9_']*|-?[0-9]+)(?:\s*,\s*(?:[A-Za-z_][A-Za-z0-9_']*|-?[0-9]+))*\s*")
+_ITEM_RE = r"(?:[A-Za-z_][A-Za-z0-9_']*|-?[0-9]+)"
+_TUPLE_RE = rf"\(\s*{_ITEM_RE}(?:\s*,\s*{_ITEM_RE})*\s*\)"
+#: a whole pairs block body: tuples separated by commas, no trailing comma
+_BODY = re.compile(rf"\s*(?:{_TUPLE_RE}(?:\s*,\s*{_TUPLE_RE})*)?\s*")
+_TOKENS = re.compile(rf"[()]|{_ITEM_RE}")
 _NOT_NEWLINE = re.compile(r"[^\n]+")
 _CLOSE = re.compile(r"\}\s*;")
 
@@ -104,8 +104,9 @@ def _at_statement_start(text: str, pos: int, ranges, starts) -> bool:
 
 def _scan_plain(text: str, head: re.Match, path: str, lines: _Lines, keywords: frozenset[str],
                 out: list[A.PairsStmt]) -> int | None:
-    """The common case, a block without comments: one regex match per tuple, positions for
-    all of them at once. ``None`` sends the block to the token scanner."""
+    """The common case, a block without comments: one regex validates it, one pass reads its
+    tokens, positions for all of them at once. ``None`` sends the block to the token
+    scanner."""
     body_start = head.end()
     close = text.find("}", body_start)
     if close < 0:
@@ -116,54 +117,48 @@ def _scan_plain(text: str, head: re.Match, path: str, lines: _Lines, keywords: f
     end = _CLOSE.match(text, close)
     if end is None:
         return None
-    tuples = list(_TUPLE.finditer(body))
-    prev = 0
-    for i, m in enumerate(tuples):
-        gap = (_GAP_FIRST if i == 0 else _GAP).fullmatch(body, prev, m.start())
-        if gap is None or _INSIDE.fullmatch(m.group(1)) is None:
-            return None
-        prev = m.end()
-    if _GAP_FIRST.fullmatch(body, prev) is None:
+    if _BODY.fullmatch(body) is None:  # the whole block, validated by one regex
         return None
     rel_text = head.group(2)
     if rel_text in keywords:
         return None
-    items = [[(body_start + m.start(1) + it.start(), it.group(0))
-              for it in _ITEM.finditer(m.group(1))] for m in tuples]
-    if any(tok in keywords for row in items for _, tok in row):
+    # one pass over the tokens: '(' and ')' delimit tuples, the rest are their items
+    toks = [(m.start(), m.group(0)) for m in _TOKENS.finditer(body)]
+    if any(tok in keywords for _, tok in toks):
         return None
-    # one vectorised line lookup for every offset the spans need
-    offsets = [head.start(2), head.end(2) - 1, head.start(), end.end() - 1]
-    for m, row in zip(tuples, items):
-        offsets += [body_start + m.start(), body_start + m.end() - 1]
-        for off, tok in row:
-            offsets += [off, off + len(tok) - 1]
+    n = len(toks)
+    offs = np.empty(2 * n + 4, dtype=np.int64)
+    offs[:4] = (head.start(2), head.end(2) - 1, head.start(), end.end() - 1)
+    tok_start = np.fromiter((body_start + o for o, _ in toks), dtype=np.int64, count=n)
+    tok_len = np.fromiter((len(t) for _, t in toks), dtype=np.int64, count=n)
+    offs[4::2] = tok_start
+    offs[5::2] = tok_start + tok_len - 1
     starts = np.asarray(lines.starts)
-    offs = np.asarray(offsets)
     line_idx = np.searchsorted(starts, offs, side="right") - 1
     cols = (offs - starts[line_idx] + 1).tolist()
     line_no = (line_idx + 1).tolist()
-    k = 0
+    offsets = offs.tolist()
 
-    def span() -> Span:
-        nonlocal k
-        sp = Span(path, line_no[k], cols[k], line_no[k + 1], cols[k + 1] + 1, offsets[k],
-                  offsets[k + 1] + 1)
-        k += 2
-        return sp
+    def span(k: int, k2: int) -> Span:
+        """From the start recorded at ``k`` to the end recorded at ``k2 + 1``."""
+        return Span(path, line_no[k], cols[k], line_no[k2 + 1], cols[k2 + 1] + 1, offsets[k],
+                    offsets[k2 + 1] + 1)
 
-    rel = A.Name(rel_text, span())
-    stmt_span = span()
+    rel = A.Name(rel_text, span(0, 0))
+    stmt_span = span(2, 2)
     built = []
-    for row in items:
-        t_span = span()
-        consts = []
-        for _, tok in row:
-            c_span = span()
-            consts.append(A.ConstName(A.Name(tok, c_span)) if not (tok[0].isdigit() or
-                                                                   tok[0] == "-")
-                          else A.ConstInt(int(tok), c_span))
-        built.append(A.Tuple_(tuple(consts), t_span))
+    consts: list = []
+    open_at = 0
+    for i, (_, tok) in enumerate(toks):
+        k = 4 + 2 * i
+        if tok == "(":
+            consts, open_at = [], k
+        elif tok == ")":
+            built.append(A.Tuple_(tuple(consts), span(open_at, k)))
+        elif tok[0].isdigit() or tok[0] == "-":
+            consts.append(A.ConstInt(int(tok), span(k, k)))
+        else:
+            consts.append(A.ConstName(A.Name(tok, span(k, k))))
     out.append(A.PairsStmt(rel, tuple(built), stmt_span))
     return end.end()
 
