@@ -112,11 +112,13 @@ def _stepper(h, out, trace, episode: int, verbose: bool):
                   f"true {state or '?':<7} most likely {likely}", file=out)
             for ev in policy.trace[shown[0]:]:
                 if ev.kind in ("terminate", "help"):
-                    move = "down to level %d" % (ev.level + 1) if ev.kind == "terminate" \
-                        else "up to level %d" % (ev.level - 1)
                     if ev.kind == "terminate" and ev.level == depth:
-                        move = "done"
-                    print(f"      {ev.policy}: {ev.kind} (control passes {move})", file=out)
+                        what = "the goal is believed reached"
+                    elif ev.kind == "terminate":
+                        what = f"control passes down to level {ev.level + 1}"
+                    else:
+                        what = f"control passes up to level {ev.level - 1}"
+                    print(f"      {ev.policy}: {ev.kind} ({what})", file=out)
             shown[0] = len(policy.trace)
 
     return on_step
