@@ -1,3 +1,4 @@
 from khc.cli.main import main
 
-raise SystemExit(main())
+if __name__ == "__main__":  # a spawned worker process re-imports this module
+    raise SystemExit(main())

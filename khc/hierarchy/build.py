@@ -24,6 +24,7 @@ import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -295,6 +296,38 @@ def default_cache_dir() -> Path:
 # ------------------------------------------------------------------------------------ build
 ProgressFn = Callable[[int, int, int], None]  # (level, done, total)
 
+#: BLAS / OpenMP thread counts of the worker processes: the workers already use every core,
+#: and a multi-threaded BLAS in each of them oversubscribes the machine (2x2x2 at sigma 1.0 on
+#: 2 cores: 6.0 s with the library default, 1.1 s with one thread per worker)
+_WORKER_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: solve inline for this long before starting worker processes (a spawned worker takes ~0.3 s
+#: to import numpy, scipy and khc, more than a whole small world's abstract actions take)
+POOL_AFTER_S = 0.5
+
+
+@contextmanager
+def _pool(jobs: int):
+    """A process pool whose workers start fresh ("spawn") with one BLAS/OpenMP thread each.
+
+    The limits must be in the environment when a worker imports numpy, which is when the pool
+    starts it (lazily, on the first task); a forked worker would inherit the parent's BLAS
+    threads instead. The parent's own environment is restored afterwards.
+    """
+    import multiprocessing
+
+    saved = {k: os.environ.get(k) for k in _WORKER_THREADS}
+    os.environ.update(_WORKER_THREADS)
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        yield pool
+    finally:
+        pool.shutdown()
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
 
 def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1,
                     cache: Cache | None = None, progress: ProgressFn | None = None
@@ -304,8 +337,8 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
     models[sst.depth] = bottom_level(bottom)
     all_actions: list[AbstractAction] = []
     stats = {"solved": 0, "cached": 0, "levels": {}}
-    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else None
-    try:
+    with ExitStack() as stack:
+        pool = None
         for d in range(sst.depth - 1, 0, -1):
             t0 = time.perf_counter()
             level, below = sst.levels[d], sst.levels[d + 1]
@@ -330,13 +363,23 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             total = len(todo)
             if progress:
                 progress(d, 0, total)
-            results = pool.map(solve_and_simulate, todo.values()) if pool else \
-                map(solve_and_simulate, todo.values())
-            for entry in results:
-                cache.put(entry)
-                done += 1
-                if progress:
-                    progress(d, done, total)
+            tasks = list(todo.values())
+            started = time.perf_counter()
+            while tasks:
+                # inline while the work is small; workers once it is worth their start-up
+                if pool is None and jobs > 1 and len(tasks) > jobs and \
+                        time.perf_counter() - started > POOL_AFTER_S:
+                    pool = stack.enter_context(_pool(jobs))
+                if pool is not None:
+                    batch, tasks = tasks, []
+                    results = pool.map(solve_and_simulate, batch)
+                else:
+                    results = [solve_and_simulate(tasks.pop(0))]
+                for entry in results:
+                    cache.put(entry)
+                    done += 1
+                    if progress:
+                        progress(d, done, total)
             level_actions = []
             for i, j, local, key in specs:
                 entry = cache.get(key)
@@ -357,7 +400,4 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                                   "time_s": time.perf_counter() - t0}
             models[d] = abstract_level(level.names, level_actions, options.simulations)
             all_actions.extend(level_actions)
-    finally:
-        if pool is not None:
-            pool.shutdown()
     return Hierarchy(sst, bottom, tuple(models), tuple(all_actions), options, stats)
