@@ -161,6 +161,8 @@ def test_api_errors(p12) -> None:
     policy.act()
     with pytest.raises(UsageError, match="unknown observation"):
         policy.observe("nowhere")
+    with pytest.raises(UsageError, match="start belief"):
+        h.plan("C12", belief=np.zeros(12))
 
 
 # ---- metrics ----------------------------------------------------------------------------------

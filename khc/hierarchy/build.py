@@ -22,6 +22,7 @@ import hashlib
 import json
 import os
 import time
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import ExitStack, contextmanager
@@ -363,7 +364,7 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             total = len(todo)
             if progress:
                 progress(d, 0, total)
-            tasks = list(todo.values())
+            tasks = deque(todo.values())
             started = time.perf_counter()
             while tasks:
                 # inline while the work is small; workers once it is worth their start-up
@@ -371,10 +372,10 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                         time.perf_counter() - started > POOL_AFTER_S:
                     pool = stack.enter_context(_pool(jobs))
                 if pool is not None:
-                    batch, tasks = tasks, []
+                    batch, tasks = list(tasks), deque()
                     results = pool.map(solve_and_simulate, batch)
                 else:
-                    results = [solve_and_simulate(tasks.pop(0))]
+                    results = [solve_and_simulate(tasks.popleft())]
                 for entry in results:
                     cache.put(entry)
                     done += 1

@@ -206,8 +206,14 @@ class HierarchicalPolicy:
         self.goal = goal_index(h, goal) if isinstance(goal, str) else int(goal)
         self.policies, self.planning_time = plan(h, self.goal, cache=cache)
         n = h.bottom.model.n_states
-        self.bottom_belief = np.full(n, 1.0 / n) if start is None else \
-            np.asarray(start, dtype=np.float64) / float(np.sum(start))
+        if start is None:
+            self.bottom_belief = np.full(n, 1.0 / n)
+        else:
+            b0 = np.asarray(start, dtype=np.float64)
+            if b0.shape != (n,) or not np.isfinite(b0).all() or (b0 < 0).any() or b0.sum() <= 0:
+                raise UsageError(f"a start belief is {n} non-negative numbers with a positive "
+                                 "sum")
+            self.bottom_belief = b0 / b0.sum()
         self.limits = limits or RunLimits(max_steps=2 * n + 20)
         self._ancestors = self._ancestor_maps()
         self._by_level = {d: [a for a in h.actions if a.level == d]
