@@ -342,3 +342,18 @@ def test_options_recorded(compiled_p12) -> None:
     assert m["options"]["simulations"] == 30 and m["options"]["r_plus"] == 100.0
     assert m["options"]["solver"] == Options().solver
     assert m["sources"][0]["path"].endswith("paper12.kh")
+
+
+def test_written_files_get_ordinary_permissions(tmp_path) -> None:
+    """Atomic writes go through a private temporary file; the result is as open() makes it."""
+    import os
+    import stat
+
+    from khc.fsutil import atomic_write_text
+
+    target = tmp_path / "x.txt"
+    atomic_write_text(target, "hello\n")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~umask
+    assert target.read_text() == "hello\n"
