@@ -628,39 +628,24 @@ class _Parser:
         amap, smap, omap = self.maps["action"], self.maps["state"], self.maps["observation"]
         while i < n:
             t = toks[i]
-            if t == "T":
-                # fast path: T: a : s : s2 p, all named or numbered, no wildcard
+            if t == "T" or t == "O":
+                acc, cmap, ncols = (T, smap, nS) if t == "T" else (Z, omap, nO)
+                # fast path: T: a : s : s2 p (O: a : s2 : o p), named or numbered, no wildcard
                 if toks[i + 1] == ":" and toks[i + 3] == ":" and toks[i + 5] == ":":
                     a = amap.get(toks[i + 2])
-                    s = smap.get(toks[i + 4])
-                    s2 = smap.get(toks[i + 6])
-                    if a is not None and s is not None and s2 is not None \
-                            and a >= 0 and s >= 0 and s2 >= 0:
+                    r = smap.get(toks[i + 4])
+                    c = cmap.get(toks[i + 6])
+                    if a is not None and r is not None and c is not None \
+                            and a >= 0 and r >= 0 and c >= 0:
                         p = self.prob(i + 7, "a probability")
-                        T.la.append(a)
-                        T.lr.append(s)
-                        T.lc.append(s2)
-                        T.lv.append(p)
-                        T.lt.append(i)
+                        acc.la.append(a)
+                        acc.lr.append(r)
+                        acc.lc.append(c)
+                        acc.lv.append(p)
+                        acc.lt.append(i)
                         i += 8
                         continue
-                i = self.tz_statement(i, T, "T", smap, nS)
-            elif t == "O":
-                if toks[i + 1] == ":" and toks[i + 3] == ":" and toks[i + 5] == ":":
-                    a = amap.get(toks[i + 2])
-                    s2 = smap.get(toks[i + 4])
-                    o = omap.get(toks[i + 6])
-                    if a is not None and s2 is not None and o is not None \
-                            and a >= 0 and s2 >= 0 and o >= 0:
-                        p = self.prob(i + 7, "a probability")
-                        Z.la.append(a)
-                        Z.lr.append(s2)
-                        Z.lc.append(o)
-                        Z.lv.append(p)
-                        Z.lt.append(i)
-                        i += 8
-                        continue
-                i = self.tz_statement(i, Z, "O", omap, nO)
+                i = self.tz_statement(i, acc, t, cmap, ncols)
             elif t == "R":
                 i = self.r_statement(i)
             elif t in _PREAMBLE:
