@@ -29,7 +29,7 @@ def register(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from khc import render
-    from khc.check.loader import read_source
+    from khc.cli._report import print_diagnostics
     from khc.diagnostics import Severity
     from khc.pipeline import lint_file
 
@@ -41,7 +41,6 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     all_diags = []
-    sources: dict[str, str] = {}
     unreadable = False
     for path in args.files:
         try:
@@ -50,28 +49,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"khc lint: error: {exc}", file=sys.stderr)
             unreadable = True
             continue
-        diags = [d for d in found
-                 if not (args.errors_only and d.severity is not Severity.ERROR)]
-        all_diags.extend(diags)
-
-    def source_of(p: str) -> str | None:
-        if p not in sources:
-            try:
-                sources[p] = read_source(_path(p))
-            except InputError:
-                return None
-        return sources[p]
-
-    if args.format == "json":
-        sys.stdout.write(render.format_json(all_diags))
-    elif all_diags:
-        sys.stdout.write(render.format_text(all_diags, source_of))
-        print(render.summary(all_diags), file=sys.stderr)
+        all_diags.extend(d for d in found
+                         if not (args.errors_only and d.severity is not Severity.ERROR))
+    print_diagnostics(all_diags, args.format, stream=sys.stdout)
     if unreadable:
         return 2
     return 1 if any(d.is_error for d in all_diags) else 0
-
-
-def _path(p: str):
-    from pathlib import Path
-    return Path(p)
