@@ -271,9 +271,9 @@ class Diagnostic:
         return (self.span.path, self.span.line, self.span.column, self.code, self.message)
 
 
-def did_you_mean(name: str, candidates) -> str | None:
-    """A hint naming the closest candidate, or None (difflib's ratio, cutoff 0.6)."""
+def did_you_mean(name: str, candidates, cutoff: float = 0.6) -> str | None:
+    """A hint naming the closest candidate, or None (difflib's ratio, at least ``cutoff``)."""
     import difflib
 
-    close = difflib.get_close_matches(name, sorted(set(candidates)), n=1, cutoff=0.6)
+    close = difflib.get_close_matches(name, sorted(set(candidates)), n=1, cutoff=cutoff)
     return f"did you mean '{close[0]}'?" if close else None

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from khc.diagnostics import did_you_mean
 from khc.errors import UsageError
 from khc.hierarchy.build import Hierarchy, Options
 from khc.hierarchy.local import LocalPOMDP, build_local
@@ -96,10 +97,8 @@ def goal_index(h: Hierarchy, goal: str) -> int:
 
 
 def _hint(name: str, names) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(name, list(names), n=1, cutoff=0.5)
-    return f"; did you mean {close[0]!r}?" if close else ""
+    hint = did_you_mean(name, names, cutoff=0.5)
+    return f"; {hint}" if hint else ""
 
 
 # ---------------------------------------------------------------------------------- planning
