@@ -23,6 +23,7 @@ import numpy as np
 
 from khc.errors import InputError, UsageError
 from khc.pomdp.model import POMDP
+from khc.solvers.belief import sample_index
 
 #: seconds to wait for an external environment's reply
 REPLY_TIMEOUT = 30.0
@@ -51,8 +52,8 @@ class Simulator:
 
     def step(self, action: str) -> str:
         a = self.model.actions.index(action)
-        self.s = _draw(self.rng, _row(self.model.T[a], self.s))
-        o = _draw(self.rng, _row(self.model.Z[a], self.s))
+        self.s = sample_index(self.rng, _row(self.model.T[a], self.s))
+        o = sample_index(self.rng, _row(self.model.Z[a], self.s))
         return self.model.observations[o]
 
     def close(self) -> None:
@@ -62,11 +63,6 @@ class Simulator:
 def _row(m, i: int) -> np.ndarray:
     r = m[[i]]
     return (r.toarray() if hasattr(r, "toarray") else np.asarray(r)).ravel()
-
-
-def _draw(rng: np.random.Generator, p: np.ndarray) -> int:
-    c = np.cumsum(p)
-    return int(min(np.searchsorted(c, rng.random() * c[-1], side="right"), len(p) - 1))
 
 
 class JsonLinesEnvironment:

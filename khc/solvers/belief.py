@@ -92,14 +92,14 @@ class Simulator:
     def step(self, s: int, a: int) -> tuple[int, int, float]:
         """``(s2, o, r)`` for taking ``a`` in true state ``s``."""
         r = float(self.p.R[a, s])
-        s2 = _sample(self.rng, self._row(a, s))
-        o = _sample(self.rng, self.p.Z[a][s2])
+        s2 = sample_index(self.rng, self._row(a, s))
+        o = sample_index(self.rng, self.p.Z[a][s2])
         return s2, o, r
 
     def episode(self, policy: AlphaPolicy, horizon: int) -> float:
         """Discounted return of one episode of ``horizon`` steps following ``policy``."""
         b = self.p.start.copy()
-        s = _sample(self.rng, b)
+        s = sample_index(self.rng, b)
         g, total = 1.0, 0.0
         for _ in range(horizon):
             a = policy.action(b)
@@ -147,7 +147,8 @@ def default_horizon(prep: Prepared) -> int:
     return int(min(2000, max(1, math.ceil(h))))
 
 
-def _sample(rng: np.random.Generator, p: np.ndarray) -> int:
+def sample_index(rng: np.random.Generator, p: np.ndarray) -> int:
+    """An index drawn with probabilities proportional to ``p`` (one uniform draw)."""
     c = np.cumsum(p)
     i = int(np.searchsorted(c, rng.random() * c[-1], side="right"))
     return min(i, len(p) - 1)
