@@ -61,6 +61,14 @@ class Options:
     nonexec_penalty: bool = True
     absb_ng_reward: float = 0.0
 
+    def settings(self):
+        """The solver settings of every local POMDP (abstract actions and local policies)."""
+        from khc.solvers.result import Settings
+
+        return Settings(time_limit=self.time_limit, precision=self.precision,
+                        belief_points=self.belief_points, max_iterations=self.max_iterations,
+                        seed=self.seed)
+
     def rewards(self) -> Rewards:
         return Rewards(self.r_plus, self.r_minus, self.step_cost, self.nonexec_penalty,
                        self.absb_ng_reward)
@@ -179,14 +187,10 @@ def solve_and_simulate(task: tuple) -> dict:
     """
     model, n_children, n_inside, steps, options_d, key = task
     from khc.solvers import solve
-    from khc.solvers.result import Settings
 
     options = Options(**options_d)
-    settings = Settings(time_limit=options.time_limit, precision=options.precision,
-                        belief_points=options.belief_points,
-                        max_iterations=options.max_iterations, seed=options.seed)
     t0 = time.perf_counter()
-    result = solve(model, options.solver, settings)
+    result = solve(model, options.solver, options.settings())
     solve_time = time.perf_counter() - t0
     policy = result.policy
     rng = np.random.default_rng([options.seed, int(key[:15], 16)])

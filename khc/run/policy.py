@@ -113,7 +113,6 @@ def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=No
     the seconds computing them took (also when ``cache``, a dict, already held them)."""
     from khc.hierarchy.build import content_key
     from khc.solvers import solve
-    from khc.solvers.result import Settings
 
     key = "lp-" + content_key(local, options, steps)
     if cache is not None and key in cache:
@@ -121,9 +120,7 @@ def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=No
         return cache[key]
     t0 = time.perf_counter()
     result = solve(local.model, options.solver,
-                   Settings(time_limit=options.time_limit, precision=options.precision,
-                            belief_points=options.belief_points,
-                            max_iterations=options.max_iterations, seed=options.seed))
+                   options.settings())
     elapsed = time.perf_counter() - t0
     alphas = np.asarray(result.policy.alphas)
     actions = np.asarray(result.policy.actions)
