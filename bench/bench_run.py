@@ -49,9 +49,7 @@ def main(argv: list[str] | None = None) -> int:
             init = time.perf_counter() - t0
             model = h.bottom.model
             top = h.sst.levels[1]
-            anc = np.arange(model.n_states)  # each state's node at level 1 (its building)
-            for d in range(h.sst.depth, 1, -1):
-                anc = h.sst.levels[d].parent[anc]
+            anc = h.sst.ancestor_map(1)  # each state's building
             first = np.flatnonzero(anc == 0)
             last = np.flatnonzero(anc == top.size - 1)
             paths = ShortestPaths(model)

@@ -357,3 +357,12 @@ def test_written_files_get_ordinary_permissions(tmp_path) -> None:
     os.umask(umask)
     assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~umask
     assert target.read_text() == "hello\n"
+
+
+def test_ancestor_map(paper12) -> None:
+    _, sst = paper12
+    cells = sst.levels[4].names
+    sections = sst.ancestor_map(3)
+    assert sst.levels[3].names[sections[cells.index("C3")]] == "S2"
+    assert [sst.levels[1].names[b] for b in sst.ancestor_map(1)] == ["B1"] * 8 + ["B2"] * 4
+    assert (sst.ancestor_map(4) == np.arange(12)).all()

@@ -53,6 +53,13 @@ class SST:
     def depth(self) -> int:
         return len(self.levels) - 1
 
+    def ancestor_map(self, level: int) -> np.ndarray:
+        """For every bottom state, the index of its node at ``level``."""
+        out = np.arange(self.levels[-1].size)
+        for d in range(self.depth, level, -1):
+            out = self.levels[d].parent[out]
+        return out
+
     def ancestors(self, state: int) -> list[int]:
         """Node indices from the bottom state up to the root, one per level (bottom first)."""
         out = [state]

@@ -211,7 +211,7 @@ class HierarchicalPolicy:
                                  "sum")
             self.bottom_belief = b0 / b0.sum()
         self.limits = limits or RunLimits(max_steps=2 * n + 20)
-        self._ancestors = self._ancestor_maps()
+        self._ancestors = {d: h.sst.ancestor_map(d) for d in range(1, h.sst.depth + 1)}
         self._by_level = {d: [a for a in h.actions if a.level == d]
                           for d in range(1, h.sst.depth)}
         self._aa_policies: dict[tuple[int, int], Policy] = {}
@@ -262,13 +262,6 @@ class HierarchicalPolicy:
         return int(np.argmax(self.bottom_belief)) == self.goal
 
     # -- internals ------------------------------------------------------------------------------
-    def _ancestor_maps(self) -> dict[int, np.ndarray]:
-        sst = self.h.sst
-        maps = {sst.depth: np.arange(sst.levels[-1].size)}
-        for d in range(sst.depth - 1, 0, -1):
-            maps[d] = sst.levels[d + 1].parent[maps[d + 1]]
-        return maps
-
     def _advance(self, observation: int | None) -> None:
         try:
             self._pending = self._gen.send(observation) if observation is not None \
