@@ -276,18 +276,17 @@ def _report_unused(kb, diagram, action, outcomes, vk, diags) -> None:
     variable = kb.actions[action].variable
     rel_index = diagram.program.relation_index
     n_k = outcomes.shape[1]
-    pairs = set(zip(vk[outcomes.tocoo().row].tolist(), outcomes.tocoo().col.tolist())) \
-        if any(isinstance(e, K.ValueEntry) for e in kb.transitions.get(action, ())) else set()
-    values = diagram.program.values[variable]
-    vi = {v: i for i, v in enumerate(values)}
+    coo = outcomes.tocoo()
+    # every (value, next value) pair an outcome has, as one integer
+    seen = np.unique(vk[coo.row].astype(np.int64) * n_k + coo.col)
+    vi = {v: i for i, v in enumerate(diagram.program.values[variable])}
     for e in kb.transitions.get(action, ()):
         if isinstance(e, K.RelationEntry):
             i, j = diagram.relations[rel_index[(e.relation, variable, "transition")]]
-            m = sp.csr_array((np.ones(len(i)), (i, j)), shape=(n_k, n_k))
-            used = outcomes.multiply(m[vk]).nnz > 0 if len(vk) else False
+            codes = i * n_k + j
         else:
-            used = (vi[e.source], vi[e.target]) in pairs
-        if not used:
+            codes = np.asarray([vi[e.source] * n_k + vi[e.target]], dtype=np.int64)
+        if not np.isin(codes, seen).any():
             diags.append(Diagnostic.make(
                 D.UNUSED_ENTRY, f"this transition entry of '{action}' weighs no outcome in any "
                 "state of this world", e.span))
