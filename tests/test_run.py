@@ -153,6 +153,57 @@ def test_every_run_ends(p12) -> None:
     assert policy.done and policy.failure
 
 
+def test_a_run_ends_only_once_confident_of_the_goal(p12) -> None:
+    """The bottom policy terminates at 0.9 on the goal; with the default arrival confidence
+    (0.95) the robot acts on until its belief at the goal is high enough; with 0 (the paper's
+    letter) the run ends at once."""
+    from khc.run import CONFIDENCE
+    from khc.run.env import Simulator
+
+    h, _ = p12
+    b = np.zeros(12)
+    b[_idx(h, "C12")], b[_idx(h, "C11")] = 0.9, 0.1
+    assert h.plan("C12", belief=b, confidence=0.0).done
+    policy = h.plan("C12", belief=b)
+    assert not policy.done and policy.act() is not None
+    env = Simulator(h.bottom.model, _idx(h, "C12"), np.random.default_rng(2))
+    for _ in range(50):
+        if policy.done:
+            break
+        policy.observe(env.step(policy.act()))
+    assert policy.done and policy.failure is None and policy.steps >= 1
+    assert policy.bottom_belief[_idx(h, "C12")] >= CONFIDENCE
+
+
+def test_lookahead_prefers_the_action_that_keeps_the_goal() -> None:
+    """Two states, the goal and another; 'stay' keeps the state, 'swap' exchanges them; a
+    terminate-like value function (alpha = [100, -100]) makes staying at a goal-heavy belief
+    the better of the two."""
+    from khc.pomdp.model import POMDP
+    from khc.run.policy import lookahead
+
+    eye, swap = np.eye(2), np.array([[0.0, 1.0], [1.0, 0.0]])
+    z = np.eye(2)
+    r = np.full((2, 2), -1.0)
+    m = POMDP(("g", "x"), ("stay", "swap"), ("og", "ox"), (eye, swap), (z, z), (r, r), 0.95,
+              np.array([0.5, 0.5]), "reward", None, {})
+    alphas = np.array([[100.0, -100.0]])
+    assert lookahead(m, np.array([0.8, 0.2]), alphas, exclude=set()) == 0
+    assert lookahead(m, np.array([0.2, 0.8]), alphas, exclude=set()) == 1
+    assert lookahead(m, np.array([0.8, 0.2]), alphas, exclude={0}) == 1
+    assert lookahead(m, np.array([0.8, 0.2]), alphas, exclude={0, 1}) == -1
+
+
+def test_run_limits_are_checked() -> None:
+    from khc.run.policy import RunLimits
+
+    with pytest.raises(UsageError, match="probability"):
+        RunLimits(confidence=1.5)
+    with pytest.raises(UsageError, match="step bound"):
+        RunLimits(max_steps=-1)
+    assert RunLimits().step_limit(12) == 44 and RunLimits(max_steps=7).step_limit(12) == 7
+
+
 def test_api_errors(p12) -> None:
     h, _ = p12
     with pytest.raises(UsageError, match="unknown state 'C13'; did you mean"):
@@ -222,6 +273,8 @@ def test_cli_unknown_goal(p12, run_khc) -> None:
     _, out = p12
     code, _, err = run_khc("run", str(out), "--goal", "C99")
     assert code == 2 and "unknown state 'C99'" in err
+    code, _, err = run_khc("run", str(out), "--goal", "C12", "--confidence", "1.5")
+    assert code == 2 and "probability" in err and "Traceback" not in err
 
 
 def _env_command(out: Path, *extra: str) -> str:

@@ -10,6 +10,8 @@ import numpy as np
 
 
 def register(sub) -> None:
+    from khc.run import CONFIDENCE
+
     p = sub.add_parser("run", help="plan and act on a task request with a compiled hierarchy",
                        description="Build the hierarchical policy for a goal (paper Algorithm 2) "
                        "and execute it (Algorithms 3-6) in a simulator or against an external "
@@ -25,6 +27,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-steps", type=int, default=None,
                    help="concrete step bound (default: 2 x states + 20)")
+    p.add_argument("--confidence", type=float, default=CONFIDENCE, metavar="P",
+                   help="belief at the goal a run must reach before it may end (default "
+                   f"{CONFIDENCE}; 0: end whenever the bottom policy terminates)")
     p.add_argument("--env", default="sim", help="'sim' (default), 'stdio' (JSON lines on "
                    "stdin/stdout), or a command to start an environment process")
     p.add_argument("--trace", metavar="FILE", help="write every step as JSON lines")
@@ -52,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     elif belief == "known" and start is None and args.env != "sim":
         raise UsageError("an external environment's start is unknown to khc: give --start, or "
                          "--belief uniform")
-    limits = RunLimits(max_steps=args.max_steps) if args.max_steps else None
+    limits = RunLimits(max_steps=args.max_steps or 0, confidence=args.confidence)
     rng = np.random.default_rng(args.seed)
     paths = ShortestPaths(model)
     cache: dict = {}

@@ -117,13 +117,16 @@ class Hierarchy:
     stats: dict = field(default_factory=dict)
 
     def plan(self, goal: str | int, *, start: str | int | None = None, belief=None,
-             max_steps: int | None = None, cache: dict | None = None):
+             max_steps: int | None = None, confidence: float | None = None,
+             cache: dict | None = None):
         """A :class:`khc.run.policy.HierarchicalPolicy` for ``goal`` (a state name, or
         ``var=value,...``): ``act()``, ``observe(o)``, ``belief(level)``, ``done``.
 
         ``start`` (a state) gives a point-mass initial belief; ``belief`` a vector over the
-        bottom states (default: uniform).
+        bottom states (default: uniform). ``confidence``: the belief at the goal the run must
+        reach before it ends (default :data:`khc.run.CONFIDENCE`; 0 for the paper's letter).
         """
+        from khc.run import CONFIDENCE
         from khc.run.policy import HierarchicalPolicy, RunLimits, goal_index
 
         n = self.bottom.model.n_states
@@ -134,7 +137,8 @@ class Hierarchy:
             b0[s0] = 1.0
         elif belief is not None:
             b0 = np.asarray(belief, dtype=np.float64)
-        limits = RunLimits(max_steps=max_steps) if max_steps else None
+        limits = RunLimits(max_steps=max_steps or 0,
+                           confidence=CONFIDENCE if confidence is None else confidence)
         return HierarchicalPolicy(self, goal, start=b0, limits=limits, cache=cache)
 
 

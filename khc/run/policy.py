@@ -25,6 +25,7 @@ from khc.diagnostics import did_you_mean
 from khc.errors import UsageError
 from khc.hierarchy.build import Hierarchy, Options
 from khc.hierarchy.local import LocalPOMDP, build_local
+from khc.run import CONFIDENCE
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -48,9 +49,23 @@ class Policy:
 
 @dataclass(frozen=True, slots=True)
 class RunLimits:
-    max_steps: int
+    """How a run may end. ``max_steps`` 0: 2 x the bottom states + 20. ``confidence``: the
+    bottom-level policy's ``terminate`` ends the run only once the belief at the goal is at
+    least this (0: whenever it chooses terminate, the paper's letter)."""
+
+    max_steps: int = 0
     stuck: int = 10
     bounce: int = 0  # 0: 4 x the number of levels
+    confidence: float = CONFIDENCE
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.confidence <= 1.0:
+            raise UsageError(f"the arrival confidence is a probability, not {self.confidence}")
+        if self.max_steps < 0:
+            raise UsageError(f"the step bound must be positive, not {self.max_steps}")
+
+    def step_limit(self, n_states: int) -> int:
+        return self.max_steps or 2 * n_states + 20
 
     def bounce_limit(self, depth: int) -> int:
         return self.bounce or 4 * depth
@@ -173,6 +188,28 @@ def entropy_weighted(alphas: np.ndarray, extra: int, outside: np.ndarray) -> np.
     return out
 
 
+def lookahead(model, b: np.ndarray, alphas: np.ndarray, exclude: set) -> int:
+    """The action with the best one-step lookahead value at local belief ``b``:
+    ``R(b, a) + gamma * sum_o Pr(o | b, a) * max_alpha alpha . b_ao``, over the actions not in
+    ``exclude``. Used when the policy's own choice (terminate) is overruled."""
+    from khc.pomdp.model import as_dense
+
+    rewards = model.expected_reward() @ b
+    best, best_q = -1, -np.inf
+    for a in range(model.n_actions):
+        if a in exclude:
+            continue
+        T, Z = as_dense(model.T[a]), as_dense(model.Z[a])
+        joint = (b @ T)[:, None] * Z                     # Pr(s2, o | b, a)
+        p_o = joint.sum(axis=0)
+        seen = p_o > 1e-12
+        nxt = joint[:, seen] / p_o[seen]                 # successor beliefs, one per column
+        q = float(rewards[a]) + model.discount * float(p_o[seen] @ (alphas @ nxt).max(axis=0))
+        if q > best_q:
+            best, best_q = a, q
+    return best
+
+
 def local_belief(level_belief: np.ndarray, states: np.ndarray, n_local: int) -> np.ndarray:
     """``eq:map-b-1`` … ``eq:map-b-3``: the local states keep their mass, ``extra`` gets the
     rest, the absorbing states none."""
@@ -210,7 +247,8 @@ class HierarchicalPolicy:
                 raise UsageError(f"a start belief is {n} non-negative numbers with a positive "
                                  "sum")
             self.bottom_belief = b0 / b0.sum()
-        self.limits = limits or RunLimits(max_steps=2 * n + 20)
+        self.limits = limits or RunLimits()
+        self.max_steps = self.limits.step_limit(n)
         self._ancestors = {d: h.sst.ancestor_map(d) for d in range(1, h.sst.depth + 1)}
         self._by_level = {d: [a for a in h.actions if a.level == d]
                           for d in range(1, h.sst.depth)}
@@ -346,13 +384,18 @@ class HierarchicalPolicy:
                 values = np.where(np.isin(pol.alpha_actions, list(idle)), -np.inf, values)
             a = term if not np.isfinite(values).any() else \
                 int(pol.alpha_actions[int(np.argmax(values))])
+            if a == term and pol is self.policies[-1] and \
+                    self.bottom_belief[self.goal] < self.limits.confidence:
+                # not yet sure enough of having arrived: act on (docs/run.md, "Arriving")
+                a = lookahead(local.model, b, alphas, exclude={term, helper} | idle)
+                a = term if a < 0 else a
             if a == term:
                 return "terminate"
             if helper is not None and a == helper:
                 return "help"
             level_action = int(local.actions[a])
             if pol.level == depth:
-                if self.steps >= self.limits.max_steps:
+                if self.steps >= self.max_steps:
                     raise RunFailure(f"no goal after {self.steps} steps (the step bound)")
                 name = self.h.bottom.model.actions[level_action]
                 obs = yield level_action
