@@ -27,6 +27,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-steps", type=int, default=None,
                    help="concrete step bound (default: 2 x states + 20)")
+    p.add_argument("--planner", choices=("hp", "fp", "tlp"), default="hp",
+                   help="hp: the hierarchy (default); fp: one flat POMDP; tlp: building-to-"
+                   "building policies, then a flat POMDP over the goal's building")
     p.add_argument("--confidence", type=float, default=CONFIDENCE, metavar="P",
                    help="belief at the goal a run must reach before it may end (default "
                    f"{CONFIDENCE}; 0: end whenever the bottom policy terminates)")
@@ -61,6 +64,9 @@ def run(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     paths = ShortestPaths(model)
     cache: dict = {}
+    from khc.run.planners import planner as make_planner
+
+    chosen = make_planner(args.planner, h, cache)
     out = sys.stderr if args.env == "stdio" else sys.stdout
     try:
         trace = open(args.trace, "w", encoding="utf-8") if args.trace else None  # noqa: SIM115
@@ -81,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
                       f"{belief if isinstance(belief, str) else 'from file'}", file=out)
             step_fn = _stepper(h, out, trace, k, verbose)
             ep, policy = run_episode(h, goal, s0, belief=belief, env=env, rng=rng,
-                                     limits=limits, cache=cache, paths=paths, on_step=step_fn)
+                                     limits=limits, cache=cache, paths=paths, on_step=step_fn,
+                                     planner=chosen)
             episodes.append(ep)
             if verbose:
                 verdict = "reached the goal" if ep.success else \
@@ -93,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
         if trace:
             trace.close()
     summary = summarise(episodes)
+    summary["planner"] = args.planner
+    summary["init_time_s"] = chosen.init_time_s if args.planner == "tlp" else None
     if args.format == "json":
         print(json.dumps(summary, sort_keys=True), file=out)
     elif not verbose:
@@ -117,8 +126,10 @@ def _stepper(h, out, trace, episode: int, verbose: bool):
                   f"true {state or '?':<7} most likely {likely}", file=out)
             for ev in policy.trace[shown[0]:]:
                 if ev.kind in ("terminate", "help"):
-                    if ev.kind == "terminate" and ev.level == depth:
+                    if ev.kind == "terminate" and ev.policy == policy.final.name:
                         what = "the goal is believed reached"
+                    elif ev.kind == "terminate" and ev.level == depth:
+                        what = "control passes to the next policy"
                     elif ev.kind == "terminate":
                         what = f"control passes down to level {ev.level + 1}"
                     else:
@@ -169,6 +180,8 @@ def _print_summary(s: dict, out) -> None:
     def f(x, fmt="{:.3f}"):
         return "-" if x is None else fmt.format(x)
 
+    print(f"planner             {s['planner']}" + (
+        f" (initialisation {s['init_time_s']:.2f} s)" if s["init_time_s"] else ""), file=out)
     print(f"episodes            {s['episodes']}", file=out)
     print(f"success ratio       {f(s['success_ratio'])}", file=out)
     print(f"path relative cost  {f(s['path_relative_cost_mean'])} "

@@ -315,7 +315,7 @@ POOL_AFTER_S = 0.5
 
 
 @contextmanager
-def _pool(jobs: int):
+def worker_pool(jobs: int):
     """A process pool whose workers start fresh ("spawn") with one BLAS/OpenMP thread each.
 
     The limits must be in the environment when a worker imports numpy, which is when the pool
@@ -378,7 +378,7 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                 # inline while the work is small; workers once it is worth their start-up
                 if pool is None and jobs > 1 and len(tasks) > jobs and \
                         time.perf_counter() - started > POOL_AFTER_S:
-                    pool = stack.enter_context(_pool(jobs))
+                    pool = stack.enter_context(worker_pool(jobs))
                 if pool is not None:
                     batch, tasks = list(tasks), deque()
                     results = pool.map(solve_and_simulate, batch)

@@ -122,10 +122,23 @@ def hierarchical_state(h: Hierarchy, goal: int) -> list[int]:
     return list(reversed(h.sst.ancestors(goal)))
 
 
+#: The backend for local policies the compile options' solver does not take (too large for
+#: ``dense``: FP and TLP on large worlds).
+FALLBACK_SOLVER = "sarsop"
+
+
+def backend_for(model, options: Options) -> str:
+    """The compile options' solver if ``model`` fits it, else :data:`FALLBACK_SOLVER`."""
+    from khc.solvers import get
+
+    return options.solver if get(options.solver).fits(model) is True else FALLBACK_SOLVER
+
+
 def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=None
                 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Solve a local POMDP with the compile options' backend; returns alphas, their actions and
-    the seconds computing them took (also when ``cache``, a dict, already held them)."""
+    """Solve a local POMDP with the compile options' backend (:func:`backend_for`); returns
+    alphas, their actions and the seconds computing them took (also when ``cache``, a dict,
+    already held them)."""
     from khc.hierarchy.build import content_key
     from khc.solvers import solve
 
@@ -134,8 +147,7 @@ def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=No
         # the time reported is that of computing the policy, never of fetching it
         return cache[key]
     t0 = time.perf_counter()
-    result = solve(local.model, options.solver,
-                   options.settings())
+    result = solve(local.model, backend_for(local.model, options), options.settings())
     elapsed = time.perf_counter() - t0
     alphas = np.asarray(result.policy.alphas)
     actions = np.asarray(result.policy.actions)
@@ -144,13 +156,23 @@ def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=No
     return alphas, actions, elapsed
 
 
+def solved_policy(name: str, level: int, local: LocalPOMDP, options: Options,
+                  steps: np.ndarray, cache=None) -> tuple[Policy, float]:
+    """The solved :class:`Policy`, and the seconds a cache hit saved (to be added back to a
+    planning time, which is always that of computing the policies)."""
+    t0 = time.perf_counter()
+    alphas, actions, spent = solve_local(local, options, steps, cache)
+    saved = max(spent - (time.perf_counter() - t0), 0.0)
+    return Policy(name, level, local, alphas, actions), saved
+
+
 def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[list[Policy], float]:
     """Algorithm 2: the local policies for reaching ``goal``, top level first, and the seconds
     spent building and solving them."""
     if isinstance(goal, str):
         goal = goal_index(h, goal)
     t0 = time.perf_counter()
-    fetched = 0.0  # time the cache saved: added back, so the planning time is the computing time
+    saved = 0.0
     gh = hierarchical_state(h, goal)
     out: list[Policy] = []
     opts = h.options
@@ -161,11 +183,11 @@ def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[l
         local = build_local(model, siblings, {gh[i]}, level.neighbours, opts.rewards(),
                             opts.discount, (level.names[gh[i]], level.names[gh[i]]),
                             local_policy=True, with_help=i > 1)
-        t_solve = time.perf_counter()
-        alphas, actions, spent = solve_local(local, opts, model.steps, cache)
-        fetched += max(spent - (time.perf_counter() - t_solve), 0.0)
-        out.append(Policy(f"LP{i}:{level.names[gh[i]]}", i, local, alphas, actions))
-    return out, time.perf_counter() - t0 + fetched
+        policy, s = solved_policy(f"LP{i}:{level.names[gh[i]]}", i, local, opts, model.steps,
+                                  cache)
+        out.append(policy)
+        saved += s
+    return out, time.perf_counter() - t0 + saved
 
 
 # --------------------------------------------------------------------------------- execution
@@ -226,18 +248,26 @@ class RunFailure(Exception):
         self.reason = reason
 
 
-class HierarchicalPolicy:
-    """A plan for one goal, executed step by step against any environment.
+class PolicyRun:
+    """A plan for one goal, executed step by step against any environment: the part every
+    planner shares (the filter, the API, the execution of one local policy with Algorithms
+    4-5 and the arrival rule). A planner says which local policies it plans (:meth:`_plan`) and
+    in which order control passes between them (:meth:`_run`); see :mod:`khc.run.planners`.
 
     >>> # policy = khc.load("world.hpomdp").plan("C12", start="C1")
     >>> # while not policy.done: policy.observe(robot.do(policy.act()))
     """
 
+    #: the planner's short name (``hp``, ``fp``, ``tlp``)
+    kind = ""
+
     def __init__(self, h: Hierarchy, goal: int | str, *, start: np.ndarray | None = None,
                  limits: RunLimits | None = None, cache: dict | None = None) -> None:
         self.h = h
         self.goal = goal_index(h, goal) if isinstance(goal, str) else int(goal)
-        self.policies, self.planning_time = plan(h, self.goal, cache=cache)
+        self.policies, self.planning_time = self._plan(cache)
+        #: the policy whose ``terminate`` ends the run
+        self.final = self.policies[-1]
         n = h.bottom.model.n_states
         if start is None:
             self.bottom_belief = np.full(n, 1.0 / n)
@@ -260,6 +290,7 @@ class HierarchicalPolicy:
         self.done = False
         self.failure: str | None = None
         self._pending: int | None = None
+        self._since_step_bounces = 0
         self._gen = self._run()
         self._advance(None)
 
@@ -299,6 +330,15 @@ class HierarchicalPolicy:
     def believes_at_goal(self) -> bool:
         return int(np.argmax(self.bottom_belief)) == self.goal
 
+    # -- what a planner defines ---------------------------------------------------------------
+    def _plan(self, cache: dict | None) -> tuple[list[Policy], float]:
+        """The request's local policies and the seconds computing them took."""
+        raise NotImplementedError
+
+    def _run(self) -> Generator[int, int, None]:
+        """Control: which policy runs when (a generator of concrete actions)."""
+        raise NotImplementedError
+
     # -- internals ------------------------------------------------------------------------------
     def _advance(self, observation: int | None) -> None:
         try:
@@ -336,25 +376,11 @@ class HierarchicalPolicy:
                                             aa.alpha_actions)
         return self._aa_policies[key]
 
-    def _run(self) -> Generator[int, int, None]:
-        """Algorithm 6: run the local policies top-down; terminate passes control down, help
-        up."""
-        i = 0
-        self._since_step_bounces = 0
-        bounce_limit = self.limits.bounce_limit(self.h.sst.depth)
-        while i < len(self.policies):
-            outcome = yield from self._execute(self.policies[i])
-            self.trace.append(Event(self.steps, outcome, self.policies[i].level,
-                                    self.policies[i].name))
-            if outcome == "terminate":
-                i += 1
-            else:
-                i = max(i - 1, 0)
-            self._since_step_bounces += 1
-            if self._since_step_bounces > bounce_limit:
-                raise RunFailure(f"control bounced between levels {self._since_step_bounces} "
-                                 "times without a concrete step")
-        self.trace.append(Event(self.steps, "done", self.h.sst.depth, self.policies[-1].name))
+    def _check_bounces(self) -> None:
+        self._since_step_bounces += 1
+        if self._since_step_bounces > self.limits.bounce_limit(self.h.sst.depth):
+            raise RunFailure(f"control bounced between policies {self._since_step_bounces} "
+                             "times without a concrete step")
 
     def _execute(self, pol: Policy) -> Generator[int, int, str]:
         """Algorithm 4: run one policy until it chooses terminate (or help)."""
@@ -384,7 +410,7 @@ class HierarchicalPolicy:
                 values = np.where(np.isin(pol.alpha_actions, list(idle)), -np.inf, values)
             a = term if not np.isfinite(values).any() else \
                 int(pol.alpha_actions[int(np.argmax(values))])
-            if a == term and pol is self.policies[-1] and \
+            if a == term and pol is self.final and \
                     self.bottom_belief[self.goal] < self.limits.confidence:
                 # not yet sure enough of having arrived: act on (docs/run.md, "Arriving")
                 a = lookahead(local.model, b, alphas, exclude={term, helper} | idle)
@@ -419,3 +445,29 @@ class HierarchicalPolicy:
                 idle.clear()
             else:
                 idle.add(a)
+
+
+class HierarchicalPolicy(PolicyRun):
+    """HP, the paper's planner: one local policy per SST level (Algorithm 2), run top-down
+    (Algorithm 6); abstract actions run their own policies one level down (Algorithm 4)."""
+
+    kind = "hp"
+
+    def _plan(self, cache: dict | None) -> tuple[list[Policy], float]:
+        return plan(self.h, self.goal, cache=cache)
+
+    def _run(self) -> Generator[int, int, None]:
+        """Algorithm 6: run the local policies top-down; terminate passes control down, help
+        up."""
+        i = 0
+        while i < len(self.policies):
+            outcome = yield from self._execute(self.policies[i])
+            self.trace.append(Event(self.steps, outcome, self.policies[i].level,
+                                    self.policies[i].name))
+            if outcome == "terminate":
+                i += 1
+            else:
+                i = max(i - 1, 0)
+            self._check_bounces()
+        self.trace.append(Event(self.steps, "done", self.h.sst.depth, self.policies[-1].name))
+

@@ -8,11 +8,11 @@ import numpy as np
 
 from khc.run.env import Environment, Simulator
 from khc.run.episodes import Episode, ShortestPaths
-from khc.run.policy import HierarchicalPolicy, RunLimits
+from khc.run.policy import HierarchicalPolicy, PolicyRun, RunLimits
 
 #: called after each concrete step with the policy, the stack of policies that chose the
 #: action (outermost first), the action, the observation and the true state (if known)
-StepFn = Callable[[HierarchicalPolicy, list, str, str, str | None], None]
+StepFn = Callable[[PolicyRun, list, str, str, str | None], None]
 
 
 def start_belief(n_states: int, start: int, belief) -> np.ndarray:
@@ -29,12 +29,15 @@ def start_belief(n_states: int, start: int, belief) -> np.ndarray:
 def run_episode(h, goal: int, start: int, *, belief="known", env: Environment | None = None,
                 rng: np.random.Generator | None = None, limits: RunLimits | None = None,
                 cache: dict | None = None, paths: ShortestPaths | None = None,
-                on_step: StepFn | None = None) -> tuple[Episode, HierarchicalPolicy]:
+                on_step: StepFn | None = None, planner=None) -> tuple[Episode, PolicyRun]:
+    """Plan for ``goal`` with ``planner`` (a :class:`khc.run.planners.Planner`; default HP) and
+    act until the run ends; every planner goes through this one function."""
     model = h.bottom.model
     rng = rng if rng is not None else np.random.default_rng(0)
     env = env or Simulator(model, start, rng)
-    policy = HierarchicalPolicy(h, goal, start=start_belief(model.n_states, start, belief),
-                                limits=limits, cache=cache)
+    make = planner or HierarchicalPolicy
+    policy = make(h, goal, start=start_belief(model.n_states, start, belief), limits=limits,
+                  cache=cache)
     try:
         while not policy.done:
             action = policy.act()

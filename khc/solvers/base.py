@@ -44,6 +44,11 @@ class Solver:
     #: Whether ``lower`` in the result is a lower bound on the optimal value.
     gives_lower_bound: bool = True
 
+    def fits(self, model: POMDP) -> bool | str:
+        """``True``, or why ``model`` is too large for this backend (sizes only: cheap, no
+        validation; :meth:`supports` checks both)."""
+        return True
+
     def supports(self, model: POMDP, settings: Settings | None = None) -> bool | str:
         """``True``, or a one-line reason why this backend cannot solve ``model``."""
         problems = model.validate()

@@ -64,8 +64,9 @@ class DenseSolver(Solver):
 
     def supports(self, model, settings=None):
         ok = super().supports(model, settings)
-        if ok is not True:
-            return ok
+        return ok if ok is not True else self.fits(model)
+
+    def fits(self, model):
         nS, nA = model.n_states, model.n_actions
         if nS > MAX_STATES:
             return (f"solver 'dense' is for models of at most {MAX_STATES} states "

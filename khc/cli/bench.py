@@ -1,0 +1,320 @@
+"""``khc bench --set all -o results/``: the paper's experiments, HP against FP and TLP."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="run the paper's experiments: HP against FP and TLP",
+                       description="Generate each configuration of the paper's table, compile "
+                       "it, run the planners its set compares on random start/goal pairs, and "
+                       "write results.csv, results.json, set*.png and report.md "
+                       "(docs/experiments.md).")
+    p.add_argument("--set", default="all", help="1, 2, 3 or all (default), or a list: 1,3")
+    p.add_argument("--runs", type=int, default=233, help="start/goal pairs per configuration "
+                   "(default 233, as the paper; 20 gives a quick version)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="results folder")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the rows DIR already holds and run only the missing ones")
+    p.add_argument("--force", action="store_true", help="start over even if DIR holds results")
+    p.add_argument("--sigmas", help="only these sigmas of sets 1 and 2 (e.g. 0.2,1.0)")
+    p.add_argument("--sizes", help="only these sizes of set 3 (e.g. 2x2x2,3x2x2)")
+    p.add_argument("--solver", default="dense", help="backend of every planner (default dense)")
+    p.add_argument("--time-limit", type=float, default=2.0,
+                   help="seconds per local POMDP solve, for every planner (default 2)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.set_defaults(run=run)
+
+
+def _sets(text: str) -> tuple[int, ...]:
+    from khc.errors import UsageError
+
+    if text == "all":
+        return (1, 2, 3)
+    try:
+        sets = tuple(sorted({int(x) for x in text.split(",")}))
+    except ValueError:
+        raise UsageError(f"--set takes 1, 2, 3, all or a list like 1,3, not {text!r}") from None
+    if not sets or not set(sets) <= {1, 2, 3}:
+        raise UsageError(f"--set takes 1, 2, 3, all or a list like 1,3, not {text!r}")
+    return sets
+
+
+def _floats(text: str | None, what: str):
+    from khc.errors import UsageError
+
+    if text is None:
+        return None
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise UsageError(f"{what} takes numbers separated by commas, not {text!r}") from None
+
+
+def _sizes(text: str | None):
+    from khc.errors import UsageError
+
+    if text is None:
+        return None
+    out = []
+    for part in text.split(","):
+        try:
+            size = tuple(int(x) for x in part.split("x"))
+        except ValueError:
+            size = ()
+        if len(size) != 3:
+            raise UsageError(f"--sizes takes SECTIONxROOMxBUILDING sizes like 3x2x2, not "
+                             f"{part!r}")
+        out.append(size)
+    return tuple(out)
+
+
+class Progress:
+    """One line on stderr: configurations and runs done, elapsed and estimated time left."""
+
+    def __init__(self, total_runs: int, total_rows: int, stream=sys.stderr) -> None:
+        self.total, self.rows_total = max(total_runs, 1), total_rows
+        self.done = self.rows = 0
+        self.t0 = time.perf_counter()
+        self.stream = stream
+        self.tty = stream.isatty()
+        self._last = 0.0
+
+    def tick(self, n: int = 1) -> None:
+        self.done += n
+        self.show()
+
+    def row(self, n: int = 1) -> None:
+        self.rows += n
+        self.show(force=True)
+
+    def show(self, force: bool = False) -> None:
+        now = time.perf_counter()
+        if not force and now - self._last < (0.2 if self.tty else 30.0):
+            return
+        self._last = now
+        frac = min(self.done / self.total, 1.0)
+        width = 30
+        bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
+        elapsed = now - self.t0
+        left = f", ~{elapsed / frac - elapsed:.0f} s left" if frac > 0.01 else ""
+        line = (f"[{bar}] {self.done}/{self.total} runs, {self.rows}/{self.rows_total} rows, "
+                f"{elapsed:.0f} s{left}")
+        if self.tty:
+            print("\r" + line, end="", file=self.stream, flush=True)
+        else:
+            print(line, file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.tty:
+            print(file=self.stream)
+
+
+def _machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    mem = ""
+    try:
+        pages, size = os.sysconf("SC_PHYS_PAGES"), os.sysconf("SC_PAGE_SIZE")
+        mem = f", {pages * size / 2**30:.0f} GiB"
+    except (ValueError, OSError, AttributeError):
+        pass
+    return (f"{os.cpu_count()} × {cpu}{mem}; {platform.system()} {platform.release()}; "
+            f"Python {platform.python_version()}")
+
+
+def _unit_worker(unit, opts, queue, index):
+    from khc.experiments import run_unit
+
+    return index, run_unit(unit, opts, tick=(lambda n: queue.put(n)) if queue else None)
+
+
+def run(args: argparse.Namespace) -> int:
+    from khc import __version__
+    from khc.errors import UsageError
+    from khc.experiments import (
+        BenchOptions,
+        configurations,
+        read_rows,
+        row_key,
+        run_unit,
+        summary,
+        table,
+        to_csv,
+        to_json,
+        units,
+    )
+    from khc.fsutil import atomic_write_text
+
+    if args.runs < 1:
+        raise UsageError("--runs must be at least 1")
+    if args.jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    from khc.solvers import available
+
+    if args.solver not in available():
+        raise UsageError(f"unknown solver {args.solver!r}; known: {', '.join(available())}")
+    if not args.time_limit > 0:
+        raise UsageError("--time-limit must be positive")
+    configs = configurations(_sets(args.set), _floats(args.sigmas, "--sigmas"),
+                             _sizes(args.sizes))
+    if not configs:
+        raise UsageError("no configuration matches --set, --sigmas and --sizes")
+    opts = BenchOptions(runs=args.runs, seed=args.seed, solver=args.solver,
+                        time_limit=args.time_limit)
+    out = Path(args.output)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create {out}: {exc.strerror or exc}") from exc
+    rows, meta = read_rows(out)
+    wanted = {c.key(p) for c in configs for p in c.planners}
+    if rows and not args.resume and not args.force:
+        raise UsageError(f"{out} already holds the results of a bench; --resume continues "
+                         "them, --force starts over")
+    if args.force or not args.resume:
+        rows, meta = [], {}
+    if rows:
+        old = meta.get("options", {})
+        mine = {"runs": opts.runs, "seed": opts.seed, **opts.compile_options()}
+        if {k: old.get(k) for k in mine} != mine:
+            raise UsageError(f"{out} holds results made with other options "
+                             f"({', '.join(f'{k}={old.get(k)}' for k in mine)}); resume with "
+                             "those, or start over with --force")
+    done = {row_key(r) for r in rows}
+    todo = units(configs, done)
+    command = "khc " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
+        if Path(sys.argv[0]).name in ("khc", "__main__.py") else "khc bench …"
+    meta = {"khc_version": __version__, "machine": _machine(),
+            "options": {"runs": opts.runs, "seed": opts.seed, **opts.compile_options()},
+            "commands": meta.get("commands", []) + [command],
+            "elapsed_s": float(meta.get("elapsed_s", 0.0))}
+    t_start = time.perf_counter()
+    progress = Progress(sum(len(u.configs) for u in todo) * opts.runs,
+                        sum(len(u.configs) for u in todo))
+
+    def save(new_rows: list[dict]) -> None:
+        rows.extend(new_rows)
+        meta["elapsed_s_this_run"] = time.perf_counter() - t_start
+        atomic_write_text(out / "results.json", to_json(rows, meta))
+        atomic_write_text(out / "results.csv", to_csv(rows))
+        progress.row(len(new_rows))
+
+    elapsed_before = meta["elapsed_s"]
+    if args.jobs == 1 or len(todo) <= 1:
+        for u in todo:
+            save(run_unit(u, opts, tick=progress.tick))
+    else:
+        _parallel(todo, opts, args.jobs, progress, save)
+    progress.close()
+    meta["elapsed_s"] = elapsed_before + (time.perf_counter() - t_start)
+    mine = [r for r in rows if row_key(r) in wanted]
+    atomic_write_text(out / "results.json", to_json(rows, meta))
+    atomic_write_text(out / "results.csv", to_csv(rows))
+    figures = []
+    if not args.no_plots:
+        from khc import plots
+
+        if plots.available():
+            for s in sorted({int(r["set"]) for r in rows}):
+                figures.append(plots.set_figure(rows, s, out).name)
+        else:
+            print("khc bench: matplotlib is not installed, so no figures (pip install "
+                  "'khc[plot]')", file=sys.stderr)
+    atomic_write_text(out / "report.md", report(rows, meta, figures))
+    print(table(mine), end="")
+    s = summary(mine)
+    print(f"\nHP's lowest success ratio: {_fmt(s['hp_min_success'], '.3f')}; planning per "
+          f"request, FP/HP at least {_fmt(s['min_speedup_fp'], '.1f')}×, TLP/HP at least "
+          f"{_fmt(s['min_speedup_tlp'], '.1f')}×; {meta['elapsed_s']:.0f} s in all. "
+          f"Written to {out}/")
+    return 0
+
+
+def _fmt(v, spec: str) -> str:
+    return "–" if v is None else format(v, spec)
+
+
+def _parallel(todo, opts, jobs: int, progress: Progress, save) -> None:
+    import multiprocessing
+    import queue as queue_mod
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    from khc.hierarchy.build import worker_pool
+
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Manager() as manager, worker_pool(jobs) as pool:
+        q = manager.Queue()
+        pending = {pool.submit(_unit_worker, u, opts, q, i) for i, u in enumerate(todo)}
+        while pending:
+            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            while True:
+                try:
+                    progress.tick(q.get_nowait())
+                except queue_mod.Empty:
+                    break
+            for f in finished:
+                _, new_rows = f.result()
+                save(new_rows)
+
+
+def report(rows: list[dict], meta: dict, figures: list[str]) -> str:
+    from khc.experiments import summary, table
+
+    s = summary(rows)
+    o = meta["options"]
+    lines = [
+        "# khc bench: HP against FP and TLP",
+        "",
+        f"khc {meta['khc_version']}, on {meta['machine']}.",
+        "",
+        "Made with " + " then ".join(f"`{c}`" for c in meta["commands"]) +
+        f"; {meta['elapsed_s']:.0f} s of wall time in all.",
+        "",
+        "## Rules every planner follows",
+        "",
+        f"* {o['runs']} start/goal pairs per configuration, drawn with seed {o['seed']} as the "
+        "paper does (one cell in each of the two buildings, either one the start); the same "
+        "pairs for every planner of a world.",
+        f"* Every local POMDP, whoever plans it, is solved by `{o['solver']}` (or `sarsop` where "
+        f"it does not take the model: over 400 states) with a {o['time_limit']:g} s limit and "
+        f"precision {o['precision']:g}; rewards R+ = 100, R− = −100, step −1, γ = 0.95.",
+        "* Planning time per request is the time building and solving the request's policies "
+        "(HP: one per level; FP: the flat POMDP; TLP: the goal building's POMDP). A policy "
+        "reused from an earlier run with the same goal reports the time computing it took.",
+        "* Initialisation: HP's is the whole compile of the world (parse, ground, hierarchy); "
+        "TLP's is solving its building-to-building legs. FP has none.",
+        "* The same executor and run rules for all: exact Bayes filter, the arrival confidence "
+        "0.95, at most 2 × cells + 20 concrete steps.",
+        "",
+        "## Targets",
+        "",
+        f"* HP's lowest success ratio: {_fmt(s['hp_min_success'], '.3f')} (target ≥ 0.95).",
+        f"* Per-request planning time, FP over HP: at least {_fmt(s['min_speedup_fp'], '.1f')}×;"
+        f" TLP over HP: at least {_fmt(s['min_speedup_tlp'], '.1f')}× (target 10×).",
+        "",
+        "## Results",
+        "",
+        table(rows),
+    ]
+    for f in figures:
+        lines += [f"![{f}]({f})", ""]
+    lines += ["See docs/experiments.md for how these compare with the paper's claims and with "
+              "the reference implementation.", ""]
+    return "\n".join(lines)

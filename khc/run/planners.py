@@ -1,0 +1,208 @@
+"""The three planners of the paper's section 7: HP, FP and TLP.
+
+* **HP** (:class:`khc.run.policy.HierarchicalPolicy`): the hierarchy, one local policy per SST
+  level along the goal (Algorithm 2).
+* **FP** (:class:`FlatPolicy`): one flat POMDP over every bottom state, planned per request.
+* **TLP** (:class:`TwoLevelPolicy`): policies from each top-level node (a building) to each
+  neighbour over the bottom states, computed once (:func:`two_level_legs`, the initialisation),
+  and per request a flat POMDP over the goal's building. The robot runs legs along a shortest
+  path of the top level's neighbour graph until it believes it is in the goal's building, then
+  that policy.
+
+All three build their local POMDPs with the same construction
+(:func:`khc.hierarchy.local.build_local`: a TLP leg is exactly an abstract action's POMDP over
+the bottom level, FP and the TLP final policy are local policies of a request), solve them with
+the same backend and budget (the compile options, :func:`khc.run.policy.solve_local`), and run
+through the same executor (:class:`khc.run.policy.PolicyRun`: the filter, the entropy weighting,
+the arrival rule, the guards) and the same episode runner (:func:`khc.run.runner.run_episode`).
+So any world, not only the paper's, can be compared.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Generator
+from dataclasses import dataclass
+
+import numpy as np
+
+from khc.errors import UsageError
+from khc.hierarchy.build import Hierarchy
+from khc.hierarchy.local import build_local
+from khc.run.policy import (
+    Event,
+    HierarchicalPolicy,
+    Policy,
+    PolicyRun,
+    RunFailure,
+    RunLimits,
+    solved_policy,
+)
+
+PLANNERS = ("hp", "fp", "tlp")
+
+
+def _bottom(h: Hierarchy):
+    d = h.sst.depth
+    return d, h.sst.levels[d], h.models[d]
+
+
+class FlatPolicy(PolicyRun):
+    """FP: one local policy over every bottom state, rewarded for ``terminate`` at the goal."""
+
+    kind = "fp"
+
+    def _plan(self, cache: dict | None) -> tuple[list[Policy], float]:
+        t0 = time.perf_counter()
+        d, level, model = _bottom(self.h)
+        opts = self.h.options
+        name = level.names[self.goal]
+        local = build_local(model, np.arange(level.size), {self.goal}, level.neighbours,
+                            opts.rewards(), opts.discount, ("all", name), local_policy=True)
+        policy, saved = solved_policy(f"FP:{name}", d, local, opts, model.steps, cache)
+        return [policy], time.perf_counter() - t0 + saved
+
+    def _run(self) -> Generator[int, int, None]:
+        while True:
+            outcome = yield from self._execute(self.final)
+            self.trace.append(Event(self.steps, outcome, self.final.level, self.final.name))
+            if outcome == "terminate":
+                break
+            self._check_bounces()
+        self.trace.append(Event(self.steps, "done", self.final.level, self.final.name))
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class TwoLevelLegs:
+    """TLP's initialisation: a policy for every (node, neighbour) pair of the top level."""
+
+    #: (from, to) top-level node indices -> the leg's policy over the bottom states
+    legs: dict[tuple[int, int], Policy]
+    #: ``next_hop[a, g]``: the neighbour of node a on a shortest path to node g (-1: none)
+    next_hop: np.ndarray
+    #: each bottom state's top-level node
+    node_of: np.ndarray
+    init_time_s: float
+
+
+def next_hops(neighbours: tuple[np.ndarray, ...]) -> np.ndarray:
+    """For every pair of nodes, the first node of a shortest path (breadth-first on the
+    neighbour graph, ties to the lowest index); -1 where there is no path, the node itself on
+    the diagonal."""
+    n = len(neighbours)
+    hop = np.full((n, n), -1, dtype=np.int64)
+    for g in range(n):
+        dist = np.full(n, -1)
+        dist[g] = 0
+        queue = deque([g])
+        while queue:
+            x = queue.popleft()
+            for y in neighbours[x]:
+                if dist[y] < 0:
+                    dist[y] = dist[x] + 1
+                    queue.append(int(y))
+        hop[g, g] = g
+        for a in range(n):
+            if a != g and dist[a] > 0:
+                hop[a, g] = min(int(y) for y in neighbours[a] if dist[y] == dist[a] - 1)
+    return hop
+
+
+def two_level_legs(h: Hierarchy, cache: dict | None = None) -> TwoLevelLegs:
+    """Solve TLP's leg policies (its initialisation, timed)."""
+    if h.sst.depth < 2:
+        raise UsageError("tlp needs a hierarchy of at least two levels below the root (its top "
+                         "level, and the bottom states)")
+    t0 = time.perf_counter()
+    d, level, model = _bottom(h)
+    top = h.sst.levels[1]
+    node_of = h.sst.ancestor_map(1)
+    cells = [np.flatnonzero(node_of == x) for x in range(top.size)]
+    opts = h.options
+    legs: dict[tuple[int, int], Policy] = {}
+    saved = 0.0
+    for x in range(top.size):
+        for y in top.neighbours[x]:
+            y = int(y)
+            local = build_local(model, cells[x], set(cells[y].tolist()), level.neighbours,
+                                opts.rewards(), opts.discount, (top.names[x], top.names[y]))
+            legs[(x, y)], s = solved_policy(f"TLP:{top.names[x]}->{top.names[y]}", d, local,
+                                            opts, model.steps, cache)
+            saved += s
+    hop = next_hops(top.neighbours)
+    return TwoLevelLegs(legs, hop, node_of, time.perf_counter() - t0 + saved)
+
+
+class TwoLevelPolicy(PolicyRun):
+    """TLP: legs between top-level nodes along a shortest path, then a flat policy over the
+    goal's node. The current node is the most likely one under the global belief, looked at
+    again after every leg (so a leg that ends short is followed by the right next one)."""
+
+    kind = "tlp"
+
+    def __init__(self, h: Hierarchy, goal, *, legs: TwoLevelLegs, start=None,
+                 limits: RunLimits | None = None, cache: dict | None = None) -> None:
+        self.legs = legs
+        super().__init__(h, goal, start=start, limits=limits, cache=cache)
+
+    def _plan(self, cache: dict | None) -> tuple[list[Policy], float]:
+        t0 = time.perf_counter()
+        d, level, model = _bottom(self.h)
+        opts = self.h.options
+        node = int(self.legs.node_of[self.goal])
+        name = level.names[self.goal]
+        local = build_local(model, np.flatnonzero(self.legs.node_of == node), {self.goal},
+                            level.neighbours, opts.rewards(), opts.discount, (name, name),
+                            local_policy=True, with_help=True)
+        policy, saved = solved_policy(f"TLP:{name}", d, local, opts, model.steps, cache)
+        return [policy], time.perf_counter() - t0 + saved
+
+    def _run(self) -> Generator[int, int, None]:
+        target = int(self.legs.node_of[self.goal])
+        while True:
+            here = int(np.argmax(self.level_belief(1)))
+            if here == target:
+                pol = self.final
+            else:
+                nxt = int(self.legs.next_hop[here, target])
+                if nxt < 0:
+                    names = self.h.sst.levels[1].names
+                    raise RunFailure(f"no path from {names[here]} to {names[target]} at the top "
+                                     "level")
+                pol = self.legs.legs[(here, nxt)]
+            outcome = yield from self._execute(pol)
+            self.trace.append(Event(self.steps, outcome, pol.level, pol.name))
+            if pol is self.final and outcome == "terminate":
+                break
+            self._check_bounces()
+        self.trace.append(Event(self.steps, "done", self.final.level, self.final.name))
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class Planner:
+    """A planner ready for requests: ``planner(h, goal, start=..., limits=..., cache=...)``
+    gives the run. ``init_time_s`` is what it computed before any request (TLP's legs; HP's
+    initialisation is the compile, measured there)."""
+
+    kind: str
+    init_time_s: float
+    legs: TwoLevelLegs | None = None
+
+    def __call__(self, h: Hierarchy, goal, *, start=None, limits: RunLimits | None = None,
+                 cache: dict | None = None) -> PolicyRun:
+        if self.kind == "hp":
+            return HierarchicalPolicy(h, goal, start=start, limits=limits, cache=cache)
+        if self.kind == "fp":
+            return FlatPolicy(h, goal, start=start, limits=limits, cache=cache)
+        return TwoLevelPolicy(h, goal, legs=self.legs, start=start, limits=limits, cache=cache)
+
+
+def planner(kind: str, h: Hierarchy, cache: dict | None = None) -> Planner:
+    """The planner ``kind`` (``hp``, ``fp`` or ``tlp``) for ``h``, initialised."""
+    if kind not in PLANNERS:
+        raise UsageError(f"unknown planner {kind!r}; known: {', '.join(PLANNERS)}")
+    if kind == "tlp":
+        legs = two_level_legs(h, cache)
+        return Planner(kind, legs.init_time_s, legs)
+    return Planner(kind, 0.0)
