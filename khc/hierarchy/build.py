@@ -194,7 +194,7 @@ def solve_and_simulate(task: tuple) -> dict:
 
     options = Options(**options_d)
     t0 = time.perf_counter()
-    result = solve(model, options.solver, options.settings())
+    result = solve(model, options.solver, options.settings(), trusted=True)
     solve_time = time.perf_counter() - t0
     policy = result.policy
     rng = np.random.default_rng([options.seed, int(key[:15], 16)])

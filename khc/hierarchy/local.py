@@ -21,7 +21,7 @@ Decisions the paper leaves open (docs/hierarchy.md has the reasons):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -51,6 +51,18 @@ class LevelModel:
     nonexec: np.ndarray | None
     source: np.ndarray
     steps: np.ndarray
+    #: ``T`` and ``Z`` stacked into one csr each (row ``a * |S| + s``), built on first use
+    _stacks: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def stacked(self, which: str) -> sp.csr_array:
+        """``T`` (``which="T"``) or ``Z`` as one ``(|A| |S|) x n`` csr: every action's rows
+        in one gather."""
+        got = self._stacks.get(which)
+        if got is None:
+            mats = self.T if which == "T" else self.Z
+            got = sp.csr_array(sp.vstack([sp.csr_array(m) for m in mats], format="csr"))
+            self._stacks[which] = got
+        return got
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,45 +128,55 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
     # state can (the others are the identity there, eq:T-not-s0).
     local_pos = np.full(len(level.states), -1, dtype=np.int64)
     local_pos[states] = np.arange(n)
-    candidates = range(len(level.actions)) if (level.source < 0).all() else \
+    candidates = np.arange(len(level.actions)) if (level.source < 0).all() else \
         np.flatnonzero(np.isin(level.source, states))
-    acts: list[int] = []
-    blocks: list[tuple[np.ndarray, np.ndarray]] = []
-    for a in candidates:
-        r, c, v = _rows(level.T[a], states)
-        total = np.bincount(r, weights=v, minlength=n)
-        inside = local_pos[c]
-        keep = inside >= 0
-        block = np.zeros((n, n))
-        np.add.at(block, (r[keep], inside[keep]), v[keep])
-        if ((inside != r) & keep & (v > 0)).any():
-            acts.append(int(a))
-            blocks.append((block, total))
+    nL = len(level.states)
+    # every candidate's rows of the local states in one gather: local row k * n + i
+    r, c, v = _rows(level.stacked("T"), (candidates[:, None] * nL + states[None, :]).ravel())
+    k_of, i_of = np.divmod(r, n)
+    inside = local_pos[c]
+    keep = inside >= 0
+    moves = np.bincount(k_of[keep & (inside != i_of) & (v > 0)], minlength=len(candidates))
+    chosen = np.flatnonzero(moves > 0)
+    acts: list[int] = [int(a) for a in candidates[chosen]]
+    slot = np.full(len(candidates), -1, dtype=np.int64)
+    slot[chosen] = np.arange(len(chosen))
     nA = len(acts) + 1 + int(with_help)
     term = len(acts)
     helper = term + 1 if with_help else None
+    T = np.zeros((nA, n + 3, n + 3))
+    sel = slot[k_of] >= 0
+    kk = slot[k_of[sel]]
+    np.add.at(T, (kk[keep[sel]], i_of[sel][keep[sel]], inside[sel][keep[sel]]),
+              v[sel][keep[sel]])                                   # Phi^{d+1} inside
+    total = np.zeros((nA, n))
+    np.add.at(total, (kk, i_of[sel]), v[sel])
 
     # eq:def-observations-aa: what the local states can give under those actions
-    zrows = [_rows(level.Z[a], states) for a in acts]
-    obs = np.unique(np.concatenate([c[v > 0] for _, c, v in zrows])) if zrows else \
-        np.zeros(0, dtype=np.int64)
+    if acts:
+        zr, zc, zv = _rows(level.stacked("Z"),
+                           (np.asarray(acts)[:, None] * nL + states[None, :]).ravel())
+        pos = zv > 0
+        zk, zi = np.divmod(zr[pos], n)
+        zc, zv = zc[pos], zv[pos]
+        obs = np.unique(zc)
+    else:
+        zk = zi = zc = zv = obs = np.zeros(0, dtype=np.int64)
     nO = len(obs) + 2
     o_none, o_extra = nO - 2, nO - 1
     obs_pos = np.full(len(level.observations), -1, dtype=np.int64)
     obs_pos[obs] = np.arange(len(obs))
 
-    T = np.zeros((nA, nS, nS))
     Z = np.zeros((nA, nS, nO))
     goal = np.asarray([i for i, s in enumerate(states) if int(s) in children_j], dtype=np.int64)
-    for k, (a, (block, total)) in enumerate(zip(acts, blocks)):
-        T[k, :n, :n] = block                                    # Phi^{d+1} inside
-        T[k, :n, x_extra] = np.clip(total - block.sum(axis=1), 0.0, None)  # eq:aa-t-2
-        T[k, x_extra, x_extra] = 1.0                           # eq:aa-t-3
-        T[k, x_g, x_g] = T[k, x_ng, x_ng] = 1.0               # eq:aa-t-4
-        zr, zc, zv = zrows[k]
-        np.add.at(Z[k], (zr[zv > 0], obs_pos[zc[zv > 0]]), zv[zv > 0])  # eq:aa-o-1
-        Z[k, x_g, o_none] = Z[k, x_ng, o_none] = 1.0           # eq:aa-o-3
-        Z[k, x_extra, o_extra] = 1.0                           # eq:aa-o-4
+    if acts:
+        m = len(acts)
+        T[:m, :n, x_extra] = np.clip(total[:m] - T[:m, :n, :n].sum(axis=2), 0.0, None)
+        T[:m, x_extra, x_extra] = 1.0                          # eq:aa-t-2, eq:aa-t-3
+        T[:m, x_g, x_g] = T[:m, x_ng, x_ng] = 1.0              # eq:aa-t-4
+        np.add.at(Z, (zk, zi, obs_pos[zc]), zv)                # eq:aa-o-1
+        Z[:m, x_g, o_none] = Z[:m, x_ng, o_none] = 1.0         # eq:aa-o-3
+        Z[:m, x_extra, o_extra] = 1.0                          # eq:aa-o-4
     # terminate: eq:aa-t-4, eq:aa-t-5, eq:aa-t-6, eq:aa-o-2
     T[term, x_g, x_g] = T[term, x_ng, x_ng] = 1.0
     is_goal = np.zeros(nS, dtype=bool)

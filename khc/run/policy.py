@@ -142,12 +142,13 @@ def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=No
     from khc.hierarchy.build import content_key
     from khc.solvers import solve
 
-    key = "lp-" + content_key(local, options, steps)
+    key = "lp-" + content_key(local, options, steps) if cache is not None else ""
     if cache is not None and key in cache:
         # the time reported is that of computing the policy, never of fetching it
         return cache[key]
     t0 = time.perf_counter()
-    result = solve(local.model, backend_for(local.model, options), options.settings())
+    result = solve(local.model, backend_for(local.model, options), options.settings(),
+                   trusted=True)
     elapsed = time.perf_counter() - t0
     alphas = np.asarray(result.policy.alphas)
     actions = np.asarray(result.policy.actions)

@@ -51,6 +51,7 @@ def get(name: str) -> "Solver":
 
 
 def solve(model: "POMDP", solver: str = DEFAULT, settings: "Settings | None" = None,
-          progress: "ProgressFn | None" = None) -> "SolveResult":
-    """Solve ``model`` with the backend ``solver`` under ``settings`` (defaults: 10 s, 1e-3)."""
-    return get(solver).solve(model, settings, progress)
+          progress: "ProgressFn | None" = None, *, trusted: bool = False) -> "SolveResult":
+    """Solve ``model`` with the backend ``solver`` under ``settings`` (defaults: 10 s, 1e-3);
+    ``trusted`` skips validating a model khc built itself (:meth:`Solver.solve`)."""
+    return get(solver).solve(model, settings, progress, trusted=trusted)

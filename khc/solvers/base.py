@@ -49,9 +49,11 @@ class Solver:
         validation; :meth:`supports` checks both)."""
         return True
 
-    def supports(self, model: POMDP, settings: Settings | None = None) -> bool | str:
-        """``True``, or a one-line reason why this backend cannot solve ``model``."""
-        problems = model.validate()
+    def supports(self, model: POMDP, settings: Settings | None = None, *,
+                 validate: bool = True) -> bool | str:
+        """``True``, or a one-line reason why this backend cannot solve ``model``
+        (``validate=False``: without checking the model's invariants)."""
+        problems = model.validate() if validate else []
         if problems:
             p = problems[0]
             where = "".join(f" ({k} {v!r})" for k, v in (("action", p.action), ("state", p.state))
@@ -68,9 +70,11 @@ class Solver:
         return True
 
     def solve(self, model: POMDP, settings: Settings | None = None,
-              progress: ProgressFn | None = None) -> SolveResult:
+              progress: ProgressFn | None = None, *, trusted: bool = False) -> SolveResult:
+        """Solve ``model``. ``trusted``: the model was built by khc itself (a local POMDP), so
+        its invariants hold by construction and only the size limits are checked."""
         settings = settings or Settings()
-        ok = self.supports(model, settings)
+        ok = self.supports(model, settings, validate=not trusted)
         if ok is not True:
             cls = InputError if str(ok).startswith("the model is invalid") else UsageError
             raise cls(str(ok))

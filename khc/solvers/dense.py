@@ -62,8 +62,8 @@ ROUND_TOL = 20.0
 class DenseSolver(Solver):
     name = "dense"
 
-    def supports(self, model, settings=None):
-        ok = super().supports(model, settings)
+    def supports(self, model, settings=None, *, validate=True):
+        ok = super().supports(model, settings, validate=validate)
         return ok if ok is not True else self.fits(model)
 
     def fits(self, model):
