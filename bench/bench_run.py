@@ -3,9 +3,10 @@ relative error and planning time per request, for known and uniform initial beli
 
     python bench/bench_run.py [--config 2x2x2] [--sigmas 0.2,0.5,1.0] [--episodes 233] [--seed 0]
 
-Start and goal are drawn as the paper does: cells in different buildings (the first and the last
-building). Every request plans from scratch (no policy cache), so the planning time is that of
-computing the hierarchical policy.
+Start and goal are drawn as the paper does, and as ``khc bench`` draws them
+(``khc.experiments.draw_pairs``): cells in different buildings (the first and the last building).
+Every request plans from scratch (no policy cache), so the planning time is that of computing
+the hierarchical policy.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(ROOT))
     import khc
+    from khc.experiments import draw_pairs, seed_of
     from khc.run.episodes import ShortestPaths, summarise
     from khc.run.runner import run_episode
 
@@ -38,6 +40,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     rows = []
+    from khc.gen import PRESETS
+
+    if args.config not in PRESETS:
+        ap.error(f"unknown --config {args.config!r}; known: {', '.join(PRESETS)}")
+    preset = PRESETS[args.config]
+    size = (preset.section, preset.room, preset.building)
     with tempfile.TemporaryDirectory() as tmp:
         for sigma in args.sigmas.split(","):
             world = Path(tmp) / f"w{sigma}.kh"
@@ -47,18 +55,13 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             h = khc.compile_file(world, cache_dir=False, seed=args.seed)
             init = time.perf_counter() - t0
-            model = h.bottom.model
-            top = h.sst.levels[1]
-            anc = h.sst.ancestor_map(1)  # each state's building
-            first = np.flatnonzero(anc == 0)
-            last = np.flatnonzero(anc == top.size - 1)
-            paths = ShortestPaths(model)
+            paths = ShortestPaths(h.bottom.model)
+            world = (*size, float(sigma))
+            pairs = draw_pairs(h, args.episodes, args.seed, world)
             for belief in ("known", "uniform"):
-                rng = np.random.default_rng(args.seed)
+                rng = np.random.default_rng(seed_of(args.seed, *world, belief, "hp"))
                 episodes = []
-                for _ in range(args.episodes):
-                    a, b = int(rng.choice(first)), int(rng.choice(last))
-                    start, goal = (a, b) if rng.random() < 0.5 else (b, a)
+                for start, goal in pairs:
                     ep, _ = run_episode(h, goal, start, belief=belief, rng=rng, paths=paths)
                     episodes.append(ep)
                 s = summarise(episodes)

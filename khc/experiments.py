@@ -19,7 +19,7 @@ import json
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -137,7 +137,7 @@ class BenchOptions:
                 "precision": self.precision, "seed": self.seed}
 
 
-def _seed(*parts) -> list[int]:
+def seed_of(*parts) -> list[int]:
     """An integer seed sequence from a row's key (sigma as hundredths, names as code points)."""
     out: list[int] = []
     for p in parts:
@@ -155,9 +155,9 @@ def draw_pairs(h, runs: int, seed: int, world: tuple) -> list[tuple[int, int]]:
     (top-level nodes), which of them is the start chosen at random."""
     node = h.sst.ancestor_map(1)
     first, last = np.flatnonzero(node == node.min()), np.flatnonzero(node == node.max())
-    if not len(first) or node.min() == node.max():
+    if node.min() == node.max():
         raise UsageError("the world has a single top-level node; the experiments need two")
-    rng = np.random.default_rng(_seed(seed, *world, "pairs"))
+    rng = np.random.default_rng(seed_of(seed, *world, "pairs"))
     pairs = []
     for _ in range(runs):
         a, b = int(rng.choice(first)), int(rng.choice(last))
@@ -202,7 +202,7 @@ def run_unit(unit: Unit, opts: BenchOptions, tick: Tick | None = None) -> list[d
     pairs = draw_pairs(h, opts.runs, opts.seed, unit.world)
     rows = []
     for c in unit.configs:
-        rng = np.random.default_rng(_seed(opts.seed, *c.key(unit.planner)))
+        rng = np.random.default_rng(seed_of(opts.seed, *c.key(unit.planner)))
         episodes = []
         t0 = time.perf_counter()
         for start, goal in pairs:
@@ -315,7 +315,3 @@ def summary(rows: list[dict]) -> dict:
             "min_speedup_tlp": min((v for (k, p), v in ratios.items() if p == "tlp"),
                                    default=None),
             "ratios": ratios}
-
-
-def options_record(opts: BenchOptions) -> dict:
-    return asdict(opts)

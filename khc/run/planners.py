@@ -48,20 +48,27 @@ def _bottom(h: Hierarchy):
     return d, h.sst.levels[d], h.models[d]
 
 
+def _goal_policy(run: PolicyRun, prefix: str, states: np.ndarray, with_help: bool,
+                 cache: dict | None) -> tuple[list[Policy], float]:
+    """A request's one local policy over the bottom ``states``, ``terminate`` rewarded at the
+    goal (FP's and TLP's final policy), and the seconds planning it took."""
+    t0 = time.perf_counter()
+    d, level, model = _bottom(run.h)
+    opts = run.h.options
+    name = level.names[run.goal]
+    local = build_local(model, states, {run.goal}, level.neighbours, opts.rewards(),
+                        opts.discount, (prefix, name), local_policy=True, with_help=with_help)
+    policy, saved = solved_policy(f"{prefix}:{name}", d, local, opts, model.steps, cache)
+    return [policy], time.perf_counter() - t0 + saved
+
+
 class FlatPolicy(PolicyRun):
     """FP: one local policy over every bottom state, rewarded for ``terminate`` at the goal."""
 
     kind = "fp"
 
     def _plan(self, cache: dict | None) -> tuple[list[Policy], float]:
-        t0 = time.perf_counter()
-        d, level, model = _bottom(self.h)
-        opts = self.h.options
-        name = level.names[self.goal]
-        local = build_local(model, np.arange(level.size), {self.goal}, level.neighbours,
-                            opts.rewards(), opts.discount, ("all", name), local_policy=True)
-        policy, saved = solved_policy(f"FP:{name}", d, local, opts, model.steps, cache)
-        return [policy], time.perf_counter() - t0 + saved
+        return _goal_policy(self, "FP", np.arange(self.h.bottom.model.n_states), False, cache)
 
     def _run(self) -> Generator[int, int, None]:
         while True:
@@ -147,16 +154,8 @@ class TwoLevelPolicy(PolicyRun):
         super().__init__(h, goal, start=start, limits=limits, cache=cache)
 
     def _plan(self, cache: dict | None) -> tuple[list[Policy], float]:
-        t0 = time.perf_counter()
-        d, level, model = _bottom(self.h)
-        opts = self.h.options
-        node = int(self.legs.node_of[self.goal])
-        name = level.names[self.goal]
-        local = build_local(model, np.flatnonzero(self.legs.node_of == node), {self.goal},
-                            level.neighbours, opts.rewards(), opts.discount, (name, name),
-                            local_policy=True, with_help=True)
-        policy, saved = solved_policy(f"TLP:{name}", d, local, opts, model.steps, cache)
-        return [policy], time.perf_counter() - t0 + saved
+        node = self.legs.node_of[self.goal]
+        return _goal_policy(self, "TLP", np.flatnonzero(self.legs.node_of == node), True, cache)
 
     def _run(self) -> Generator[int, int, None]:
         target = int(self.legs.node_of[self.goal])
