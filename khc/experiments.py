@@ -177,7 +177,7 @@ def world_file(world: tuple, seed: int, folder: Path) -> Path:
     return path
 
 
-#: called after every run with (unit index, runs done in the unit)
+#: called after every run with the number of runs just done (1)
 Tick = Callable[[int], None]
 
 
