@@ -81,7 +81,7 @@ def ground(program: AspProgram, kb_sizes: dict[int, tuple[int, int]]) -> Diagram
             raise GroundingError("the generated program has no answer set")
         # One string for the whole model, split by one regex per predicate: about twice as
         # fast as reading 10^5 symbols' arguments one by one through the API.
-        shown = str(model)
+        shown = model_text(model)
     found = _int_atoms(shown)
     nexec = _by_first(_as_array(found, "nexec", 2))
     outs = _as_array(found, "out", 3)
@@ -109,6 +109,45 @@ def ground(program: AspProgram, kb_sizes: dict[int, tuple[int, int]]) -> Diagram
         relations[r] = (mine[order, 1], mine[order, 2])
     hierarchy = tuple(sorted(hier)) if program.hierarchy_relation is not None else None
     return Diagram(program, tuple(results), relations, hierarchy, tuple(diags))
+
+
+def model_text(model) -> str:
+    """``str(model)`` (the shown symbols, space-separated), 3-4x faster on large models.
+
+    clingo's ``Model.__str__`` wraps every symbol in a Python object and allocates two cffi
+    buffers per symbol; here the symbols stay raw and one buffer is reused. This goes through
+    clingo's C API as its own Python module binds it (``clingo._internal``); where that is not
+    available (another clingo build), it falls back to ``str(model)``, which gives the same
+    text (``tests/test_ground.py`` compares the two)."""
+    try:
+        from clingo._internal import _ffi, _lib
+
+        rep = model._rep
+        show = _lib.clingo_show_type_shown
+        n = _ffi.new("size_t*")
+        if not _lib.clingo_model_symbols_size(rep, show, n):
+            return str(model)
+        symbols = _ffi.new("clingo_symbol_t[]", n[0])
+        if not _lib.clingo_model_symbols(rep, show, symbols, n[0]):
+            return str(model)
+    except (ImportError, AttributeError, TypeError):
+        return str(model)
+    size_of, write = _lib.clingo_symbol_to_string_size, _lib.clingo_symbol_to_string
+    unpack = _ffi.unpack
+    cap = 256
+    buf = _ffi.new("char[]", cap)
+    parts = []
+    for i in range(n[0]):
+        sym = symbols[i]
+        if not size_of(sym, n):
+            return str(model)
+        if n[0] > cap:
+            cap = 2 * n[0]
+            buf = _ffi.new("char[]", cap)
+        if not write(sym, buf, n[0]):
+            return str(model)
+        parts.append(unpack(buf, n[0] - 1))   # without the terminating NUL
+    return b" ".join(parts).decode()
 
 
 _HIER = re.compile(r'\bhier\(("(?:[^"\\]|\\.)*"|-?\d+),("(?:[^"\\]|\\.)*"|-?\d+)\)')

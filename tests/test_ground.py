@@ -96,3 +96,26 @@ def test_underscore_variables_stay_distinct(tmp_path) -> None:
     with ctl.solve(yield_=True) as h:
         shown = {str(s) for s in next(iter(h)).symbols(shown=True) if s.name == "r_reach"}
     assert shown == {'r_reach("a","c")'}
+
+
+def test_model_text_is_str_of_the_model() -> None:
+    """ground.model_text (clingo's C API, one reused buffer) gives exactly str(model):
+    numbers, negative numbers, quoted strings with escapes and non-ASCII, nested terms; and an
+    object that is not a clingo model falls back to str()."""
+    import clingo
+
+    from khc.ground import model_text
+
+    ctl = clingo.Control()
+    ctl.add("base", [], 'p(1..3000). q(X,"a b\\"c",f(X,-X)) :- p(X), X < 4. r(-5). s("ü"). '
+                        't("' + "x" * 600 + '").')
+    ctl.ground([("base", [])])
+    with ctl.solve(yield_=True) as handle:
+        model = next(iter(handle))
+        assert model_text(model) == str(model)
+
+    class NotAModel:
+        def __str__(self) -> str:
+            return "p(1)"
+
+    assert model_text(NotAModel()) == "p(1)"
