@@ -144,13 +144,12 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
     nA = len(acts) + 1 + int(with_help)
     term = len(acts)
     helper = term + 1 if with_help else None
-    T = np.zeros((nA, n + 3, n + 3))
-    sel = slot[k_of] >= 0
-    kk = slot[k_of[sel]]
-    np.add.at(T, (kk[keep[sel]], i_of[sel][keep[sel]], inside[sel][keep[sel]]),
-              v[sel][keep[sel]])                                   # Phi^{d+1} inside
+    T = np.zeros((nA, nS, nS))
+    sel = slot[k_of] >= 0                # the rows of the chosen actions
+    inner = sel & keep                   # ... that stay among the local states
+    np.add.at(T, (slot[k_of[inner]], i_of[inner], inside[inner]), v[inner])  # Phi^{d+1} inside
     total = np.zeros((nA, n))
-    np.add.at(total, (kk, i_of[sel]), v[sel])
+    np.add.at(total, (slot[k_of[sel]], i_of[sel]), v[sel])
 
     # eq:def-observations-aa: what the local states can give under those actions
     if acts:

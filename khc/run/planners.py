@@ -21,7 +21,6 @@ So any world, not only the paper's, can be compared.
 from __future__ import annotations
 
 import time
-from collections import deque
 from collections.abc import Generator
 from dataclasses import dataclass
 
@@ -94,25 +93,21 @@ class TwoLevelLegs:
 
 
 def next_hops(neighbours: tuple[np.ndarray, ...]) -> np.ndarray:
-    """For every pair of nodes, the first node of a shortest path (breadth-first on the
-    neighbour graph, ties to the lowest index); -1 where there is no path, the node itself on
-    the diagonal."""
+    """For every pair of nodes, the first node of a shortest path on the neighbour graph (ties
+    to the lowest index); -1 where there is no path, the node itself on the diagonal."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import shortest_path
+
     n = len(neighbours)
+    rows = np.repeat(np.arange(n), [len(nb) for nb in neighbours])
+    cols = np.concatenate([np.asarray(nb, dtype=np.int64) for nb in neighbours]) if n else rows
+    graph = sp.csr_array((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    dist = shortest_path(graph, unweighted=True)          # dist[a, g]: hops from a to g
     hop = np.full((n, n), -1, dtype=np.int64)
-    for g in range(n):
-        dist = np.full(n, -1)
-        dist[g] = 0
-        queue = deque([g])
-        while queue:
-            x = queue.popleft()
-            for y in neighbours[x]:
-                if dist[y] < 0:
-                    dist[y] = dist[x] + 1
-                    queue.append(int(y))
-        hop[g, g] = g
-        for a in range(n):
-            if a != g and dist[a] > 0:
-                hop[a, g] = min(int(y) for y in neighbours[a] if dist[y] == dist[a] - 1)
+    hop[np.arange(n), np.arange(n)] = np.arange(n)
+    for a in range(n):
+        for g in np.flatnonzero(np.isfinite(dist[a]) & (dist[a] > 0)):
+            hop[a, g] = min(int(y) for y in neighbours[a] if dist[y, g] == dist[a, g] - 1)
     return hop
 
 
