@@ -167,7 +167,7 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
     obs_pos[obs] = np.arange(len(obs))
 
     Z = np.zeros((nA, nS, nO))
-    goal = np.asarray([i for i, s in enumerate(states) if int(s) in children_j], dtype=np.int64)
+    goal = np.flatnonzero(np.isin(states, np.fromiter(children_j, dtype=np.int64)))
     if acts:
         m = len(acts)
         T[:m, :n, x_extra] = np.clip(total[:m] - T[:m, :n, :n].sum(axis=2), 0.0, None)
@@ -180,8 +180,7 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
     T[term, x_g, x_g] = T[term, x_ng, x_ng] = 1.0
     is_goal = np.zeros(nS, dtype=bool)
     is_goal[goal] = True
-    for s in range(n + 1):
-        T[term, s, x_g if is_goal[s] else x_ng] = 1.0
+    T[term, np.arange(n + 1), np.where(is_goal[:n + 1], x_g, x_ng)] = 1.0
     if with_help:
         T[term, x_extra, :] = 0.0
         T[term, x_extra, x_extra] = 1.0                        # eq:help-T-mod-1
@@ -226,33 +225,38 @@ def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, n_children:
     x_extra, x_g = n, n + 1
     term = len(acts)
     R = np.zeros((nA, nS, nS))
-    not_extra = np.ones(nS, dtype=bool)
-    not_extra[x_extra] = False
     in_children = np.zeros(nS, dtype=bool)
     in_children[:n_children] = True
     # non-special states outside C(s_i) and C(s_j): entering them is punished (eq:aa-r-3)
     avoid = np.zeros(nS, dtype=bool)
     avoid[:n] = ~(in_children[:n] | is_goal[:n])
-    local_of = {int(s): i for i, s in enumerate(states)}
-    for k, a in enumerate(acts):
-        R[k][np.ix_(not_extra, not_extra)] = rw.step                     # eq:aa-r-7
-        src = int(level.source[a])
-        if src >= 0:                                                      # eq:aa-r-8
-            wrong = not_extra.copy()
-            if src in local_of:
-                wrong[local_of[src]] = False
-            R[k][np.ix_(wrong, not_extra)] = rw.minus
-        elif rw.nonexec_penalty and level.nonexec is not None:
-            bad = level.nonexec[a, states]
-            R[k, :n][bad] = rw.minus
-        R[k][:, avoid] = rw.minus                                         # eq:aa-r-3
-        R[k][:, x_extra] = rw.minus                                       # eq:aa-r-4
-        R[k][x_extra, :] = rw.minus                                       # eq:aa-r-5
-    for s in range(n + 1):
-        if local_policy:                                                  # eq:help-R-mod-1
-            R[term, s, :] = rw.plus if is_goal[s] else rw.minus
-        else:                                                             # eq:aa-r-1-2
-            R[term, s, :] = rw.minus if in_children[s] else rw.plus
+    m = len(acts)
+    if m:
+        a = np.asarray(acts, dtype=np.int64)
+        Rm = R[:m]
+        Rm[:] = rw.step                                                  # eq:aa-r-7
+        # rows punished whatever follows: with a source node (eq:aa-r-8), every row but the
+        # source's own; without one, the states where the action cannot be executed
+        bad = np.zeros((m, nS), dtype=bool)
+        src = level.source[a]
+        has_src = src >= 0
+        bad[has_src] = True
+        pos = np.full(len(level.states), -1, dtype=np.int64)
+        pos[states] = np.arange(n)
+        src_local = np.where(has_src, pos[np.maximum(src, 0)], -1)
+        own = np.flatnonzero(src_local >= 0)
+        bad[own, src_local[own]] = False
+        if rw.nonexec_penalty and level.nonexec is not None:
+            free = np.flatnonzero(~has_src)
+            bad[free, :n] = level.nonexec[a[free]][:, states]
+        Rm[bad] = rw.minus
+        Rm[:, :, avoid] = rw.minus                                       # eq:aa-r-3
+        Rm[:, :, x_extra] = rw.minus                                     # eq:aa-r-4
+        Rm[:, x_extra, :] = rw.minus                                     # eq:aa-r-5
+    if local_policy:                                                      # eq:help-R-mod-1
+        R[term, :n + 1, :] = np.where(is_goal[:n + 1], rw.plus, rw.minus)[:, None]
+    else:                                                                 # eq:aa-r-1-2
+        R[term, :n + 1, :] = np.where(in_children[:n + 1], rw.minus, rw.plus)[:, None]
     R[term, x_g, :] = rw.plus                                             # eq:aa-r-6
     if rw.absb_ng:
         R[:, n + 2, :] = rw.absb_ng

@@ -31,9 +31,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import scipy.sparse as sp
 
 from khc.pomdp.model import as_dense
-from khc.solvers._core import PROB_EPS, Prepared
+from khc.solvers._core import PROB_EPS
 from khc.solvers.base import Solver
 from khc.solvers.result import Progress
 
@@ -77,40 +78,39 @@ class DenseSolver(Solver):
         return True
 
     def prepare(self, model):
-        # the light preparation: no per-observation blocks (the backups here work on the
-        # stacked arrays, and building the blocks costs more than a solve)
-        return _Light(model)
+        # the light preparation: stacked dense arrays only (no per-observation blocks; the
+        # backups here work on the stacked arrays, and building the blocks costs more than a
+        # whole solve of a small model)
+        return _Dense(model)
 
-    def _solve(self, model, prep, settings, clock, progress):
-        d = _Arrays(prep)
-        g = prep.gamma
+    def _solve(self, model, d, settings, clock, progress):
+        g = d.gamma
         prec = settings.precision
         tol = prec * (1.0 - g)
         max_beliefs = settings.belief_points or MAX_BELIEFS
         max_iter = settings.max_iterations or 10**9
         history: list[Progress] = []
+        start = d.start
 
-        G = prep.blind_lower_bound()
-        acts = np.arange(prep.nA)
+        G = d.blind_lower_bound()
+        acts = np.arange(d.nA)
         # upper bound vectors: the MDP values, tightened by FIB after the first round where the
         # gap at the start is still above the precision (the gaps that decide the belief set's
         # growth and the actions a backup may skip are taken against them)
-        Qu = prep.mdp_q()
+        Qu = d.mdp_q()
         tightened = False
         # the belief set: corners and start; start and the start's support (where the hierarchy
         # starts its runs) have weight 1, the other corners 0 (expanded only when reached)
-        B = np.vstack([prep.start[None, :], np.eye(prep.nS)])
-        w = np.concatenate([[1.0], (prep.start > 0).astype(float)])
-        B, w = _merge(np.zeros((0, prep.nS)), np.zeros(0), B, w, max_beliefs)
+        B, w = _first_beliefs(start)
         expanded = np.zeros(len(B), dtype=bool)
         thresh = EXPAND_SHARE * prec
         status, it, rounds = "iteration_limit", 0, 0
-        lower = float((G @ prep.start).max())
         loose = True
         P = None
         while True:
             # -- sweeps until the values at the points settle
             converged = False
+            rows = np.arange(len(B))
             if P is None:
                 # an action whose upper bound at a belief is below the lower bound there cannot
                 # be the backup's choice (its backed-up value is at most its upper bound) for
@@ -118,7 +118,7 @@ class DenseSolver(Solver):
                 low = (B @ G.T).max(axis=1)
                 ub = B @ Qu.T
                 keep = ub >= low[:, None] - 1e-9
-                keep[np.arange(len(B)), ub.argmax(axis=1)] = True
+                keep[rows, ub.argmax(axis=1)] = True
                 P = d.prepare(B, keep)
             stop = tol * (ROUND_TOL if loose else 1.0)
             while it < max_iter:
@@ -126,19 +126,21 @@ class DenseSolver(Solver):
                 newG, newA, v = d.backup(P, G)
                 cur = B @ G.T
                 kold = cur.argmax(axis=1)
-                old = cur[np.arange(len(B)), kold]
+                old = cur[rows, kold]
                 worse = v < old
-                newG[worse] = G[kold[worse]]
-                newA[worse] = acts[kold[worse]]
+                if worse.any():
+                    newG[worse] = G[kold[worse]]
+                    newA[worse] = acts[kold[worse]]
+                gain = float((v - old).max())
                 G, acts = _unique_vectors(newG, newA)
-                if float(np.max(v - old, initial=0.0)) <= stop or g == 0.0:
+                if gain <= stop or g == 0.0:
                     converged = True
                     break
                 if clock.out():
                     break
-            lower = float((G @ prep.start).max())
+            lower = float((G @ start).max())
             if not history or lower > history[-1].lower + 1e-12:
-                rec = Progress(clock.elapsed(), lower, float((Qu @ prep.start).max()),
+                rec = Progress(clock.elapsed(), lower, float((Qu @ start).max()),
                                len(G), len(B))
                 history.append(rec)
                 progress(rec)
@@ -173,56 +175,76 @@ class DenseSolver(Solver):
         upper = d.fib(Qu, clock, prec, lower)
         if upper - lower <= prec and status == "converged":
             status = "precision_reached"
-        return self._result(model, prep, settings, clock, G, acts, upper=upper, iterations=it,
+        return self._result(model, d, settings, clock, G, acts, upper=upper, iterations=it,
                             status=status, beliefs=len(B), history=history)
 
 
-class _Light(Prepared):
-    """:class:`Prepared` without the per-observation blocks (``obs``), which this backend does
-    not use; everything :meth:`Prepared.blind_lower_bound` and :meth:`Prepared.mdp_q` need."""
+def _first_beliefs(start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The first belief set: the start belief, then every corner it is not (rounded as beliefs
+    are compared); the start and the corners of its support weigh 1, the other corners 0."""
+    nS = len(start)
+    B = np.vstack([start[None, :], np.eye(nS)])
+    w = np.concatenate([[1.0], (start > 0).astype(float)])
+    r = np.rint(start * 10.0**DECIMALS)
+    top = int(r.argmax())
+    if r[top] == 10.0**DECIMALS and np.count_nonzero(r) == 1:   # the start is a corner
+        keep = np.ones(nS + 1, dtype=bool)
+        keep[top + 1] = False
+        B, w = B[keep], w[keep]
+    return B, w
 
-    def __init__(self, model) -> None:  # noqa: super().__init__ builds the blocks
+
+class _Dense:
+    """The model as stacked dense arrays (what the backups and bounds use), and the batched
+    operations on belief sets. It stands in for :class:`Prepared` (``start``, ``gamma`` and
+    the sizes are what :meth:`Solver._result` reads)."""
+
+    def __init__(self, model) -> None:
         self.model = model
-        self.nS, self.nA, self.nO = model.n_states, model.n_actions, model.n_observations
+        self.nS, self.nA, self.nO = nS, nA, nO = (model.n_states, model.n_actions,
+                                                   model.n_observations)
         self.gamma = float(model.discount)
-        self.R = np.ascontiguousarray(model.expected_reward(), dtype=float)
-        self.sparse = False
-        self.T = tuple(np.ascontiguousarray(as_dense(t), dtype=float) for t in model.T)
-        self.Tt = tuple(np.ascontiguousarray(t.T) for t in self.T)
-        self.Z = tuple(np.ascontiguousarray(as_dense(z), dtype=float) for z in model.Z)
         self.start = np.asarray(model.start, dtype=float)
+        self.T = _stacked(model.T)                                               # (A, S, S)
+        self.Z = _stacked(model.Z)                                               # (A, S, O)
+        if model.R_obs is None and not any(sp.issparse(r) for r in model.R):
+            # POMDP.expected_reward, all actions in one product
+            R = np.einsum("ast,ast->as", self.T, _stacked(model.R))
+            self.R = -R if model.values == "cost" else R
+        else:
+            self.R = np.ascontiguousarray(model.expected_reward(), dtype=float)
+        self.Tcat = np.ascontiguousarray(self.T.transpose(1, 0, 2).reshape(nS, -1))
+        self.Zt = np.ascontiguousarray(self.Z.transpose(0, 2, 1))               # (A, O, S)
+        self.chunk = max(1, CHUNK_ENTRIES // max(1, nA * nS * nO))
 
-    def blind_lower_bound(self, *, deadline=None) -> np.ndarray:
-        """As :meth:`Prepared.blind_lower_bound`, all actions in one batched solve."""
+    def blind_lower_bound(self) -> np.ndarray:
+        """``(A, S)``: the exact value of always taking each action (a valid lower bound), all
+        actions in one batched linear solve."""
         if self.gamma == 0.0:
             return self.R.copy()
-        M = np.eye(self.nS)[None] - self.gamma * np.stack(self.T)
+        M = np.eye(self.nS)[None] - self.gamma * self.T
         return np.linalg.solve(M, self.R[:, :, None])[:, :, 0]
 
-
-class _Chunk:
-    """One chunk of a prepared belief set (:meth:`_Arrays.prepare`)."""
-
-    __slots__ = ("B", "BT", "a_i", "n_i", "o_i", "p_o", "X", "inv", "q0")
-
-    def __init__(self, B, BT, a_i, n_i, o_i, p_o, X, inv, q0) -> None:
-        self.B, self.BT, self.a_i, self.n_i, self.o_i = B, BT, a_i, n_i, o_i
-        self.p_o, self.X, self.inv, self.q0 = p_o, X, inv, q0
-
-
-class _Arrays:
-    """The model as stacked dense arrays, and the batched operations on belief sets."""
-
-    def __init__(self, prep) -> None:
-        self.nS, self.nA, self.nO = prep.nS, prep.nA, prep.nO
-        self.gamma = prep.gamma
-        self.T = np.ascontiguousarray(np.stack([as_dense(t) for t in prep.T]), dtype=float)
-        self.Z = np.ascontiguousarray(np.stack(prep.Z), dtype=float)           # (A, S, O)
-        self.Tcat = np.ascontiguousarray(self.T.transpose(1, 0, 2).reshape(self.nS, -1))
-        self.Zt = np.ascontiguousarray(self.Z.transpose(0, 2, 1))               # (A, O, S)
-        self.R = prep.R                                                        # (A, S)
-        self.prep = prep
-        self.chunk = max(1, CHUNK_ENTRIES // max(1, self.nA * self.nS * self.nO))
+    def mdp_q(self) -> np.ndarray:
+        """``(A, S)``: the fully observable MDP's optimal Q function (an upper bound), by policy
+        iteration on the stacked arrays (as :meth:`Prepared.mdp_q`)."""
+        g = self.gamma
+        if g == 0.0:
+            return self.R.copy()
+        rows = np.arange(self.nS)
+        eye = np.eye(self.nS)
+        policy = self.R.argmax(axis=0)
+        for _ in range(10_000):
+            V = np.linalg.solve(eye - g * self.T[policy, rows], self.R[policy, rows])
+            Q = self.R + g * (self.T @ V)
+            new = Q.argmax(axis=0)
+            # keep the old action on ties so policy iteration terminates
+            keep = Q[policy, rows] >= Q[new, rows] - 1e-12
+            new[keep] = policy[keep]
+            if np.array_equal(new, policy):
+                break
+            policy = new
+        return Q
 
     def prepare(self, B: np.ndarray, keep: np.ndarray) -> list:
         """What the backups of the belief set ``B`` need that does not depend on the vectors,
@@ -307,7 +329,7 @@ class _Arrays:
         """An upper bound at the start belief: FIB iterates from the MDP values ``Q`` (each one
         a bound), until they settle, the gap to ``lower`` is within ``precision``, or the time
         share runs out. One iteration is a few array operations over the nonzeros of ``Z``."""
-        start = self.prep.start
+        start = self.start
         g = self.gamma
         up = float((Q @ start).max())
         if g == 0.0 or up - lower <= precision:
@@ -330,6 +352,23 @@ class _Arrays:
             if delta <= tol or up - lower <= precision or time.perf_counter() > deadline:
                 break
         return (up, Q) if ret_q else up
+
+
+def _stacked(mats) -> np.ndarray:
+    """One C-contiguous float array from a model's per-action matrices (dense or sparse)."""
+    if any(sp.issparse(m) for m in mats):
+        mats = [as_dense(m) for m in mats]
+    return np.ascontiguousarray(np.stack(mats), dtype=float)
+
+
+class _Chunk:
+    """One chunk of a prepared belief set (:meth:`_Dense.prepare`)."""
+
+    __slots__ = ("B", "BT", "a_i", "n_i", "o_i", "p_o", "X", "inv", "q0")
+
+    def __init__(self, B, BT, a_i, n_i, o_i, p_o, X, inv, q0) -> None:
+        self.B, self.BT, self.a_i, self.n_i, self.o_i = B, BT, a_i, n_i, o_i
+        self.p_o, self.X, self.inv, self.q0 = p_o, X, inv, q0
 
 
 def _mix(z: np.ndarray) -> np.ndarray:
@@ -375,8 +414,12 @@ def _merge(B: np.ndarray, w: np.ndarray, new: np.ndarray, nw: np.ndarray, cap: i
 
 
 def _unique_vectors(G: np.ndarray, acts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distinct (vector, action) pairs, in order of first appearance."""
-    k = _keys(np.hstack([np.ascontiguousarray(G).view(np.int64), acts[:, None]]))
-    _, idx = np.unique(k, return_index=True)
-    idx = np.sort(idx)
+    """Distinct (vector, action) pairs, in order of first appearance (rows compared byte for
+    byte: exact, and cheaper than hashing at these sizes)."""
+    X = np.empty((len(G), G.shape[1] + 1))
+    X[:, :-1] = G
+    X[:, -1] = acts
+    _, idx = np.unique(X.view(np.dtype((np.void, X.itemsize * X.shape[1]))).ravel(),
+                       return_index=True)
+    idx.sort()
     return np.ascontiguousarray(G[idx]), acts[idx]
