@@ -31,7 +31,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import scipy.sparse as sp
 
 from khc.pomdp.model import as_dense
 from khc.solvers._core import PROB_EPS
@@ -56,6 +55,9 @@ FIB_ITERATIONS = 200
 FIB_SHARE = 0.1
 #: Decimals beliefs are rounded to when deciding whether two are the same.
 DECIMALS = 9
+#: Belief sets of at most this many points keep repeated vectors between sweeps (removing them
+#: costs more than the backups they would cost).
+DEDUP_AFTER = 48
 #: Sweeps on a belief set that will still grow stop at this multiple of the final tolerance.
 ROUND_TOL = 20.0
 
@@ -121,18 +123,27 @@ class DenseSolver(Solver):
                 keep[rows, ub.argmax(axis=1)] = True
                 P = d.prepare(B, keep)
             stop = tol * (ROUND_TOL if loose else 1.0)
+            top = (B @ Qu.T).max(axis=1)
             while it < max_iter:
-                it += 1
-                newG, newA, v = d.backup(P, G)
                 cur = B @ G.T
                 kold = cur.argmax(axis=1)
                 old = cur[rows, kold]
+                if float((top - old).max()) <= prec:
+                    # every point is within the precision of its upper bound: no sweep can
+                    # raise one by more
+                    converged = True
+                    break
+                it += 1
+                newG, newA, v = d.backup(P, G)
                 worse = v < old
                 if worse.any():
                     newG[worse] = G[kold[worse]]
                     newA[worse] = acts[kold[worse]]
                 gain = float((v - old).max())
-                G, acts = _unique_vectors(newG, newA)
+                # copies of one vector change no maximum and no choice (the first copy wins
+                # every tie, and so would the one vector): small sets keep them until the end
+                G, acts = (newG, newA) if len(newG) <= DEDUP_AFTER else \
+                    _unique_vectors(newG, newA)
                 if gain <= stop or g == 0.0:
                     converged = True
                     break
@@ -175,6 +186,7 @@ class DenseSolver(Solver):
         upper = d.fib(Qu, clock, prec, lower)
         if upper - lower <= prec and status == "converged":
             status = "precision_reached"
+        G, acts = _unique_vectors(G, acts)
         return self._result(model, d, settings, clock, G, acts, upper=upper, iterations=it,
                             status=status, beliefs=len(B), history=history)
 
@@ -207,7 +219,7 @@ class _Dense:
         self.start = np.asarray(model.start, dtype=float)
         self.T = _stacked(model.T)                                               # (A, S, S)
         self.Z = _stacked(model.Z)                                               # (A, S, O)
-        if model.R_obs is None and not any(sp.issparse(r) for r in model.R):
+        if model.R_obs is None and all(type(r) is np.ndarray for r in model.R):
             # POMDP.expected_reward, all actions in one product
             R = np.einsum("ast,ast->as", self.T, _stacked(model.R))
             self.R = -R if model.values == "cost" else R
@@ -215,6 +227,7 @@ class _Dense:
             self.R = np.ascontiguousarray(model.expected_reward(), dtype=float)
         self.Tcat = np.ascontiguousarray(self.T.transpose(1, 0, 2).reshape(nS, -1))
         self.Zt = np.ascontiguousarray(self.Z.transpose(0, 2, 1))               # (A, O, S)
+        self.Zsum = self.Z.sum(axis=2)                                         # (A, S)
         self.chunk = max(1, CHUNK_ENTRIES // max(1, nA * nS * nO))
 
     def blind_lower_bound(self) -> np.ndarray:
@@ -249,8 +262,8 @@ class _Dense:
     def prepare(self, B: np.ndarray, keep: np.ndarray) -> list:
         """What the backups of the belief set ``B`` need that does not depend on the vectors,
         computed once per belief set (the sweeps of a round all back up the same beliefs): per
-        chunk of beliefs, ``b T_a``, the reachable ``(b, a, o)`` and the distinct successor
-        beliefs they lead to."""
+        chunk of beliefs, ``b T_a``, the reachable ``(b, a, o)`` (ordered by belief) and the
+        distinct successor beliefs they lead to."""
         nA, nS = self.nA, self.nS
         out = []
         for lo in range(0, len(B), self.chunk):
@@ -258,17 +271,19 @@ class _Dense:
             N = len(Bc)
             BT = (Bc @ self.Tcat).reshape(N, nA, nS)                  # (N, A, S)
             po = np.matmul(BT.transpose(1, 0, 2), self.Z)             # (A, N, O)
-            a_i, n_i, o_i = np.nonzero((po > PROB_EPS) & kc.T[:, :, None])
+            reach = (po > PROB_EPS) & kc.T[:, :, None]
+            n_i, a_i, o_i = np.nonzero(reach.transpose(1, 0, 2))
             p_o = po[a_i, n_i, o_i]
             # the successor belief of each reachable (b, a, o), one row each: (M, S); many
             # (b, a, o) lead to the same belief, the best vector is found once per belief
-            X = BT[n_i, a_i] * self.Zt[a_i, o_i]
+            Zo = self.Zt[a_i, o_i]                                    # (M, S)
+            X = BT[n_i, a_i] * Zo
             X /= p_o[:, None]
             _, first, inv = np.unique(_belief_keys(X), return_index=True, return_inverse=True)
             q0 = Bc @ self.R.T
             q0[~kc] = -np.inf
-            out.append(_Chunk(Bc, BT, a_i, n_i, o_i, p_o, np.ascontiguousarray(X[first]),
-                              inv.reshape(-1), q0))
+            out.append(_Chunk(Bc, BT, a_i, n_i, n_i * nA + a_i, p_o, Zo,
+                              np.ascontiguousarray(X[first]), inv.reshape(-1), q0))
         return out
 
     def backup(self, P: list, G: np.ndarray):
@@ -280,25 +295,30 @@ class _Dense:
         return tuple(np.concatenate(x) for x in zip(*res))
 
     def _backup(self, c, G):
-        N, nA, nO = len(c.B), self.nA, self.nO
+        N, nA = len(c.B), self.nA
         g = self.gamma
         vals = c.X @ G.T                                              # (U, K)
         ku = vals.argmax(axis=1)
-        kbest = ku[c.inv]
-        best = vals[np.arange(len(ku)), ku][c.inv] * c.p_o
+        kbest = ku[c.inv]                                             # (M,)
+        best = vals[c.urows, ku][c.inv] * c.p_o
         # value of each (belief, action): expected reward + gamma * sum_o max_k Pr(o) b_o . g_k
-        q = c.q0 + g * np.bincount(c.n_i * nA + c.a_i, weights=best,
-                                   minlength=N * nA).reshape(N, nA)
+        q = c.q0 + g * np.bincount(c.na, weights=best, minlength=N * nA).reshape(N, nA)
         act = q.argmax(axis=1)
-        v = q[np.arange(N), act]
-        # the chosen action's vector: unreachable observations take the vector best at b T_a
-        rows = np.arange(N)
-        kf = (c.BT[rows, act] @ G.T).argmax(axis=1)                   # (N,)
-        k = np.repeat(kf[:, None], nO, axis=1)                        # (N, O)
-        sel = c.a_i == act[c.n_i]
-        k[c.n_i[sel], c.o_i[sel]] = kbest[sel]
-        Za = self.Z[act]                                              # (N, S, O)
-        W = np.einsum("nto,not->nt", Za, G[k])                        # (N, S)
+        v = q[c.rows, act]
+        # the chosen action's vector g_a(s) = R(s,a) + gamma sum_t T(s,a,t) W(t), where
+        # W(t) = sum_o Z(t,a,o) g_k(o)(t): each reachable o takes its best vector, the others
+        # the vector best at b T_a (any vector is valid there), so W is that vector weighted
+        # by all of Z's row plus, per reachable o, Z(t,a,o) times the difference
+        kf = (c.BT[c.rows, act] @ G.T).argmax(axis=1)                 # (N,)
+        sel = np.flatnonzero(c.a_i == act[c.n_i])                     # ordered by belief
+        n_sel = c.n_i[sel]
+        D = c.Zo[sel] * (G[kbest[sel]] - G[kf[n_sel]])               # (M_a, S)
+        W = G[kf] * self.Zsum[act]
+        starts = np.flatnonzero(np.concatenate(([True], n_sel[1:] != n_sel[:-1])))
+        if len(starts) == N:     # one group per belief (each has a reachable observation)
+            W += np.add.reduceat(D, starts, axis=0)
+        else:
+            np.add.at(W, n_sel, D)
         alpha = self.R[act] + g * np.matmul(self.T[act], W[:, :, None])[:, :, 0]
         return alpha, act, v
 
@@ -356,19 +376,25 @@ class _Dense:
 
 def _stacked(mats) -> np.ndarray:
     """One C-contiguous float array from a model's per-action matrices (dense or sparse)."""
-    if any(sp.issparse(m) for m in mats):
+    if not all(type(m) is np.ndarray for m in mats):
         mats = [as_dense(m) for m in mats]
     return np.ascontiguousarray(np.stack(mats), dtype=float)
 
 
 class _Chunk:
-    """One chunk of a prepared belief set (:meth:`_Dense.prepare`)."""
+    """One chunk of a prepared belief set (:meth:`_Dense.prepare`): the beliefs ``B``,
+    ``BT = b T_a``, the reachable ``(b, a, o)`` as index arrays (``na = n * A + a``) with their
+    probabilities and ``Z(., a, o)`` rows, the distinct successor beliefs ``X`` and which one
+    each triple leads to (``inv``), and the expected rewards ``q0`` (``-inf`` where an action
+    is left out)."""
 
-    __slots__ = ("B", "BT", "a_i", "n_i", "o_i", "p_o", "X", "inv", "q0")
+    __slots__ = ("B", "BT", "a_i", "n_i", "na", "p_o", "Zo", "X", "inv", "q0", "rows", "urows")
 
-    def __init__(self, B, BT, a_i, n_i, o_i, p_o, X, inv, q0) -> None:
-        self.B, self.BT, self.a_i, self.n_i, self.o_i = B, BT, a_i, n_i, o_i
-        self.p_o, self.X, self.inv, self.q0 = p_o, X, inv, q0
+    def __init__(self, B, BT, a_i, n_i, na, p_o, Zo, X, inv, q0) -> None:
+        self.B, self.BT, self.a_i, self.n_i, self.na = B, BT, a_i, n_i, na
+        self.p_o, self.Zo, self.X, self.inv, self.q0 = p_o, Zo, X, inv, q0
+        self.rows = np.arange(len(B))
+        self.urows = np.arange(len(X))
 
 
 def _mix(z: np.ndarray) -> np.ndarray:
