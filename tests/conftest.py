@@ -4,7 +4,12 @@ import os
 import sys
 from pathlib import Path
 
-import pytest
+# the tests run the CLI in this process: give numpy the BLAS thread limits `khc` sets for
+# itself (khc.cli.main.BLAS_THREADS), before anything imports numpy
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import pytest  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

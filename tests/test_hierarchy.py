@@ -366,3 +366,76 @@ def test_ancestor_map(paper12) -> None:
     assert sst.levels[3].names[sections[cells.index("C3")]] == "S2"
     assert [sst.levels[1].names[b] for b in sst.ancestor_map(1)] == ["B1"] * 8 + ["B2"] * 4
     assert (sst.ancestor_map(4) == np.arange(12)).all()
+
+
+
+def test_the_parent_and_ready_workers_share_a_level(paper12) -> None:
+    """Once the workers are ready they take tasks from the back of the queue while the parent
+    solves from the front; every task is solved once, and its result is the one the parent
+    alone computes."""
+    from concurrent.futures import wait
+    from contextlib import ExitStack
+    from dataclasses import asdict
+
+    from khc.hierarchy import build
+
+    bottom, sst = paper12
+    opts = Options(**FAST)
+    level, below = sst.levels[sst.depth - 1], sst.levels[sst.depth]
+    model = bottom_level(bottom)
+    children = level.children_of(below)
+    tasks = []
+    for i in range(level.size):
+        for j in level.neighbours[i]:
+            local = build_local(model, children[i], set(children[int(j)].tolist()),
+                                below.neighbours, opts.rewards(), opts.discount, ("a", "b"))
+            key = build.content_key(local, opts, model.steps)
+            tasks.append((local.model, local.n_children, len(local.states),
+                          model.steps[local.actions].tolist() + [0.0], asdict(opts), key))
+    alone = {t[-1]: build.solve_and_simulate(t) for t in tasks}
+    got: dict[str, dict] = {}
+    with ExitStack() as stack:
+        solving = build._Solving(stack, 2)
+        solving._start()
+        wait(solving.ready)
+        solving.run(build.deque(tasks), lambda e: got.__setitem__(e["key"], e))
+    assert solving.in_workers > 0
+    assert got.keys() == alone.keys()
+    for k, e in got.items():
+        assert {f: v for f, v in e.items() if f != "solve_time"} == \
+            {f: v for f, v in alone[k].items() if f != "solve_time"}
+
+
+def test_worker_processes_give_the_same_artefact(tmp_path, run_khc) -> None:
+    """A world whose abstract actions are worth workers (2x2x2 at sigma 1.0): with --jobs 2
+    some are solved in a worker process, and the artefact is the one --jobs 1 writes."""
+    world = tmp_path / "w.kh"
+    code, _, err = run_khc("gen", "--config", "2x2x2", "--sigma", "1.0", "--seed", "0", "-o",
+                           str(world))
+    assert code == 0, err
+    outs = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"j{jobs}.hpomdp"
+        code, stdout, err = run_khc("compile", str(world), "-o", str(out), "--no-cache",
+                                    "--jobs", jobs, "--format", "json")
+        assert code == 0, err
+        summary = json.loads(stdout)
+        assert summary["jobs"] == int(jobs)
+        assert (summary["solved_in_workers"] > 0) == (jobs == "2")
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]
+
+
+@pytest.mark.parametrize("given, expected", [(None, "1"), ("3", "3")])
+def test_the_command_keeps_blas_single_threaded_unless_told(given, expected) -> None:
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    out = subprocess.run([sys.executable, "-c", "import os, khc.cli.main; "
+                          "print(os.environ['OPENBLAS_NUM_THREADS'])"], env=env, cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout
+    assert out.strip() == expected

@@ -14,12 +14,22 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import traceback
 from collections.abc import Sequence
 
 from khc import __version__
 from khc.errors import KhcError
+
+#: BLAS / OpenMP threads of the ``khc`` process unless the environment already says (read when
+#: numpy is first imported, which is after this module). khc's matrices are small and it
+#: parallelises with processes (``--jobs``): a multi-threaded BLAS gains nothing on an idle
+#: machine and, with another process on the cores, its spinning threads made the 2x2x2 sigma 1.0
+#: compile 7x slower (1.9 s -> 13 s on 2 cores).
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+for _name, _value in BLAS_THREADS.items():
+    os.environ.setdefault(_name, _value)
 
 #: (name, module, one-line help). Add a subcommand here and in its own module.
 SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (

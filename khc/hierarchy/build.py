@@ -24,7 +24,7 @@ import os
 import time
 from collections import deque
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -309,9 +309,13 @@ ProgressFn = Callable[[int, int, int], None]  # (level, done, total)
 #: and a multi-threaded BLAS in each of them oversubscribes the machine (2x2x2 at sigma 1.0 on
 #: 2 cores: 6.0 s with the library default, 1.1 s with one thread per worker)
 _WORKER_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-#: solve inline for this long before starting worker processes (a spawned worker takes ~0.3 s
-#: to import numpy, scipy and khc, more than a whole small world's abstract actions take)
-POOL_AFTER_S = 0.5
+#: Start worker processes once the abstract actions still to solve at a level are expected
+#: (from the mean solve so far) to take this long inline: a spawned worker takes ~0.3-0.5 s to
+#: import numpy, scipy and khc, more than a whole small world's abstract actions take. The
+#: parent keeps solving while the workers start, and is one of the ``jobs`` processes.
+POOL_WORTH_S = 0.4
+#: Tasks handed to each worker ahead of time (so it never waits for the parent).
+AHEAD = 2
 
 
 @contextmanager
@@ -319,8 +323,8 @@ def worker_pool(jobs: int):
     """A process pool whose workers start fresh ("spawn") with one BLAS/OpenMP thread each.
 
     The limits must be in the environment when a worker imports numpy, which is when the pool
-    starts it (lazily, on the first task); a forked worker would inherit the parent's BLAS
-    threads instead. The parent's own environment is restored afterwards.
+    starts it; a forked worker would inherit the parent's BLAS threads instead. The parent's own
+    environment is restored afterwards.
     """
     import multiprocessing
 
@@ -338,6 +342,61 @@ def worker_pool(jobs: int):
                 os.environ[k] = v
 
 
+def warm_up() -> bool:
+    """A worker's first task: import what solving needs, so that the parent knows when the
+    worker is ready to take real ones."""
+    import importlib
+
+    importlib.import_module("khc.solvers")
+    return True
+
+
+class _Solving:
+    """The abstract actions of one level, solved by the parent and, once they are worth it and
+    ready, by ``jobs - 1`` worker processes: the parent takes tasks from the front of the
+    queue and keeps :data:`AHEAD` tasks per ready worker in flight."""
+
+    def __init__(self, stack: ExitStack, jobs: int) -> None:
+        self.stack, self.jobs = stack, jobs
+        self.pool: ProcessPoolExecutor | None = None
+        self.ready: list = []
+        #: how many tasks the workers solved (the rest were solved by the parent)
+        self.in_workers = 0
+
+    def _start(self) -> None:
+        self.pool = self.stack.enter_context(worker_pool(self.jobs - 1))
+        self.ready = [self.pool.submit(warm_up) for _ in range(self.jobs - 1)]
+
+    def _workers(self) -> int:
+        return sum(f.done() for f in self.ready)
+
+    def run(self, tasks: deque, done: Callable[[dict], None]) -> None:
+        inflight: set = set()
+        spent, solved = 0.0, 0
+        while tasks or inflight:
+            for f in [f for f in inflight if f.done()]:
+                inflight.discard(f)
+                self.in_workers += 1
+                done(f.result())
+            if self.pool is None and self.jobs > 1 and solved and \
+                    spent / solved * len(tasks) > POOL_WORTH_S:
+                self._start()
+            if self.pool is not None:
+                while tasks and len(inflight) < AHEAD * self._workers():
+                    inflight.add(self.pool.submit(solve_and_simulate, tasks.pop()))
+            if tasks:
+                t0 = time.perf_counter()
+                done(solve_and_simulate(tasks.popleft()))
+                spent += time.perf_counter() - t0
+                solved += 1
+            elif inflight:
+                finished, _ = wait(inflight, return_when=FIRST_COMPLETED)
+                for f in finished:
+                    inflight.discard(f)
+                    self.in_workers += 1
+                    done(f.result())
+
+
 def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1,
                     cache: Cache | None = None, progress: ProgressFn | None = None
                     ) -> Hierarchy:
@@ -347,7 +406,7 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
     all_actions: list[AbstractAction] = []
     stats = {"solved": 0, "cached": 0, "levels": {}}
     with ExitStack() as stack:
-        pool = None
+        solving = _Solving(stack, jobs)
         for d in range(sst.depth - 1, 0, -1):
             t0 = time.perf_counter()
             level, below = sst.levels[d], sst.levels[d + 1]
@@ -373,22 +432,15 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             if progress:
                 progress(d, 0, total)
             tasks = deque(todo.values())
-            started = time.perf_counter()
-            while tasks:
-                # inline while the work is small; workers once it is worth their start-up
-                if pool is None and jobs > 1 and len(tasks) > jobs and \
-                        time.perf_counter() - started > POOL_AFTER_S:
-                    pool = stack.enter_context(worker_pool(jobs))
-                if pool is not None:
-                    batch, tasks = list(tasks), deque()
-                    results = pool.map(solve_and_simulate, batch)
-                else:
-                    results = [solve_and_simulate(tasks.popleft())]
-                for entry in results:
-                    cache.put(entry)
-                    done += 1
-                    if progress:
-                        progress(d, done, total)
+
+            def finished(entry: dict, d: int = d) -> None:
+                nonlocal done
+                cache.put(entry)
+                done += 1
+                if progress:
+                    progress(d, done, total)
+
+            solving.run(tasks, finished)
             level_actions = []
             for i, j, local, key in specs:
                 entry = cache.get(key)
@@ -409,4 +461,5 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                                   "time_s": time.perf_counter() - t0}
             models[d] = abstract_level(level.names, level_actions, options.simulations)
             all_actions.extend(level_actions)
+        stats["in_workers"] = solving.in_workers
     return Hierarchy(sst, bottom, tuple(models), tuple(all_actions), options, stats)
