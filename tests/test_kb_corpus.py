@@ -56,3 +56,24 @@ def test_every_code_is_exercised() -> None:
 
 def test_corpus_is_large_enough() -> None:
     assert len(FILES) >= 70
+
+
+def test_clean_pairs_shortcut_changes_nothing(monkeypatch, tmp_path) -> None:
+    """The checker's whole-block test for clean pairs gives what checking tuple by tuple
+    gives: the same diagnostics (the broken corpus), the same KB (the examples and a
+    generated world)."""
+    from khc.check.checker import _Checker
+    from khc.gen import PRESETS, WorldSpec, generate, render
+
+    p = PRESETS["3x3x3"]
+    world = tmp_path / "world.kh"
+    world.write_text(render(generate(WorldSpec(p.building, p.room, p.section,
+                                               buildings=p.buildings))), encoding="utf-8")
+    paths = [path for path, _ in CASES] + sorted((ROOT / "examples").glob("*.kh")) + [world]
+    for path in paths:
+        monkeypatch.chdir(path.parent)
+        fast = check_file(path.name)
+        with monkeypatch.context() as m:
+            m.setattr(_Checker, "clean_pairs", lambda *args: False)
+            slow = check_file(path.name)
+        assert fast == slow, path

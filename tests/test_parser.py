@@ -8,6 +8,7 @@ import pytest
 
 import khc.syntax.parser as P
 from khc import diagnostics as D
+from khc.gen import PRESETS, WorldSpec, generate, render
 from khc.syntax import ast as A
 from khc.syntax import parse_text
 
@@ -24,12 +25,32 @@ def _parse_without_fast_path(text: str, path: str, monkeypatch) -> P.ParseResult
     "world w; pairs r = {}; pairs s = {(A, 1), (B, -2)};\n% pairs x = {(C, D)};\n",
     "world w;\npairs r = {\n  (A, B), % comment\n  (C,\tD)\n};\nsort s;",
     'world w; import "pairs.kh"; pairs r = {(A, B)}; rule(X) :- pairs_of(X).',
+    # tuples of different lengths, a tuple over two lines, integers, primes, a keyword
+    "world w;\npairs r = {\n  (A, B),\n  (C,\tD, E), (F)\n};\nsort s;",
+    "world w;\npairs r = {\n  (A,\n B),\n  (C,\tD) , (-3 ,4)\n};\npairs s = { ( x' , y_1 ) };",
+    "world w;\npairs r = {(A, if)};\npairs s = {(A, B)};",
 ])
 def test_fast_path_builds_the_same_ast(text: str, monkeypatch) -> None:
     fast = parse_text(text, "f.kh")
     with monkeypatch.context() as m:
         slow = _parse_without_fast_path(text, "f.kh", m)
     assert fast == slow
+
+
+def test_fast_path_builds_the_same_ast_for_a_generated_world(monkeypatch) -> None:
+    p = PRESETS["3x3x3"]
+    text = render(generate(WorldSpec(p.building, p.room, p.section, buildings=p.buildings)))
+    fast = parse_text(text, "w.kh")
+    blocks = [s for s in fast.file.statements if isinstance(s, A.PairsStmt)]
+    assert blocks and all(isinstance(s.tuples, A.PairTuples) for s in blocks)
+    # the values and spans it keeps are those of the nodes it builds when asked
+    for s in blocks:
+        values, spans = s.rows()
+        assert spans == [t.span for t in s.tuples]
+        assert values == [tuple(c.name.text for c in t.items) for t in s.tuples]
+    with monkeypatch.context() as m:
+        slow = _parse_without_fast_path(text, "w.kh", m)
+    assert fast == slow and hash(fast) == hash(slow)
 
 
 def test_fast_path_leaves_broken_pairs_to_lark() -> None:

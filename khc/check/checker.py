@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import re
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from operator import eq, itemgetter
 
 from khc import diagnostics as D
 from khc import kb as K
@@ -387,6 +388,7 @@ class _Checker:
     # -------------------------------------------------------------------- 3. specific knowledge
     def pairs(self) -> None:
         hier_rel = self.hierarchy.relation.text if self.hierarchy else None
+        members: dict[str, set] = {}  # sort → its values, for clean_pairs
         for _, s in self.statements(A.PairsStmt):
             rel = s.relation.text
             if rel == hier_rel:
@@ -398,6 +400,10 @@ class _Checker:
                                [*self.relations, *([hier_rel] if hier_rel else [])])
                 continue
             arity = 2 if sorts is None else len(sorts)
+            rows, spans = s.rows()
+            if self.clean_pairs(rows, sorts, arity, members):
+                self.facts[rel].extend(zip(rows, spans))
+                continue
             seen: dict[tuple, Span] = {}
             for t in s.tuples:
                 if len(t.items) != arity:
@@ -425,6 +431,34 @@ class _Checker:
                     self.err(D.REFLEXIVE_PAIR, f"{_fmt(values)} relates a value to itself",
                              t.span, hint="a stay-in-place relation is better derived by a rule")
                 self.facts[rel].append((values, t.span))
+
+    def clean_pairs(self, rows: Sequence[tuple], sorts: tuple[str, ...] | None, arity: int,
+                    members: dict[str, set]) -> bool:
+        """Whether the tuple-by-tuple check in :meth:`pairs` would find nothing in ``rows``
+        (each tuple's values): every tuple of the relation's arity, every value of its sort
+        (a value of a sort with values, or an integer for 'int'), no tuple twice, no value
+        related to itself. Decided on whole columns with set operations, without the tuples'
+        nodes (a world's blocks hold ~10^4 tuples); a block that is not clean is checked tuple
+        by tuple, which reports what is wrong. ``members`` caches each sort's values (as :meth:`check_value` sees
+        them) over one :meth:`pairs` pass."""
+        if set(map(len, rows)) - {arity} or len(set(rows)) != len(rows):
+            return False
+        if sorts is None:
+            return True
+        for j, sort in enumerate(sorts):
+            column = set(map(itemgetter(j), rows))
+            if sort == K.INT_SORT:
+                if not all(isinstance(v, int) for v in column):
+                    return False
+                continue
+            if sort not in self.sort_decl or sort not in self.sort_values:
+                return False  # check_value decides (nothing to find or an open sort)
+            if sort not in members:
+                members[sort] = {v for v, of in self.value_sorts.items() if sort in of}
+            if not members[sort].issuperset(column):
+                return False
+        return arity != 2 or not any(map(eq, map(itemgetter(0), rows),
+                                         map(itemgetter(1), rows)))
 
     def check_value(self, v: str | int, sort: str, span: Span, where: str) -> bool:
         if sort == K.INT_SORT:

@@ -7,6 +7,7 @@ decides (a declared value wins; see docs/language.md).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Literal, Union
 
@@ -273,11 +274,65 @@ class AbstractStmt:
     span: Span
 
 
+class PairTuples(Sequence):
+    """The tuples of a ``pairs`` block the fast path read (:mod:`khc.syntax.fastpairs`): each
+    tuple's values and span up front, its :class:`Tuple_` node (constants, names, their spans)
+    built on first use, for all tuples at once.
+
+    A world's blocks hold ~10^4 tuples whose nodes the checker needs only to point at a
+    problem, and navigation only when asked; most edits never build them. As a sequence it is
+    the tuple of nodes: equal to it, with the same hash.
+    """
+
+    __slots__ = ("values", "spans", "_build", "_nodes")
+
+    def __init__(self, values: list[tuple[str | int, ...]], spans: list[Span],
+                 build: Callable[[], tuple[Tuple_, ...]]) -> None:
+        self.values = values  # per tuple, its values (a name's text, an integer)
+        self.spans = spans    # per tuple, its span from '(' to ')'
+        self._build = build
+        self._nodes: tuple[Tuple_, ...] | None = None
+
+    def nodes(self) -> tuple[Tuple_, ...]:
+        if self._nodes is None:
+            self._nodes = self._build()
+        return self._nodes
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def __getitem__(self, i):
+        return self.nodes()[i]
+
+    def __iter__(self) -> Iterator[Tuple_]:
+        return iter(self.nodes())
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, PairTuples):
+            other = other.nodes()
+        return isinstance(other, tuple) and self.nodes() == other
+
+    def __hash__(self) -> int:
+        return hash(self.nodes())
+
+    def __repr__(self) -> str:
+        return repr(self.nodes())
+
+
 @dataclass(frozen=True, slots=True)
 class PairsStmt:
     relation: Name
-    tuples: tuple[Tuple_, ...]
+    #: a tuple of nodes from lark, a :class:`PairTuples` from the fast path
+    tuples: Sequence[Tuple_]
     span: Span
+
+    def rows(self) -> tuple[Sequence[tuple[str | int, ...]], Sequence[Span]]:
+        """Each tuple's values (a name's text, an integer) and its span, without building
+        nodes the fast path has not built."""
+        if isinstance(self.tuples, PairTuples):
+            return self.tuples.values, self.tuples.spans
+        return ([tuple(c.name.text if isinstance(c, ConstName) else c.value for c in t.items)
+                 for t in self.tuples], [t.span for t in self.tuples])
 
 
 @dataclass(frozen=True, slots=True)

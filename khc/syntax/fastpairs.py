@@ -2,8 +2,9 @@
 
 A 10,000-cell world holds ~30,000 tuples; lark's LALR parser spends ~2 s on them and its tree
 another second. Here one regular-expression scan recognises each ``pairs`` statement that is
-well formed, builds exactly the AST nodes (and spans) lark would, and blanks it out of the text
-(newlines kept, so every other position is unchanged) before lark parses the rest. Anything
+well formed, builds the AST lark would (equal to it, spans included; a block's tuple nodes are
+built when first used) and blanks it out of the text (newlines kept, so every other position
+is unchanged) before lark parses the rest. Anything
 unusual (a syntax error, a keyword as a value, a sign apart from its number) is left to lark,
 which then reports it as usual.
 """
@@ -12,6 +13,8 @@ from __future__ import annotations
 
 import bisect
 import re
+from functools import partial
+from itertools import repeat
 
 import numpy as np
 
@@ -26,7 +29,9 @@ _ITEM_RE = r"(?:[A-Za-z_][A-Za-z0-9_']*|-?[0-9]+)"
 _TUPLE_RE = rf"\(\s*{_ITEM_RE}(?:\s*,\s*{_ITEM_RE})*\s*\)"
 #: a whole pairs block body: tuples separated by commas, no trailing comma
 _BODY = re.compile(rf"\s*(?:{_TUPLE_RE}(?:\s*,\s*{_TUPLE_RE})*)?\s*")
-_TOKENS = re.compile(rf"[()]|{_ITEM_RE}")
+#: one token of a validated block, with the whitespace and commas before it
+_PIECE = re.compile(rf"([\s,]*)([()]|{_ITEM_RE})")
+_INT_START = re.compile(r"-?[0-9]")
 _NOT_NEWLINE = re.compile(r"[^\n]+")
 _CLOSE = re.compile(r"\}\s*;")
 
@@ -43,6 +48,10 @@ class _Lines:
     def at(self, offset: int) -> tuple[int, int]:
         i = bisect.bisect_right(self.starts, offset) - 1
         return i + 1, offset - self.starts[i] + 1
+
+    def span(self, path: str, start: int, end: int) -> Span:
+        (l1, c1), (l2, c2) = self.at(start), self.at(end - 1)
+        return Span(path, l1, c1, l2, c2 + 1, start, end)
 
 
 def extract_pairs(text: str, path: str, keywords: frozenset[str]
@@ -104,9 +113,11 @@ def _at_statement_start(text: str, pos: int, ranges, starts) -> bool:
 
 def _scan_plain(text: str, head: re.Match, path: str, lines: _Lines, keywords: frozenset[str],
                 out: list[A.PairsStmt]) -> int | None:
-    """The common case, a block without comments: one regex validates it, one pass reads its
-    tokens, positions for all of them at once. ``None`` sends the block to the token
-    scanner."""
+    """The common case, a block without comments: one regex validates it, one split reads its
+    tokens, numpy places all of them at once. When every tuple has the same length (as in
+    generated worlds), the statement holds its values and tuple spans, read column by column
+    (one column per position in the tuples), and builds the tuples' nodes on first use
+    (:class:`~khc.syntax.ast.PairTuples`). ``None`` sends the block to the token scanner."""
     body_start = head.end()
     close = text.find("}", body_start)
     if close < 0:
@@ -122,45 +133,91 @@ def _scan_plain(text: str, head: re.Match, path: str, lines: _Lines, keywords: f
     rel_text = head.group(2)
     if rel_text in keywords:
         return None
-    # one pass over the tokens: '(' and ')' delimit tuples, the rest are their items
-    toks = [(m.start(), m.group(0)) for m in _TOKENS.finditer(body)]
-    if any(tok in keywords for _, tok in toks):
+    # [before, separator, token, '', separator, token, ..., after]: the tokens are '(', ')'
+    # and the items, each separator the whitespace and commas before its token
+    pieces = _PIECE.split(body)
+    seps, toks = pieces[1::3], pieces[2::3]
+    if not keywords.isdisjoint(toks):
         return None
     n = len(toks)
-    offs = np.empty(2 * n + 4, dtype=np.int64)
-    offs[:4] = (head.start(2), head.end(2) - 1, head.start(), end.end() - 1)
-    tok_start = np.fromiter((body_start + o for o, _ in toks), dtype=np.int64, count=n)
-    tok_len = np.fromiter((len(t) for _, t in toks), dtype=np.int64, count=n)
-    offs[4::2] = tok_start
-    offs[5::2] = tok_start + tok_len - 1
-    starts = np.asarray(lines.starts)
-    line_idx = np.searchsorted(starts, offs, side="right") - 1
-    cols = (offs - starts[line_idx] + 1).tolist()
-    line_no = (line_idx + 1).tolist()
-    offsets = offs.tolist()
+    sep_len = np.fromiter(map(len, seps), dtype=np.int64, count=n)
+    tok_len = np.fromiter(map(len, toks), dtype=np.int64, count=n)
+    tok_end = body_start + np.cumsum(sep_len + tok_len)  # exclusive
+    tok_start = tok_end - tok_len
+    line_starts = np.asarray(lines.starts)
+    line_idx = np.searchsorted(line_starts, tok_start, side="right") - 1
+    tok_line = line_idx + 1
+    tok_col = tok_start - line_starts[line_idx] + 1  # an item, '(' or ')' never spans lines
+    tokens = _Tokens(path, toks, tok_line, tok_col, tok_len, tok_start)
 
-    def span(k: int, k2: int) -> Span:
-        """From the start recorded at ``k`` to the end recorded at ``k2 + 1``."""
-        return Span(path, line_no[k], cols[k], line_no[k2 + 1], cols[k2 + 1] + 1, offsets[k],
-                    offsets[k2 + 1] + 1)
+    rel = A.Name(rel_text, lines.span(path, head.start(2), head.end(2)))
+    stmt_span = lines.span(path, head.start(), end.end())
+    width = toks.index(")") + 1 if n else 1  # tokens per tuple, if all have the same length
+    n_tuples = toks.count("(")
+    if n == n_tuples * width and toks[::width].count("(") == n_tuples and \
+            toks[width - 1::width].count(")") == n_tuples:
+        opening, closing = slice(0, None, width), slice(width - 1, None, width)
+        spans = _spans(path, tok_line[opening], tok_col[opening], tok_line[closing],
+                       tok_col[closing] + 1, tok_start[opening], tok_start[closing] + 1)
+        columns = [slice(j, None, width) for j in range(1, width - 1)]
+        values = list(zip(*(_values(toks[c]) for c in columns)))
 
-    rel = A.Name(rel_text, span(0, 0))
-    stmt_span = span(2, 2)
-    built = []
-    consts: list = []
-    open_at = 0
-    for i, (_, tok) in enumerate(toks):
-        k = 4 + 2 * i
-        if tok == "(":
-            consts, open_at = [], k
-        elif tok == ")":
-            built.append(A.Tuple_(tuple(consts), span(open_at, k)))
-        elif tok[0].isdigit() or tok[0] == "-":
-            consts.append(A.ConstInt(int(tok), span(k, k)))
-        else:
-            consts.append(A.ConstName(A.Name(tok, span(k, k))))
-    out.append(A.PairsStmt(rel, tuple(built), stmt_span))
+        def build() -> tuple[A.Tuple_, ...]:
+            return tuple(map(A.Tuple_, zip(*(tokens.consts(c) for c in columns)), spans))
+
+        tuples: tuple[A.Tuple_, ...] | A.PairTuples = A.PairTuples(values, spans, build)
+    else:  # tuples of different lengths: token by token
+        items = iter(tokens.consts([i for i, tok in enumerate(toks) if tok != "(" and tok != ")"]))
+        built, consts, open_at = [], [], 0
+        for i, tok in enumerate(toks):
+            if tok == "(":
+                consts, open_at = [], i
+            elif tok == ")":
+                built.append(A.Tuple_(tuple(consts), lines.span(
+                    path, int(tok_start[open_at]), int(tok_start[i]) + 1)))
+            else:
+                consts.append(next(items))
+        tuples = tuple(built)
+    out.append(A.PairsStmt(rel, tuples, stmt_span))
     return end.end()
+
+
+class _Tokens:
+    """The tokens of one block and their places, to build constants from."""
+
+    def __init__(self, path: str, toks: list[str], line, col, length, start) -> None:
+        self.path, self.toks = path, toks
+        self.line, self.col, self.length, self.start = line, col, length, start
+
+    def consts(self, which) -> list[A.Const]:
+        """The constants of the item tokens ``which`` (a slice or a list of indices), in
+        order, each with its span."""
+        toks = self.toks[which] if isinstance(which, slice) else [self.toks[i] for i in which]
+        line, col, start = self.line[which], self.col[which], self.start[which]
+        length = self.length[which]
+        spans = _spans(self.path, line, col, line, col + length, start, start + length)
+        if not any(map(_INT_START.match, toks)):
+            return list(map(A.ConstName, map(A.Name, toks, spans)))
+        return [A.ConstInt(int(t), s) if _INT_START.match(t) else A.ConstName(A.Name(t, s))
+                for t, s in zip(toks, spans)]
+
+
+def _values(toks: list[str]) -> list[str | int]:
+    """Item tokens as values: a name's text, an integer."""
+    if not any(map(_INT_START.match, toks)):
+        return toks
+    return [int(t) if _INT_START.match(t) else t for t in toks]
+
+
+def _spans(path: str, line, col, end_line, end_col, start, end) -> list[Span]:
+    """``Span``s from arrays of their fields, without a Python call per span (a named tuple's
+    own ``__new__`` is a Python function)."""
+    fields = zip(repeat(path), line.tolist(), col.tolist(), end_line.tolist(),
+                 end_col.tolist(), start.tolist(), end.tolist())
+    return list(map(_new_span, fields))
+
+
+_new_span = partial(tuple.__new__, Span)
 
 
 def _scan(text: str, head: re.Match, path: str, lines: _Lines, keywords: frozenset[str],
