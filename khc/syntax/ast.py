@@ -290,12 +290,13 @@ class PairTuples(Sequence):
                  build: Callable[[], tuple[Tuple_, ...]]) -> None:
         self.values = values  # per tuple, its values (a name's text, an integer)
         self.spans = spans    # per tuple, its span from '(' to ')'
-        self._build = build
+        self._build: Callable[[], tuple[Tuple_, ...]] | None = build
         self._nodes: tuple[Tuple_, ...] | None = None
 
     def nodes(self) -> tuple[Tuple_, ...]:
         if self._nodes is None:
             self._nodes = self._build()
+            self._build = None  # what it read the nodes from is not needed again
         return self._nodes
 
     def __len__(self) -> int:
