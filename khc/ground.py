@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from itertools import groupby
+from operator import itemgetter
 
 import numpy as np
 
@@ -157,20 +159,24 @@ _INT_ATOM = re.compile(r"\b(nexec|out|trel|orel|viol|conflict)\(([-0-9,]+)\)")
 
 
 def _int_atoms(shown: str) -> dict[str, list[str]]:
-    """The argument texts of every integer atom khc shows, by predicate: one regex pass over
-    the model's text."""
+    """The argument texts of every integer atom khc shows, by predicate, comma-joined in
+    chunks: one regex pass over the model's text, grouped run by run (clingo lists a
+    predicate's atoms together, so there are a few runs, not one per atom)."""
     out: dict[str, list[str]] = {}
-    for name, args in _INT_ATOM.findall(shown):
-        out.setdefault(name, []).append(args)
+    for name, run in groupby(_INT_ATOM.findall(shown), key=itemgetter(0)):
+        out.setdefault(name, []).append(",".join(map(itemgetter(1), run)))
     return out
 
 
 def _as_array(found: dict[str, list[str]], name: str, arity: int) -> np.ndarray:
     """``(n, arity)`` int64 array of the arguments of every ``name/arity`` atom."""
-    rows = found.get(name)
-    if not rows:
+    chunks = found.get(name)
+    if not chunks:
         return np.zeros((0, arity), dtype=np.int64)
-    flat = np.array(",".join(rows).split(","), dtype=np.int64)
+    text = ",".join(chunks)
+    flat = np.fromstring(text, dtype=np.int64, sep=",")  # parsed in C
+    if flat.size != text.count(",") + 1:  # never for clingo's integers; but never guess
+        flat = np.array(text.split(","), dtype=np.int64)
     return flat.reshape(-1, arity)
 
 

@@ -119,3 +119,13 @@ def test_model_text_is_str_of_the_model() -> None:
             return "p(1)"
 
     assert model_text(NotAModel()) == "p(1)"
+
+
+def test_integer_atoms_are_read_in_runs() -> None:
+    from khc.ground import _as_array, _int_atoms
+
+    shown = 'out(0,1,2) out(0,-3,4) trel(1,2,3) out(1,5,6) nexec(0,7) hier("a","b")'
+    found = _int_atoms(shown)
+    assert found == {"out": ["0,1,2,0,-3,4", "1,5,6"], "trel": ["1,2,3"], "nexec": ["0,7"]}
+    assert _as_array(found, "out", 3).tolist() == [[0, 1, 2], [0, -3, 4], [1, 5, 6]]
+    assert _as_array(found, "viol", 2).shape == (0, 2)
