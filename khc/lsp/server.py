@@ -11,6 +11,7 @@ weighing finish. Positions are converted in :mod:`khc.lsp.positions` only.
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -458,5 +459,10 @@ def code_actions(ls: KhServer, params: T.CodeActionParams):
 
 def main() -> int:
     logging.basicConfig(level=logging.WARNING, format="khc lsp: %(message)s")
+    # A lint of a large world allocates ~10^6 objects and frees nearly all of them by reference
+    # counting (ASTs, KBs and diagrams hold no cycles), while the server keeps the last lint's
+    # around: with the default threshold (700) the cyclic collector runs ~400 times a lint of
+    # 10,000 cells and takes ~5 % of it. Every 50,000 allocations is enough for what it finds.
+    gc.set_threshold(50_000, 20, 20)
     server.start_io()
     return 0
