@@ -134,21 +134,23 @@ def model_text(model) -> str:
             return str(model)
     except (ImportError, AttributeError, TypeError):
         return str(model)
-    size_of, write = _lib.clingo_symbol_to_string_size, _lib.clingo_symbol_to_string
-    unpack = _ffi.unpack
-    cap = 256
+    size_of, write, string = (_lib.clingo_symbol_to_string_size, _lib.clingo_symbol_to_string,
+                              _ffi.string)
+    # one buffer far longer than khc's shown atoms (integers, the hierarchy's value names):
+    # each symbol is written without asking its length first, and read up to its NUL; one
+    # that does not fit fails (clingo writes nothing then) and is sized and written again
+    cap = 4096
     buf = _ffi.new("char[]", cap)
     parts = []
-    for i in range(n[0]):
-        sym = symbols[i]
-        if not size_of(sym, n):
-            return str(model)
-        if n[0] > cap:
-            cap = 2 * n[0]
+    for sym in _ffi.unpack(symbols, n[0]):
+        if not write(sym, buf, cap):
+            if not size_of(sym, n):
+                return str(model)
+            cap = max(2 * cap, n[0])
             buf = _ffi.new("char[]", cap)
-        if not write(sym, buf, n[0]):
-            return str(model)
-        parts.append(unpack(buf, n[0] - 1))   # without the terminating NUL
+            if not write(sym, buf, cap):
+                return str(model)
+        parts.append(string(buf))
     return b" ".join(parts).decode()
 
 

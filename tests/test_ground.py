@@ -100,7 +100,8 @@ def test_underscore_variables_stay_distinct(tmp_path) -> None:
 
 def test_model_text_is_str_of_the_model() -> None:
     """ground.model_text (clingo's C API, one reused buffer) gives exactly str(model):
-    numbers, negative numbers, quoted strings with escapes and non-ASCII, nested terms; and an
+    numbers, negative numbers, quoted strings with escapes and non-ASCII, nested terms, a
+    symbol longer than the buffer; and an
     object that is not a clingo model falls back to str()."""
     import clingo
 
@@ -108,7 +109,7 @@ def test_model_text_is_str_of_the_model() -> None:
 
     ctl = clingo.Control()
     ctl.add("base", [], 'p(1..3000). q(X,"a b\\"c",f(X,-X)) :- p(X), X < 4. r(-5). s("ü"). '
-                        't("' + "x" * 600 + '").')
+                        't("' + "x" * 600 + '"). u("' + "y" * 5000 + '").')
     ctl.ground([("base", [])])
     with ctl.solve(yield_=True) as handle:
         model = next(iter(handle))
