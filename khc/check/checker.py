@@ -437,10 +437,11 @@ class _Checker:
         """Whether the tuple-by-tuple check in :meth:`pairs` would find nothing in ``rows``
         (each tuple's values): every tuple of the relation's arity, every value of its sort
         (a value of a sort with values, or an integer for 'int'), no tuple twice, no value
-        related to itself. Decided on whole columns with set operations, without the tuples'
-        nodes (a world's blocks hold ~10^4 tuples); a block that is not clean is checked tuple
-        by tuple, which reports what is wrong. ``members`` caches each sort's values (as :meth:`check_value` sees
-        them) over one :meth:`pairs` pass."""
+        related to itself (the hierarchy's relation has no sorts: only arity and repeats).
+        Decided on whole columns with set operations, without the tuples' nodes (a world's
+        blocks hold ~10^4 tuples); a block that is not clean is checked tuple by tuple, which
+        reports what is wrong. ``members`` caches each sort's values (those
+        :meth:`check_value` accepts) over one :meth:`pairs` pass."""
         if set(map(len, rows)) - {arity} or len(set(rows)) != len(rows):
             return False
         if sorts is None:

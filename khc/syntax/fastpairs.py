@@ -4,9 +4,8 @@ A 10,000-cell world holds ~30,000 tuples; lark's LALR parser spends ~2 s on them
 another second. Here one regular-expression scan recognises each ``pairs`` statement that is
 well formed, builds the AST lark would (equal to it, spans included; a block's tuple nodes are
 built when first used) and blanks it out of the text (newlines kept, so every other position
-is unchanged) before lark parses the rest. Anything
-unusual (a syntax error, a keyword as a value, a sign apart from its number) is left to lark,
-which then reports it as usual.
+is unchanged) before lark parses the rest. Anything unusual (a syntax error, a keyword as a
+value, a sign apart from its number) is left to lark, which then reports it as usual.
 """
 
 from __future__ import annotations
@@ -167,7 +166,8 @@ def _scan_plain(text: str, head: re.Match, path: str, lines: _Lines, keywords: f
 
         tuples: tuple[A.Tuple_, ...] | A.PairTuples = A.PairTuples(values, spans, build)
     else:  # tuples of different lengths: token by token
-        items = iter(tokens.consts([i for i, tok in enumerate(toks) if tok != "(" and tok != ")"]))
+        at_items = [i for i, tok in enumerate(toks) if tok != "(" and tok != ")"]
+        items = iter(tokens.consts(at_items))
         built, consts, open_at = [], [], 0
         for i, tok in enumerate(toks):
             if tok == "(":
