@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from itertools import groupby
+from operator import itemgetter
 
 import numpy as np
 
@@ -132,21 +134,23 @@ def model_text(model) -> str:
             return str(model)
     except (ImportError, AttributeError, TypeError):
         return str(model)
-    size_of, write = _lib.clingo_symbol_to_string_size, _lib.clingo_symbol_to_string
-    unpack = _ffi.unpack
-    cap = 256
+    size_of, write, string = (_lib.clingo_symbol_to_string_size, _lib.clingo_symbol_to_string,
+                              _ffi.string)
+    # one buffer far longer than khc's shown atoms (integers, the hierarchy's value names):
+    # each symbol is written without asking its length first, and read up to its NUL; one
+    # that does not fit fails (clingo writes nothing then) and is sized and written again
+    cap = 4096
     buf = _ffi.new("char[]", cap)
     parts = []
-    for i in range(n[0]):
-        sym = symbols[i]
-        if not size_of(sym, n):
-            return str(model)
-        if n[0] > cap:
-            cap = 2 * n[0]
+    for sym in _ffi.unpack(symbols, n[0]):
+        if not write(sym, buf, cap):
+            if not size_of(sym, n):
+                return str(model)
+            cap = max(2 * cap, n[0])
             buf = _ffi.new("char[]", cap)
-        if not write(sym, buf, n[0]):
-            return str(model)
-        parts.append(unpack(buf, n[0] - 1))   # without the terminating NUL
+            if not write(sym, buf, cap):
+                return str(model)
+        parts.append(string(buf))
     return b" ".join(parts).decode()
 
 
@@ -157,20 +161,24 @@ _INT_ATOM = re.compile(r"\b(nexec|out|trel|orel|viol|conflict)\(([-0-9,]+)\)")
 
 
 def _int_atoms(shown: str) -> dict[str, list[str]]:
-    """The argument texts of every integer atom khc shows, by predicate: one regex pass over
-    the model's text."""
+    """The argument texts of every integer atom khc shows, by predicate, comma-joined in
+    chunks: one regex pass over the model's text, grouped run by run (clingo lists a
+    predicate's atoms together, so there are a few runs, not one per atom)."""
     out: dict[str, list[str]] = {}
-    for name, args in _INT_ATOM.findall(shown):
-        out.setdefault(name, []).append(args)
+    for name, run in groupby(_INT_ATOM.findall(shown), key=itemgetter(0)):
+        out.setdefault(name, []).append(",".join(map(itemgetter(1), run)))
     return out
 
 
 def _as_array(found: dict[str, list[str]], name: str, arity: int) -> np.ndarray:
     """``(n, arity)`` int64 array of the arguments of every ``name/arity`` atom."""
-    rows = found.get(name)
-    if not rows:
+    chunks = found.get(name)
+    if not chunks:
         return np.zeros((0, arity), dtype=np.int64)
-    flat = np.array(",".join(rows).split(","), dtype=np.int64)
+    text = ",".join(chunks)
+    flat = np.fromstring(text, dtype=np.int64, sep=",")  # parsed in C
+    if flat.size != text.count(",") + 1:  # never for clingo's integers; but never guess
+        flat = np.array(text.split(","), dtype=np.int64)
     return flat.reshape(-1, arity)
 
 

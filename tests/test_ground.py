@@ -100,7 +100,8 @@ def test_underscore_variables_stay_distinct(tmp_path) -> None:
 
 def test_model_text_is_str_of_the_model() -> None:
     """ground.model_text (clingo's C API, one reused buffer) gives exactly str(model):
-    numbers, negative numbers, quoted strings with escapes and non-ASCII, nested terms; and an
+    numbers, negative numbers, quoted strings with escapes and non-ASCII, nested terms, a
+    symbol longer than the buffer; and an
     object that is not a clingo model falls back to str()."""
     import clingo
 
@@ -108,7 +109,7 @@ def test_model_text_is_str_of_the_model() -> None:
 
     ctl = clingo.Control()
     ctl.add("base", [], 'p(1..3000). q(X,"a b\\"c",f(X,-X)) :- p(X), X < 4. r(-5). s("ü"). '
-                        't("' + "x" * 600 + '").')
+                        't("' + "x" * 600 + '"). u("' + "y" * 5000 + '").')
     ctl.ground([("base", [])])
     with ctl.solve(yield_=True) as handle:
         model = next(iter(handle))
@@ -119,3 +120,13 @@ def test_model_text_is_str_of_the_model() -> None:
             return "p(1)"
 
     assert model_text(NotAModel()) == "p(1)"
+
+
+def test_integer_atoms_are_read_in_runs() -> None:
+    from khc.ground import _as_array, _int_atoms
+
+    shown = 'out(0,1,2) out(0,-3,4) trel(1,2,3) out(1,5,6) nexec(0,7) hier("a","b")'
+    found = _int_atoms(shown)
+    assert found == {"out": ["0,1,2,0,-3,4", "1,5,6"], "trel": ["1,2,3"], "nexec": ["0,7"]}
+    assert _as_array(found, "out", 3).tolist() == [[0, 1, 2], [0, -3, 4], [1, 5, 6]]
+    assert _as_array(found, "viol", 2).shape == (0, 2)
