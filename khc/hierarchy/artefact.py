@@ -51,7 +51,10 @@ def _npy(a: np.ndarray) -> bytes:
 
 
 def _json(obj) -> bytes:
-    return (json.dumps(obj, sort_keys=True, indent=1, allow_nan=False) + "\n").encode()
+    """Canonical JSON, compact (an indented dump goes through json's pure-Python encoder:
+    half the write time of a large hierarchy; ``khc inspect`` is the readable view)."""
+    return (json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+            + "\n").encode()
 
 
 def file_sha256(path: str) -> str:
