@@ -123,16 +123,10 @@ class DenseSolver(Solver):
                 keep[rows, ub.argmax(axis=1)] = True
                 P = d.prepare(B, keep)
             stop = tol * (ROUND_TOL if loose else 1.0)
-            top = (B @ Qu.T).max(axis=1)
             while it < max_iter:
                 cur = B @ G.T
                 kold = cur.argmax(axis=1)
                 old = cur[rows, kold]
-                if float((top - old).max()) <= prec:
-                    # every point is within the precision of its upper bound: no sweep can
-                    # raise one by more
-                    converged = True
-                    break
                 it += 1
                 newG, newA, v = d.backup(P, G)
                 worse = v < old
