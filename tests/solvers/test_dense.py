@@ -127,3 +127,50 @@ def test_hard_models_settle_well_below_the_limit_deterministically(path):
     b = solve(m, "dense", s)
     assert a.policy.alphas.tobytes() == b.policy.alphas.tobytes()
     assert a.policy.actions.tolist() == b.policy.actions.tolist()
+
+
+@pytest.mark.parametrize("path", LOCAL[:4] + LOCAL[-2:], ids=os.path.basename)
+def test_the_batched_backup_is_the_point_backup(path):
+    """The dense backup (successors from the reachable observations only, the others weighted
+    by Z's row sums) gives every belief the value of the generic point-based backup of
+    ``_core.Prepared``, and a vector that achieves that value there."""
+    from khc.solvers._core import Prepared
+    from khc.solvers.dense import _Dense
+
+    model = cassandra.read(path)
+    d = _Dense(model)
+    rng = np.random.default_rng(0)
+    B = np.vstack([np.eye(d.nS), rng.dirichlet(np.ones(d.nS), size=20),
+                   rng.dirichlet(np.full(d.nS, 0.2), size=20)])
+    G = d.blind_lower_bound()
+    for _ in range(3):       # against the blind vectors, then against backed-up ones
+        alpha, act, v = d.backup(d.prepare(B, np.ones((len(B), d.nA), dtype=bool)), G)
+        _, _, ref = Prepared(model).backup(B, G)
+        np.testing.assert_allclose(v, ref, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(np.einsum("ns,ns->n", alpha, B), v, rtol=1e-9, atol=1e-9)
+        G = np.vstack([G, alpha])
+
+
+def test_the_first_beliefs_are_the_start_and_the_other_corners():
+    from khc.solvers.dense import _first_beliefs
+
+    B, w = _first_beliefs(np.array([0.0, 1.0, 0.0]))
+    np.testing.assert_array_equal(B, [[0, 1, 0], [1, 0, 0], [0, 0, 1]])
+    np.testing.assert_array_equal(w, [1, 0, 0])
+    B, w = _first_beliefs(np.array([0.5, 0.5, 0.0]))
+    np.testing.assert_array_equal(B, [[0.5, 0.5, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    np.testing.assert_array_equal(w, [1, 1, 1, 0])
+
+
+@pytest.mark.parametrize("path", LOCAL[-3:], ids=os.path.basename)
+def test_keeping_repeated_vectors_between_sweeps_changes_no_policy(path, monkeypatch):
+    from khc.solvers import dense
+
+    model = cassandra.read(path)
+    settings = Settings(precision=5.0, time_limit=10.0)
+    kept = solve(model, "dense", settings)
+    monkeypatch.setattr(dense, "DEDUP_AFTER", 0)      # deduplicate after every sweep
+    deduped = solve(model, "dense", settings)
+    np.testing.assert_array_equal(kept.policy.alphas, deduped.policy.alphas)
+    np.testing.assert_array_equal(kept.policy.actions, deduped.policy.actions)
+    assert kept.iterations == deduped.iterations
