@@ -373,11 +373,15 @@ class _Solving:
     def run(self, tasks: deque, done: Callable[[dict], None]) -> None:
         inflight: set = set()
         spent, solved = 0.0, 0
-        while tasks or inflight:
-            for f in [f for f in inflight if f.done()]:
+
+        def collect(finished) -> None:
+            for f in finished:
                 inflight.discard(f)
                 self.in_workers += 1
                 done(f.result())
+
+        while tasks or inflight:
+            collect([f for f in inflight if f.done()])
             if self.pool is None and self.jobs > 1 and solved and \
                     spent / solved * len(tasks) > POOL_WORTH_S:
                 self._start()
@@ -390,11 +394,7 @@ class _Solving:
                 spent += time.perf_counter() - t0
                 solved += 1
             elif inflight:
-                finished, _ = wait(inflight, return_when=FIRST_COMPLETED)
-                for f in finished:
-                    inflight.discard(f)
-                    self.in_workers += 1
-                    done(f.result())
+                collect(wait(inflight, return_when=FIRST_COMPLETED).done)
 
 
 def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1,
