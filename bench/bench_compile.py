@@ -84,9 +84,9 @@ def _bench(args, busy: list) -> int:
             _run([*common, "--cache", str(cache)], env)
             warm, warm_wall, _ = _run([*common, "--cache", str(cache)], env)
             rows.append((spec, cold, wall, peak, warm, warm_wall))
+    kind = "loaded" if busy else "idle"
     print("| world | cells | abstract actions | solved (cold) | init (cold) | of which build | "
-          f"wall (cold) | peak | warm init (solved) | reference init ({'loaded' if busy else 'idle'})"
-          " | speed-up (init) |")
+          f"wall (cold) | peak | warm init (solved) | reference init ({kind}) | speed-up (init) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for spec, cold, wall, peak, warm, warm_wall in rows:
         ref = (REFERENCE_INIT_LOADED if busy else REFERENCE_INIT).get(spec)

@@ -190,7 +190,7 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
         Z[helper, :, o_none] = 1.0                             # eq:help-O-add
     Z[term, :, o_none] = 1.0
 
-    R = _rewards(level, acts, states, len(inside_children), is_goal, rewards, nA, nS,
+    R = _rewards(level, acts, states, local_pos, len(inside_children), is_goal, rewards, nA, nS,
                  local_policy, helper)
     local_names = tuple(level.states[s] for s in states) + (EXTRA, ABSB_G, ABSB_NG)
     action_names = tuple(level.actions[a] for a in acts) + (TERMINATE,) + \
@@ -218,9 +218,11 @@ def _rows(m, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return local_rows, m.indices[idx].astype(np.int64), m.data[idx]
 
 
-def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, n_children: int,
-             is_goal: np.ndarray, rw: Rewards, nA: int, nS: int, local_policy: bool = False,
-             helper: int | None = None) -> np.ndarray:
+def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, local_pos: np.ndarray,
+             n_children: int, is_goal: np.ndarray, rw: Rewards, nA: int, nS: int,
+             local_policy: bool = False, helper: int | None = None) -> np.ndarray:
+    """``R (A, S, S)`` of the local POMDP; ``local_pos[s]`` is level state ``s``'s local index
+    (-1 outside)."""
     n = len(states)
     x_extra, x_g = n, n + 1
     term = len(acts)
@@ -241,9 +243,7 @@ def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, n_children:
         src = level.source[a]
         has_src = src >= 0
         bad[has_src] = True
-        pos = np.full(len(level.states), -1, dtype=np.int64)
-        pos[states] = np.arange(n)
-        src_local = np.where(has_src, pos[np.maximum(src, 0)], -1)
+        src_local = np.where(has_src, local_pos[np.maximum(src, 0)], -1)
         own = np.flatnonzero(src_local >= 0)
         bad[own, src_local[own]] = False
         if rw.nonexec_penalty and level.nonexec is not None:
