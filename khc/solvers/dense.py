@@ -113,18 +113,18 @@ class DenseSolver(Solver):
             # -- sweeps until the values at the points settle
             converged = False
             rows = np.arange(len(B))
+            cur = B @ G.T                      # the values at the points, kept sweep to sweep
             if P is None:
                 # an action whose upper bound at a belief is below the lower bound there cannot
                 # be the backup's choice (its backed-up value is at most its upper bound) for
                 # the whole round (the lower bound only grows): its successors are not needed
-                low = (B @ G.T).max(axis=1)
+                low = cur.max(axis=1)
                 ub = B @ Qu.T
                 keep = ub >= low[:, None] - 1e-9
                 keep[rows, ub.argmax(axis=1)] = True
                 P = d.prepare(B, keep)
             stop = tol * (ROUND_TOL if loose else 1.0)
             while it < max_iter:
-                cur = B @ G.T
                 kold = cur.argmax(axis=1)
                 old = cur[rows, kold]
                 it += 1
@@ -143,6 +143,7 @@ class DenseSolver(Solver):
                     break
                 if clock.out():
                     break
+                cur = B @ G.T
             lower = float((G @ start).max())
             if not history or lower > history[-1].lower + 1e-12:
                 rec = Progress(clock.elapsed(), lower, float((Qu @ start).max()),
