@@ -223,9 +223,7 @@ _new_span = partial(tuple.__new__, Span)
 def _scan(text: str, head: re.Match, path: str, lines: _Lines, keywords: frozenset[str],
           out: list[A.PairsStmt]) -> int | None:
     def span(s: int, e: int) -> Span:
-        l1, c1 = lines.at(s)
-        l2, c2 = lines.at(e - 1)
-        return Span(path, l1, c1, l2, c2 + 1, s, e)
+        return lines.span(path, s, e)
 
     name_start = head.start(2)
     rel = A.Name(head.group(2), span(name_start, head.end(2)))
