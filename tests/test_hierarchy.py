@@ -375,8 +375,6 @@ def test_the_parent_and_ready_workers_share_a_level(paper12) -> None:
     alone computes."""
     from concurrent.futures import wait
     from contextlib import ExitStack
-    from dataclasses import asdict
-
     from khc.hierarchy import build
 
     bottom, sst = paper12
@@ -389,9 +387,8 @@ def test_the_parent_and_ready_workers_share_a_level(paper12) -> None:
         for j in level.neighbours[i]:
             local = build_local(model, children[i], set(children[int(j)].tolist()),
                                 below.neighbours, opts.rewards(), opts.discount, ("a", "b"))
-            key = build.content_key(local, opts, model.steps)
-            tasks.append((local.model, local.n_children, len(local.states),
-                          model.steps[local.actions].tolist() + [0.0], asdict(opts), key))
+            tasks.append(build.solve_task(local, opts, model.steps,
+                                          build.content_key(local, opts, model.steps)))
     alone = {t[-1]: build.solve_and_simulate(t) for t in tasks}
     got: dict[str, dict] = {}
     with ExitStack() as stack:

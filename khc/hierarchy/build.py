@@ -183,6 +183,12 @@ def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray) ->
 
 
 # ------------------------------------------------------------------------------ solve + sim
+def solve_task(local: LocalPOMDP, options: Options, level_steps: np.ndarray, key: str) -> tuple:
+    """The task :func:`solve_and_simulate` takes for ``local`` (plain data for the pool)."""
+    return (local.model, local.n_children, len(local.states),
+            level_steps[local.actions].tolist() + [0.0], asdict(options), key)
+
+
 def solve_and_simulate(task: tuple) -> dict:
     """Solve one local POMDP and simulate its policy; a plain function for the process pool.
 
@@ -424,9 +430,7 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             todo: dict[str, tuple] = {}
             for i, j, local, key in specs:
                 if cache.get(key) is None and key not in todo:
-                    todo[key] = (local.model, local.n_children, len(local.states),
-                                 below_model.steps[local.actions].tolist() + [0.0],
-                                 asdict(options), key)
+                    todo[key] = solve_task(local, options, below_model.steps, key)
             done = 0
             total = len(todo)
             if progress:
