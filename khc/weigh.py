@@ -161,7 +161,7 @@ def weigh(kb: K.KB, diagram: Diagram, discount: float = 0.95) -> WeighResult:
         all_p = np.concatenate([probs, np.ones(len(self_rows))])
         t = sp.csr_array((all_p, (all_rows, all_cols)), shape=(n_states, n_states))
         t.sum_duplicates()
-        sums = np.asarray(t.sum(axis=1)).ravel()
+        sums = row_sums(t)
         bad = np.flatnonzero((np.abs(sums - 1.0) > TOLERANCE) & ~blocked)
         if len(bad):
             if "transitions" in kb.renormalize and (sums[bad] > 0).all():
@@ -172,7 +172,7 @@ def weigh(kb: K.KB, diagram: Diagram, discount: float = 0.95) -> WeighResult:
         zk = _weights(kb, diagram, a, "observation", n_k, len(diagram.program.observations[
             kb.actions[a].variable]), diags)
         zk = sp.csr_array(zk)
-        zsums = np.asarray(zk.sum(axis=1)).ravel()
+        zsums = row_sums(zk)
         present = np.unique(vk)
         zbad = present[np.abs(zsums[present] - 1.0) > TOLERANCE]
         if len(zbad):
@@ -198,6 +198,24 @@ def weigh(kb: K.KB, diagram: Diagram, discount: float = 0.95) -> WeighResult:
                   np.full(n_states, 1.0 / n_states), "reward", None,
                   {"source": kb.path, "kb": kb.name})
     return WeighResult(Bottom(model, variables, dict(values), sv, nonexec), tuple(diags))
+
+
+def row_sums(m: sp.csr_array) -> np.ndarray:
+    """Each row's sum, with its entries added in ascending order: rows holding the same values
+    in different columns get the same bits. (Scipy adds in column order, so two cells whose
+    kernels are turned copies of each other would be renormalised differently in the last bit,
+    and their local POMDPs would no longer be equal up to relabelling, docs/hierarchy.md.)"""
+    m = sp.csr_array(m)
+    m.sum_duplicates()
+    n = m.shape[0]
+    counts = np.diff(m.indptr)
+    rows = np.repeat(np.arange(n), counts)
+    order = np.lexsort((m.data, rows))
+    out = np.zeros(n)
+    nonempty = np.flatnonzero(counts)
+    if len(nonempty):
+        out[nonempty] = np.add.reduceat(m.data[order], m.indptr[nonempty])
+    return out
 
 
 def _observation_columns(kb: K.KB, diagram: Diagram) -> tuple[list[str], dict[str, np.ndarray]]:

@@ -114,3 +114,23 @@ def test_written_file_reads_back_identically(tmp_path) -> None:
     m = _bottom("carry.kh").model
     cassandra.write(m, tmp_path / "carry.pomdp")
     assert cassandra.models_equal(cassandra.read(tmp_path / "carry.pomdp"), m)
+
+
+def test_row_sums_do_not_depend_on_column_order() -> None:
+    """Renormalising a row gives the same bits whatever columns hold its values, so cells whose
+    kernels are turned copies of each other get equal rows (and equal local POMDPs)."""
+    import scipy.sparse as sp
+
+    from khc.weigh import row_sums
+
+    rng = np.random.default_rng(0)
+    vals = rng.random(9)
+    rows = []
+    for _ in range(40):
+        rows.append(rng.permutation(vals))
+    m = sp.csr_array(np.vstack(rows + [np.zeros(9)]))
+    sums = row_sums(m)
+    assert len(set(sums[:-1].tolist())) == 1 and sums[-1] == 0.0
+    assert sums[0] == pytest.approx(vals.sum(), abs=1e-15)
+    # scipy's own sums differ in the last bit for some orders: what the fix is for
+    assert len(set(np.asarray(m.sum(axis=1)).ravel()[:-1].tolist())) > 1
