@@ -53,6 +53,9 @@ CHUNK_ENTRIES = 1_000_000
 #: FIB iterations at most, and the share of the time limit they may use.
 FIB_ITERATIONS = 200
 FIB_SHARE = 0.1
+#: FIB stops once no value changes by more than this share of the sweeps' Bellman tolerance
+#: (each iterate is a bound; iterating further tightened no solve's bound on the paper's worlds).
+FIB_TOL = 1.0
 #: Decimals beliefs are rounded to when deciding whether two are the same.
 DECIMALS = 9
 #: Belief sets of at most this many points keep repeated vectors between sweeps (removing them
@@ -355,7 +358,7 @@ class _Dense:
         gid = a_i * self.nO + o_i
         first = np.flatnonzero(np.r_[True, gid[1:] != gid[:-1]])         # group starts
         act_first = np.searchsorted(a_i[first], np.arange(self.nA))     # every action has one
-        tol = precision * (1.0 - g) / g * 0.1
+        tol = precision * (1.0 - g) / g * FIB_TOL
         deadline = min(clock.deadline, clock.t0 + FIB_SHARE * clock.limit)
         for _ in range(FIB_ITERATIONS):
             C = M[:, :, None] * Q.T[s_i][:, None, :]                     # (NZ, S, A')
