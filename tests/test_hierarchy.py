@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 import zipfile
 from pathlib import Path
 
@@ -11,10 +12,14 @@ import pytest
 
 import khc
 from khc.hierarchy import artefact
-from khc.hierarchy.build import Options, bottom_level
-from khc.hierarchy.local import ABSB_G, ABSB_NG, EXTRA, NONE, TERMINATE, Rewards, build_local
+from khc.hierarchy.build import Options, bottom_level, content_key
+from khc.hierarchy.canon import canonical
+from khc.hierarchy.local import (ABSB_G, ABSB_NG, EXTRA, NONE, TERMINATE, LocalPOMDP, Rewards,
+                                 build_local)
 from khc.hierarchy.sst import build_sst
 from khc.pipeline import bottom_pomdp
+from khc.pomdp.model import POMDP
+from khc.solvers import solve
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER12 = ROOT / "examples" / "paper12.kh"
@@ -369,30 +374,23 @@ def test_ancestor_map(paper12) -> None:
 
 
 
-def test_the_parent_and_ready_workers_share_a_level(paper12) -> None:
+@pytest.mark.parametrize("method", ["fork", "spawn"])
+def test_the_parent_and_ready_workers_share_a_level(sections, method) -> None:
     """Once the workers are ready they take tasks from the back of the queue while the parent
     solves from the front; every task is solved once, and its result is the one the parent
-    alone computes."""
+    alone computes, with forked and with spawned workers."""
     from concurrent.futures import wait
     from contextlib import ExitStack
     from khc.hierarchy import build
 
-    bottom, sst = paper12
-    opts = Options(**FAST)
-    level, below = sst.levels[sst.depth - 1], sst.levels[sst.depth]
-    model = bottom_level(bottom)
-    children = level.children_of(below)
-    tasks = []
-    for i in range(level.size):
-        for j in level.neighbours[i]:
-            local = build_local(model, children[i], set(children[int(j)].tolist()),
-                                below.neighbours, opts.rewards(), opts.discount, ("a", "b"))
-            tasks.append(build.solve_task(local, opts, model.steps,
-                                          build.content_key(local, opts, model.steps)))
+    locals_, steps, opts = sections
+    tasks = [build.solve_task(local, opts, steps, build.content_key(local, opts, steps))
+             for local in locals_]
     alone = {t[-1]: build.solve_and_simulate(t) for t in tasks}
     got: dict[str, dict] = {}
     with ExitStack() as stack:
         solving = build._Solving(stack, 2)
+        solving.method = method
         solving._start()
         wait(solving.ready)
         solving.run(build.deque(tasks), lambda e: got.__setitem__(e["key"], e))
@@ -436,3 +434,167 @@ def test_the_command_keeps_blas_single_threaded_unless_told(given, expected) -> 
                           "print(os.environ['OPENBLAS_NUM_THREADS'])"], env=env, cwd=ROOT,
                          capture_output=True, text=True, check=True).stdout
     assert out.strip() == expected
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forked workers are Linux-only")
+def test_workers_fork_only_when_it_is_safe(monkeypatch) -> None:
+    """Forked workers inherit the parent's BLAS: only when it runs one thread, and only from a
+    process with no other thread."""
+    import threading
+
+    from khc.hierarchy import build
+
+    for k, v in build._WORKER_THREADS.items():
+        monkeypatch.setenv(k, v)
+    assert build.start_method() == "fork"
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "4")
+    assert build.start_method() == "spawn"
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        assert build.start_method() == "spawn"
+    finally:
+        stop.set()
+        t.join()
+    assert build.start_method() == "fork"
+
+
+# ---- isomorphic abstract actions (khc.hierarchy.canon) ---------------------------------------
+# Local POMDPs that are the same problem up to a relabelling of states, actions and observations
+# share one solve; the shared policy and simulation counts are mapped back exactly.
+def _build():
+    from khc.hierarchy import build
+
+    return build
+
+
+@pytest.fixture(scope="module")
+def sections(paper12):
+    """Every abstract action between the sections of paper12 (the level above the cells)."""
+    bottom, sst = paper12
+    opts = Options(**FAST)
+    level, below = sst.levels[sst.depth - 1], sst.levels[sst.depth]
+    model = bottom_level(bottom)
+    children = level.children_of(below)
+    out = []
+    for i in range(level.size):
+        for j in level.neighbours[i]:
+            out.append(build_local(model, children[i], set(children[int(j)].tolist()),
+                                   below.neighbours, opts.rewards(), opts.discount,
+                                   (level.names[i], level.names[int(j)])))
+    return out, model.steps, opts
+
+
+def _steps(local, level_steps):
+    return _build()._problem(local, level_steps, None)[1]
+
+
+def _shuffled(local: LocalPOMDP, rng) -> LocalPOMDP:
+    """``local`` with its states, actions and observations renumbered at random within their
+    blocks (children, other states, specials; actions, terminate; observations, none/extra)."""
+    m = local.model
+    nc, n, na, no = local.n_children, len(local.states), len(local.actions), \
+        len(local.observations)
+    ps = np.concatenate([rng.permutation(nc), nc + rng.permutation(n - nc),
+                         np.arange(n, m.n_states)])
+    pa = np.concatenate([rng.permutation(na), np.arange(na, m.n_actions)])
+    po = np.concatenate([rng.permutation(no), np.arange(no, m.n_observations)])
+    T = tuple(np.asarray(m.T[a])[np.ix_(ps, ps)] for a in pa)
+    Z = tuple(np.asarray(m.Z[a])[np.ix_(ps, po)] for a in pa)
+    R = tuple(np.asarray(m.R[a])[np.ix_(ps, ps)] for a in pa)
+    model = POMDP(tuple(m.states[i] for i in ps), tuple(m.actions[i] for i in pa),
+                  tuple(m.observations[i] for i in po), T, Z, R, m.discount,
+                  np.asarray(m.start)[ps], m.values, None, dict(m.meta))
+    inv = np.argsort(ps)
+    return LocalPOMDP(model, local.states[ps[:n]], nc, local.actions[pa[:na]],
+                      local.observations[po[:no]], np.sort(inv[local.goal]))
+
+
+def test_a_renumbered_local_pomdp_gets_the_same_key(sections) -> None:
+    locals_, steps, opts = sections
+    rng = np.random.default_rng(3)
+    for local in locals_:
+        key = content_key(local, opts, steps, canonical(local, _steps(local, steps)))
+        for _ in range(3):
+            other = _shuffled(local, rng)
+            assert content_key(other, opts, steps,
+                               canonical(other, _steps(other, steps))) == key
+
+
+def test_a_changed_entry_changes_the_key(sections) -> None:
+    locals_, steps, opts = sections
+    local = locals_[0]
+    m = local.model
+    T = [np.array(t) for t in m.T]
+    row = T[0][0]
+    k = int(np.flatnonzero(row)[0])
+    row[k] -= 1e-9
+    row[-1] += 1e-9                      # still a distribution, one entry moved by 1e-9
+    changed = LocalPOMDP(POMDP(m.states, m.actions, m.observations, tuple(T), m.Z, m.R,
+                               m.discount, m.start), local.states, local.n_children,
+                         local.actions, local.observations, local.goal)
+    a = content_key(local, opts, steps, canonical(local, _steps(local, steps)))
+    b = content_key(changed, opts, steps, canonical(changed, _steps(changed, steps)))
+    assert a != b
+
+
+def test_the_relabelling_keeps_the_blocks(sections) -> None:
+    locals_, steps, _ = sections
+    for local in locals_:
+        r = canonical(local, _steps(local, steps))
+        m = local.model
+        nc, n, na = local.n_children, len(local.states), len(local.actions)
+        assert sorted(r.states[:nc]) == list(range(nc))
+        assert sorted(r.states[nc:n]) == list(range(nc, n))
+        assert list(r.states[n:]) == list(range(n, m.n_states))       # extra, absb_g, absb_ng
+        assert list(r.actions[na:]) == list(range(na, m.n_actions))   # terminate
+        no = m.n_observations
+        assert list(r.observations[no - 2:]) == [no - 2, no - 1]     # none, extra
+
+
+def test_a_shared_policy_is_exact_for_each_member(sections) -> None:
+    """The canonical model's policy, mapped back, has the same value at every belief of the
+    original model as the canonical policy at the relabelled belief, and picks the matching
+    action; the simulation counts map back to the same local states."""
+    locals_, steps, opts = sections
+    rng = np.random.default_rng(5)
+    local = max(locals_, key=lambda x: x.model.n_states)
+    other = _shuffled(local, rng)
+    r = canonical(other, _steps(other, steps))
+    canon_model = r.model(other.model)
+    res = solve(canon_model, "dense", opts.settings(), trusted=True)
+    alphas, actions = r.alphas_back(np.asarray(res.policy.alphas),
+                                    np.asarray(res.policy.actions))
+    beliefs = rng.dirichlet(np.ones(other.model.n_states), size=20)
+    canon_beliefs = beliefs[:, r.states]
+    v_back = (beliefs @ alphas.T)
+    v_canon = (canon_beliefs @ np.asarray(res.policy.alphas).T)
+    np.testing.assert_allclose(v_back, v_canon, rtol=0, atol=1e-9)
+    k = v_canon.argmax(axis=1)
+    assert (actions[k] == r.actions[np.asarray(res.policy.actions)[k]]).all()
+    ends = np.arange(1, len(other.states) + 1)
+    back = r.states_back(ends)
+    assert (back[r.states[:len(ends)]] == ends).all()
+
+
+def test_isomorphic_abstract_actions_are_solved_once() -> None:
+    """paper12's 20 abstract actions are 8 problems; the artefact's policies of two that share
+    one are the same vectors, relabelled."""
+    h = khc.compile_file(PAPER12, cache_dir=False, **FAST)
+    assert h.stats["solved"] == len({a.key for a in h.actions}) < len(h.actions)
+    exact = {content_key(a.local, h.options, h.models[a.level + 1].steps) for a in h.actions}
+    assert len(exact) == len(h.actions)          # no two are equal without relabelling
+    by_key: dict[str, list] = {}
+    for a in h.actions:
+        by_key.setdefault(a.key, []).append(a)
+    pairs = [g for g in by_key.values() if len(g) > 1]
+    assert pairs
+    for a, b in (g[:2] for g in pairs):
+        steps = h.models[a.level + 1].steps
+        ra, rb = canonical(a.local, _steps(a.local, steps)), canonical(b.local,
+                                                                        _steps(b.local, steps))
+        np.testing.assert_array_equal(a.alphas[:, ra.states], b.alphas[:, rb.states])
+        assert (np.argsort(ra.actions)[a.alpha_actions] ==
+                np.argsort(rb.actions)[b.alpha_actions]).all()

@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 import time
 from collections import deque
 from collections.abc import Callable
@@ -34,12 +35,13 @@ import scipy.sparse as sp
 
 from khc import __version__
 from khc.fsutil import atomic_write_bytes
+from khc.hierarchy.canon import Relabelling, canonical
 from khc.hierarchy.local import LevelModel, LocalPOMDP, Rewards, build_local
 from khc.hierarchy.sst import SST
 from khc.weigh import Bottom
 
 #: Bump when what a cache entry means changes (its key or its content).
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -165,14 +167,17 @@ def abstract_level(names: tuple[str, ...], actions: list[AbstractAction],
                       np.asarray([a.mean_steps for a in actions]))
 
 
-def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray) -> str:
-    """The cache key: the local POMDP's exact text, its actions' step counts, the options."""
+def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray,
+                relabel: Relabelling | None = None, problem: tuple | None = None) -> str:
+    """The cache key: the local POMDP's exact arrays (in the order ``relabel`` gives, when
+    given: :mod:`khc.hierarchy.canon`), its actions' step counts, the options. ``problem`` is
+    :func:`_problem`'s answer when the caller has it already."""
+    m, steps = problem or _problem(local, level_steps, relabel)
     h = hashlib.sha256()
     h.update(f"khc-aa/{CACHE_FORMAT}/{__version__}\n".encode())
     h.update(json.dumps(options.solve_key(), sort_keys=True).encode())
     h.update(b"\n")
-    h.update(np.ascontiguousarray(level_steps[local.actions], dtype=np.float64).tobytes())
-    m = local.model
+    h.update(np.ascontiguousarray(steps, dtype=np.float64).tobytes())
     h.update(np.asarray([local.n_children, len(local.states), m.n_states, m.n_actions,
                          m.n_observations], dtype=np.int64).tobytes())
     h.update(np.asarray([m.discount], dtype=np.float64).tobytes())
@@ -182,11 +187,23 @@ def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray) ->
     return h.hexdigest()
 
 
+def _problem(local: LocalPOMDP, level_steps: np.ndarray, relabel: Relabelling | None):
+    """The model to solve and its actions' step counts (``terminate`` and ``help``: 0), in
+    ``relabel``'s order when given."""
+    steps = np.zeros(local.model.n_actions)
+    steps[:len(local.actions)] = level_steps[local.actions]
+    if relabel is None:
+        return local.model, steps
+    return relabel.model(local.model), steps[relabel.actions]
+
+
 # ------------------------------------------------------------------------------ solve + sim
-def solve_task(local: LocalPOMDP, options: Options, level_steps: np.ndarray, key: str) -> tuple:
-    """The task :func:`solve_and_simulate` takes for ``local`` (plain data for the pool)."""
-    return (local.model, local.n_children, len(local.states),
-            level_steps[local.actions].tolist() + [0.0], asdict(options), key)
+def solve_task(local: LocalPOMDP, options: Options, level_steps: np.ndarray, key: str,
+               relabel: Relabelling | None = None, problem: tuple | None = None) -> tuple:
+    """The task :func:`solve_and_simulate` takes for ``local`` (plain data for the pool), in
+    ``relabel``'s order when given (what it returns is then in that order too)."""
+    model, steps = problem or _problem(local, level_steps, relabel)
+    return (model, local.n_children, len(local.states), steps.tolist(), asdict(options), key)
 
 
 def solve_and_simulate(task: tuple) -> dict:
@@ -316,27 +333,47 @@ ProgressFn = Callable[[int, int, int], None]  # (level, done, total)
 #: 2 cores: 6.0 s with the library default, 1.1 s with one thread per worker)
 _WORKER_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 #: Start worker processes once the abstract actions still to solve at a level are expected
-#: (from the mean solve so far) to take this long inline: a spawned worker takes ~0.3-0.5 s to
-#: import numpy, scipy and khc, more than a whole small world's abstract actions take. The
+#: (from the mean solve so far) to take this long inline, by how the workers start
+#: (:func:`start_method`): a forked worker is ready in ~10-20 ms; a spawned one takes ~0.3-0.5 s
+#: to import numpy, scipy and khc, more than a whole small world's abstract actions take. The
 #: parent keeps solving while the workers start, and is one of the ``jobs`` processes.
-POOL_WORTH_S = 0.4
+POOL_WORTH_S = {"fork": 0.05, "spawn": 0.4}
 #: Tasks handed to each worker ahead of time (so it never waits for the parent).
 AHEAD = 2
 
 
-@contextmanager
-def worker_pool(jobs: int):
-    """A process pool whose workers start fresh ("spawn") with one BLAS/OpenMP thread each.
+def start_method() -> str:
+    """How workers start: "fork" where it is safe and the parent's BLAS already runs one thread
+    (khc's command line sets that before numpy loads), so a worker is ready in milliseconds with
+    everything imported; "spawn" otherwise (a fresh interpreter, ~0.3-0.5 s to import numpy,
+    scipy and khc), with the thread limits in its environment.
 
-    The limits must be in the environment when a worker imports numpy, which is when the pool
-    starts it; a forked worker would inherit the parent's BLAS threads instead. The parent's own
-    environment is restored afterwards.
+    Forking is safe here only on Linux, from a process with no other thread (a thread holding a
+    lock at the fork would leave it held in the child forever)."""
+    import multiprocessing
+    import threading
+
+    single = all(os.environ.get(k) == v for k, v in _WORKER_THREADS.items())
+    if sys.platform.startswith("linux") and single and threading.active_count() == 1 and \
+            "fork" in multiprocessing.get_all_start_methods():
+        return "fork"
+    return "spawn"
+
+
+@contextmanager
+def worker_pool(jobs: int, method: str | None = None):
+    """A process pool whose workers use one BLAS/OpenMP thread each, started by ``method``
+    (default :func:`start_method`).
+
+    For spawned workers the limits must be in the environment when a worker imports numpy,
+    which is when the pool starts it; the parent's own environment is restored afterwards.
     """
     import multiprocessing
 
+    method = method or start_method()
     saved = {k: os.environ.get(k) for k in _WORKER_THREADS}
     os.environ.update(_WORKER_THREADS)
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context(method))
     try:
         yield pool
     finally:
@@ -368,9 +405,10 @@ class _Solving:
         self.ready: list = []
         #: how many tasks the workers solved (the rest were solved by the parent)
         self.in_workers = 0
+        self.method = start_method()
 
     def _start(self) -> None:
-        self.pool = self.stack.enter_context(worker_pool(self.jobs - 1))
+        self.pool = self.stack.enter_context(worker_pool(self.jobs - 1, self.method))
         self.ready = [self.pool.submit(warm_up) for _ in range(self.jobs - 1)]
 
     def _workers(self) -> int:
@@ -389,7 +427,7 @@ class _Solving:
         while tasks or inflight:
             collect([f for f in inflight if f.done()])
             if self.pool is None and self.jobs > 1 and solved and \
-                    spent / solved * len(tasks) > POOL_WORTH_S:
+                    spent / solved * len(tasks) > POOL_WORTH_S[self.method]:
                 self._start()
             if self.pool is not None:
                 while tasks and len(inflight) < AHEAD * self._workers():
@@ -425,12 +463,15 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                     local = build_local(below_model, children[i], set(children[j].tolist()),
                                         below.neighbours, options.rewards(), options.discount,
                                         (level.names[i], level.names[j]))
-                    key = content_key(local, options, below_model.steps)
-                    specs.append((i, j, local, key))
+                    relabel = canonical(local, _problem(local, below_model.steps, None)[1])
+                    problem = _problem(local, below_model.steps, relabel)
+                    key = content_key(local, options, below_model.steps, problem=problem)
+                    specs.append((i, j, local, key, relabel, problem))
             todo: dict[str, tuple] = {}
-            for i, j, local, key in specs:
+            for i, j, local, key, relabel, problem in specs:
                 if cache.get(key) is None and key not in todo:
-                    todo[key] = solve_task(local, options, below_model.steps, key)
+                    todo[key] = solve_task(local, options, below_model.steps, key,
+                                           problem=problem)
             done = 0
             total = len(todo)
             if progress:
@@ -446,17 +487,19 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
 
             solving.run(tasks, finished)
             level_actions = []
-            for i, j, local, key in specs:
+            for i, j, local, key, relabel, _ in specs:
                 entry = cache.get(key)
                 counts: dict[int, int] = {}
-                for local_state, c in enumerate(entry["ends"]):
-                    if c:
-                        node = int(below.parent[local.states[local_state]])
-                        counts[node] = counts.get(node, 0) + c
+                ends = relabel.states_back(np.asarray(entry["ends"], dtype=np.int64))
+                for local_state in np.flatnonzero(ends):
+                    node = int(below.parent[local.states[local_state]])
+                    counts[node] = counts.get(node, 0) + int(ends[local_state])
+                alphas, alpha_actions = relabel.alphas_back(
+                    np.asarray(entry["alphas"], dtype=np.float64),
+                    np.asarray(entry["alpha_actions"], dtype=np.int64))
                 level_actions.append(AbstractAction(
                     f"{level.names[i]}_to_{level.names[j]}", d, i, j, local,
-                    np.asarray(entry["alphas"], dtype=np.float64),
-                    np.asarray(entry["alpha_actions"], dtype=np.int64), counts,
+                    alphas, alpha_actions, counts,
                     float(entry["mean_steps"]), float(entry["lower"]), entry["upper"],
                     float(entry["solve_time"]), entry["status"], key, key not in todo))
             stats["solved"] += total

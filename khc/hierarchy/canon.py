@@ -1,0 +1,188 @@
+"""A canonical labelling of an abstract action's local POMDP, so that abstract actions whose
+local POMDPs are the same problem with their states, actions and observations numbered
+differently are solved once (docs/hierarchy.md, "Isomorphic abstract actions").
+
+The paper's worlds repeat one section shape many times, often turned or mirrored: the local
+POMDP of "S1 to the section east of it" can be that of "S7 to the section north of it", with the
+cells in another order and "north" where "east" was. Two local POMDPs are the same problem when
+a relabelling of states, actions and observations maps one's ``T``, ``Z``, ``R``, start belief
+and action step counts exactly onto the other's. The relabelling here is found by colour
+refinement (1-dimensional Weisfeiler-Leman on the model's entries) with individualisation of
+states where refinement alone leaves ties; the labelled model's bytes are then what the cache
+key hashes.
+
+Sound whatever the refinement finds: the key is a hash of the relabelled arrays themselves, so
+two abstract actions share a solve only if their relabelled models are equal entry for entry,
+and the shared policy and simulation counts are mapped back through each one's own relabelling
+(exact: a relabelled solve is a solve of the same problem). A refinement that separates less
+than it could (a hash collision, or a tie broken differently in two isomorphic models) only
+costs a solve that could have been shared.
+
+The relabelling keeps the blocks the rest of the hierarchy relies on: the children of ``s_i``
+first, then the other non-special states, then ``extra``, ``absb_g``, ``absb_ng`` in place; the
+level's actions, then ``terminate`` (and ``help``) last; the level's observations, then
+``none`` and ``extra`` last.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from khc.hierarchy.local import LocalPOMDP
+from khc.pomdp.model import POMDP
+
+#: Refinement rounds at most after each individualisation (colours stop splitting long before:
+#: a round that splits no class ends refinement).
+MAX_ROUNDS = 64
+
+_U = np.uint64
+
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    """The splitmix64 finaliser, elementwise (wrapping uint64 arithmetic)."""
+    z = z ^ (z >> _U(30))
+    z = z * _U(0xBF58476D1CE4E5B9)
+    z = z ^ (z >> _U(27))
+    z = z * _U(0x94D049BB133111EB)
+    return z ^ (z >> _U(31))
+
+
+def _bits(x: np.ndarray) -> np.ndarray:
+    """Exact float64 values as uint64 (``+0.0`` for ``-0.0``, so equal values hash equal)."""
+    return (np.asarray(x, dtype=np.float64) + 0.0).view(np.uint64)
+
+
+def _stack(mats) -> np.ndarray:
+    """A model's per-action matrices as one ``(A, n, m)`` float array (without a copy when
+    they are the rows of one already, as :func:`build_local` makes them)."""
+    base = mats[0].base if type(mats[0]) is np.ndarray else None
+    if base is not None and type(base) is np.ndarray and base.dtype == np.float64 and \
+            base.shape == (len(mats),) + mats[0].shape and \
+            all(m.base is base and m.ctypes.data == base[k].ctypes.data
+                for k, m in enumerate(mats)):
+        return base
+    return np.stack([np.asarray(x, dtype=np.float64) for x in mats])
+
+
+@dataclass(frozen=True, slots=True)
+class Relabelling:
+    """Canonical position -> original index, for states, actions and observations."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    observations: np.ndarray
+
+    def model(self, m: POMDP) -> POMDP:
+        """``m`` with its states, actions and observations in canonical order."""
+        s, a, o = self.states, self.actions, self.observations
+        T = tuple(_stack(m.T)[np.ix_(a, s, s)])
+        Z = tuple(_stack(m.Z)[np.ix_(a, s, o)])
+        R = tuple(_stack(m.R)[np.ix_(a, s, s)])
+        return POMDP(tuple(m.states[i] for i in s), tuple(m.actions[i] for i in a),
+                     tuple(m.observations[i] for i in o), T, Z, R, m.discount,
+                     np.asarray(m.start)[s], m.values, None, dict(m.meta))
+
+    def alphas_back(self, alphas: np.ndarray, actions: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """A canonical model's policy as a policy of the original model."""
+        out = np.empty_like(alphas)
+        out[:, self.states] = alphas
+        return out, self.actions[np.asarray(actions, dtype=np.int64)]
+
+    def states_back(self, values: np.ndarray) -> np.ndarray:
+        """Per-state values of the canonical model's first ``len(values)`` states, in the
+        original numbering (those states are a prefix in both: the blocks stay in place)."""
+        n = len(values)
+        out = np.zeros_like(values)
+        out[self.states[:n]] = values
+        return out
+
+
+class _Groups:
+    """Sums of per-entry hashes by index (values in ``[0, n)``): the entries sorted once, then
+    one ``reduceat`` per round."""
+
+    def __init__(self, idx: np.ndarray, n: int) -> None:
+        self.order = np.argsort(idx, kind="stable")
+        sidx = idx[self.order]
+        self.starts = np.flatnonzero(np.r_[True, sidx[1:] != sidx[:-1]]) if len(sidx) else \
+            np.zeros(0, dtype=np.int64)
+        self.which, self.n = sidx[self.starts], n
+
+    def sum(self, h: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.n, dtype=np.uint64)
+        if len(self.starts):
+            out[self.which] = np.add.reduceat(h[self.order], self.starts)
+        return out
+
+
+#: Odd multipliers that tell the roles apart (an entry's action, source, target; a state's
+#: outgoing, incoming and observation entries).
+_K = [_U(0x9E3779B97F4A7C15 + 2 * k) for k in range(12)]
+
+
+def canonical(local: LocalPOMDP, steps: np.ndarray) -> Relabelling:
+    """The canonical relabelling of ``local``'s model; ``steps[a]`` is local action ``a``'s
+    mean number of concrete steps (part of what makes two actions the same)."""
+    m = local.model
+    T, Z, R = _stack(m.T), _stack(m.Z), _stack(m.R)
+    nA, nS, nO = T.shape[0], T.shape[1], Z.shape[2]
+    n_inside, n_real_a, n_real_o = len(local.states), len(local.actions), nO - 2
+
+    # blocks: a fixed colour per block, and every special state, action and observation alone
+    s_block = np.zeros(nS, dtype=np.uint64)
+    s_block[local.n_children:n_inside] = 1
+    s_block[n_inside:] = np.arange(2, 2 + nS - n_inside, dtype=np.uint64)
+    a_block = np.zeros(nA, dtype=np.uint64)
+    a_block[n_real_a:] = np.arange(1, 1 + nA - n_real_a, dtype=np.uint64)
+    o_block = np.zeros(nO, dtype=np.uint64)
+    o_block[n_real_o:] = np.arange(1, 1 + nO - n_real_o, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        cs = _mix(s_block * _U(0x51) + _mix(_bits(m.start)))
+        ca = _mix(a_block * _U(0x53) + _mix(_bits(np.asarray(steps)) + _U(1)))
+        co = _mix(o_block * _U(0x55) + _U(2))
+
+        ta, ts, tt = np.nonzero((T != 0) | (R != 0))
+        hv_t = _mix(_bits(T[ta, ts, tt]) + _mix(_bits(R[ta, ts, tt]) + _U(3)))
+        za, zs, zo = np.nonzero(Z)
+        hv_z = _mix(_bits(Z[za, zs, zo]) + _U(4))
+        by_state = _Groups(np.concatenate([ts, tt, zs]), nS)
+        by_action = _Groups(np.concatenate([ta, za]), nA)
+        by_obs = _Groups(zo, nO)
+
+        def refine(cs, ca, co):
+            # one round: every entry hashes its value with the colours of what it joins; a
+            # state's new colour is its old one with the sums of its outgoing, incoming and
+            # observation entries (each role its own multiplier), and so on for actions and
+            # observations. Rounds stop once no colour class splits.
+            count = -1
+            for _ in range(MAX_ROUNDS):
+                e = _mix(hv_t + ca[ta] * _K[0] + cs[ts] * _K[1] + cs[tt] * _K[2])
+                f = _mix(hv_z + ca[za] * _K[3] + cs[zs] * _K[4] + co[zo] * _K[5])
+                cs = _mix(cs * _K[6] + by_state.sum(np.concatenate(
+                    [e * _K[7], e * _K[8], f * _K[9]])))
+                ca = _mix(ca * _K[6] + by_action.sum(np.concatenate([e * _K[10], f * _K[11]])))
+                co = _mix(co * _K[6] + by_obs.sum(f))
+                new = len(np.unique(np.concatenate([cs, ca, co])))
+                if new == count or new == nS + nA + nO:     # stable, or every colour alone
+                    break
+                count = new
+            return cs, ca, co
+
+        cs, ca, co = refine(cs, ca, co)
+        # states tied after refinement: give the first of the smallest tied colour a colour of
+        # its own and refine again, until every state has its own colour. Once they do, tied
+        # actions (observations) have equal rows everywhere and their order does not matter.
+        while True:
+            u, counts = np.unique(cs, return_counts=True)
+            if (counts == 1).all():
+                break
+            tied = u[np.flatnonzero(counts > 1)[0]]
+            pick = int(np.flatnonzero(cs == tied)[0])
+            cs = cs.copy()
+            cs[pick] = _mix(cs[pick] + _U(0x9E3779B97F4A7C15))
+            cs, ca, co = refine(cs, ca, co)
+    return Relabelling(np.lexsort((cs, s_block)), np.lexsort((np.arange(nA), ca, a_block)),
+                       np.lexsort((np.arange(nO), co, o_block)))
