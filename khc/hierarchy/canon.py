@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from khc.hierarchy.local import LocalPOMDP
-from khc.pomdp.model import POMDP
+from khc.pomdp.model import POMDP, stacked
 
 #: Refinement rounds at most after each individualisation (colours stop splitting long before:
 #: a round that splits no class ends refinement).
@@ -54,18 +54,6 @@ def _bits(x: np.ndarray) -> np.ndarray:
     return (np.asarray(x, dtype=np.float64) + 0.0).view(np.uint64)
 
 
-def _stack(mats) -> np.ndarray:
-    """A model's per-action matrices as one ``(A, n, m)`` float array (without a copy when
-    they are the rows of one already, as :func:`build_local` makes them)."""
-    base = mats[0].base if type(mats[0]) is np.ndarray else None
-    if base is not None and type(base) is np.ndarray and base.dtype == np.float64 and \
-            base.shape == (len(mats),) + mats[0].shape and \
-            all(m.base is base and m.ctypes.data == base[k].ctypes.data
-                for k, m in enumerate(mats)):
-        return base
-    return np.stack([np.asarray(x, dtype=np.float64) for x in mats])
-
-
 @dataclass(frozen=True, slots=True)
 class Relabelling:
     """Canonical position -> original index, for states, actions and observations."""
@@ -77,9 +65,9 @@ class Relabelling:
     def model(self, m: POMDP) -> POMDP:
         """``m`` with its states, actions and observations in canonical order."""
         s, a, o = self.states, self.actions, self.observations
-        T = tuple(_stack(m.T)[np.ix_(a, s, s)])
-        Z = tuple(_stack(m.Z)[np.ix_(a, s, o)])
-        R = tuple(_stack(m.R)[np.ix_(a, s, s)])
+        T = tuple(stacked(m.T)[np.ix_(a, s, s)])
+        Z = tuple(stacked(m.Z)[np.ix_(a, s, o)])
+        R = tuple(stacked(m.R)[np.ix_(a, s, s)])
         return POMDP(tuple(m.states[i] for i in s), tuple(m.actions[i] for i in a),
                      tuple(m.observations[i] for i in o), T, Z, R, m.discount,
                      np.asarray(m.start)[s], m.values, None, dict(m.meta))
@@ -127,7 +115,7 @@ def canonical(local: LocalPOMDP, steps: np.ndarray) -> Relabelling:
     """The canonical relabelling of ``local``'s model; ``steps[a]`` is local action ``a``'s
     mean number of concrete steps (part of what makes two actions the same)."""
     m = local.model
-    T, Z, R = _stack(m.T), _stack(m.Z), _stack(m.R)
+    T, Z, R = stacked(m.T), stacked(m.Z), stacked(m.R)
     nA, nS, nO = T.shape[0], T.shape[1], Z.shape[2]
     n_inside, n_real_a, n_real_o = len(local.states), len(local.actions), nO - 2
 

@@ -128,8 +128,9 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
     # state can (the others are the identity there, eq:T-not-s0).
     local_pos = np.full(len(level.states), -1, dtype=np.int64)
     local_pos[states] = np.arange(n)
-    candidates = np.arange(len(level.actions)) if (level.source < 0).all() else \
-        np.flatnonzero(np.isin(level.source, states))
+    src = level.source
+    candidates = np.arange(len(level.actions)) if (src < 0).all() else \
+        np.flatnonzero((src >= 0) & (local_pos[np.maximum(src, 0)] >= 0))
     nL = len(level.states)
     # every candidate's rows of the local states in one gather: local row k * n + i
     r, c, v = _rows(level.stacked("T"), (candidates[:, None] * nL + states[None, :]).ravel())
@@ -167,7 +168,9 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
     obs_pos[obs] = np.arange(len(obs))
 
     Z = np.zeros((nA, nS, nO))
-    goal = np.flatnonzero(np.isin(states, np.fromiter(children_j, dtype=np.int64)))
+    in_j = np.zeros(nL, dtype=bool)
+    in_j[np.fromiter(children_j, dtype=np.int64, count=len(children_j))] = True
+    goal = np.flatnonzero(in_j[states])
     if acts:
         m = len(acts)
         T[:m, :n, x_extra] = np.clip(total[:m] - T[:m, :n, :n].sum(axis=2), 0.0, None)

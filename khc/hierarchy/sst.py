@@ -12,7 +12,7 @@ neighbouring children with different parents.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -31,15 +31,23 @@ class Level:
     parent: np.ndarray
     #: ``neighbours[i]``: sorted indices of node i's neighbours at this level
     neighbours: tuple[np.ndarray, ...]
+    #: :meth:`children_of` by the level below's depth, computed on first use
+    _children: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def size(self) -> int:
         return len(self.names)
 
     def children_of(self, below: "Level") -> tuple[np.ndarray, ...]:
-        order = np.argsort(below.parent, kind="stable")
-        counts = np.bincount(below.parent, minlength=self.size)
-        return tuple(np.split(order, np.cumsum(counts)[:-1]))
+        """``children_of(below)[i]``: the sorted indices of node i's children in ``below``
+        (every task request asks for them: computed once per level pair)."""
+        got = self._children.get(below.depth)
+        if got is None or got[0] is not below:
+            order = np.argsort(below.parent, kind="stable")
+            counts = np.bincount(below.parent, minlength=self.size)
+            got = (below, tuple(np.split(order, np.cumsum(counts)[:-1])))
+            self._children[below.depth] = got
+        return got[1]
 
 
 @dataclass(frozen=True, eq=False, slots=True)

@@ -40,6 +40,14 @@ def as_dense(m: Matrix) -> np.ndarray:
     return m.toarray() if sp.issparse(m) else np.asarray(m)
 
 
+def stacked(mats) -> np.ndarray:
+    """A model's per-action matrices (dense or sparse) as one C-contiguous ``(A, n, m)`` float
+    array."""
+    if not all(type(m) is np.ndarray for m in mats):
+        mats = [as_dense(m) for m in mats]
+    return np.ascontiguousarray(np.stack(mats), dtype=float)
+
+
 def as_csr(m: Matrix) -> sp.csr_array:
     return sp.csr_array(m)
 

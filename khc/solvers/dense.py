@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from khc.pomdp.model import as_dense
+from khc.pomdp.model import stacked
 from khc.solvers._core import PROB_EPS
 from khc.solvers.base import Solver
 from khc.solvers.result import Progress
@@ -215,11 +215,11 @@ class _Dense:
                                                    model.n_observations)
         self.gamma = float(model.discount)
         self.start = np.asarray(model.start, dtype=float)
-        self.T = _stacked(model.T)                                               # (A, S, S)
-        self.Z = _stacked(model.Z)                                               # (A, S, O)
+        self.T = stacked(model.T)                                               # (A, S, S)
+        self.Z = stacked(model.Z)                                               # (A, S, O)
         if model.R_obs is None and all(type(r) is np.ndarray for r in model.R):
             # POMDP.expected_reward, all actions in one product
-            R = np.einsum("ast,ast->as", self.T, _stacked(model.R))
+            R = np.einsum("ast,ast->as", self.T, stacked(model.R))
             self.R = -R if model.values == "cost" else R
         else:
             self.R = np.ascontiguousarray(model.expected_reward(), dtype=float)
@@ -370,13 +370,6 @@ class _Dense:
             if delta <= tol or up - lower <= precision or time.perf_counter() > deadline:
                 break
         return (up, Q) if ret_q else up
-
-
-def _stacked(mats) -> np.ndarray:
-    """One C-contiguous float array from a model's per-action matrices (dense or sparse)."""
-    if not all(type(m) is np.ndarray for m in mats):
-        mats = [as_dense(m) for m in mats]
-    return np.ascontiguousarray(np.stack(mats), dtype=float)
 
 
 class _Chunk:
