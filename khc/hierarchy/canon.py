@@ -41,12 +41,13 @@ _U = np.uint64
 
 
 def _mix(z: np.ndarray) -> np.ndarray:
-    """The splitmix64 finaliser, elementwise (wrapping uint64 arithmetic)."""
+    """One multiply-xorshift round of the splitmix64 finaliser, elementwise (wrapping uint64
+    arithmetic): enough to spread colours, at half the cost of the full finaliser (a weak mix
+    could only merge colour classes, which costs a shared solve, never a wrong one)."""
     z = z ^ (z >> _U(30))
-    z = z * _U(0xBF58476D1CE4E5B9)
-    z = z ^ (z >> _U(27))
-    z = z * _U(0x94D049BB133111EB)
-    return z ^ (z >> _U(31))
+    z *= _U(0xBF58476D1CE4E5B9)
+    z ^= z >> _U(27)
+    return z
 
 
 def _bits(x: np.ndarray) -> np.ndarray:
@@ -88,22 +89,11 @@ class Relabelling:
         return out
 
 
-class _Groups:
-    """Sums of per-entry hashes by index (values in ``[0, n)``): the entries sorted once, then
-    one ``reduceat`` per round."""
-
-    def __init__(self, idx: np.ndarray, n: int) -> None:
-        self.order = np.argsort(idx, kind="stable")
-        sidx = idx[self.order]
-        self.starts = np.flatnonzero(np.r_[True, sidx[1:] != sidx[:-1]]) if len(sidx) else \
-            np.zeros(0, dtype=np.int64)
-        self.which, self.n = sidx[self.starts], n
-
-    def sum(self, h: np.ndarray) -> np.ndarray:
-        out = np.zeros(self.n, dtype=np.uint64)
-        if len(self.starts):
-            out[self.which] = np.add.reduceat(h[self.order], self.starts)
-        return out
+def _sums(idx: np.ndarray, h: np.ndarray, n: int) -> np.ndarray:
+    """The wrapping sum of the hashes ``h`` by index ``idx`` (values in ``[0, n)``)."""
+    out = np.zeros(n, dtype=np.uint64)
+    np.add.at(out, idx, h)
+    return out
 
 
 #: Odd multipliers that tell the roles apart (an entry's action, source, target; a state's
@@ -136,9 +126,8 @@ def canonical(local: LocalPOMDP, steps: np.ndarray) -> Relabelling:
         hv_t = _mix(_bits(T[ta, ts, tt]) + _mix(_bits(R[ta, ts, tt]) + _U(3)))
         za, zs, zo = np.nonzero(Z)
         hv_z = _mix(_bits(Z[za, zs, zo]) + _U(4))
-        by_state = _Groups(np.concatenate([ts, tt, zs]), nS)
-        by_action = _Groups(np.concatenate([ta, za]), nA)
-        by_obs = _Groups(zo, nO)
+        by_state = np.concatenate([ts, tt, zs])
+        by_action = np.concatenate([ta, za])
 
         def refine(cs, ca, co):
             # one round: every entry hashes its value with the colours of what it joins; a
@@ -149,10 +138,11 @@ def canonical(local: LocalPOMDP, steps: np.ndarray) -> Relabelling:
             for _ in range(MAX_ROUNDS):
                 e = _mix(hv_t + ca[ta] * _K[0] + cs[ts] * _K[1] + cs[tt] * _K[2])
                 f = _mix(hv_z + ca[za] * _K[3] + cs[zs] * _K[4] + co[zo] * _K[5])
-                cs = _mix(cs * _K[6] + by_state.sum(np.concatenate(
-                    [e * _K[7], e * _K[8], f * _K[9]])))
-                ca = _mix(ca * _K[6] + by_action.sum(np.concatenate([e * _K[10], f * _K[11]])))
-                co = _mix(co * _K[6] + by_obs.sum(f))
+                cs = _mix(cs * _K[6] + _sums(by_state, np.concatenate(
+                    [e * _K[7], e * _K[8], f * _K[9]]), nS))
+                ca = _mix(ca * _K[6] + _sums(by_action, np.concatenate([e * _K[10], f * _K[11]]),
+                                             nA))
+                co = _mix(co * _K[6] + _sums(zo, f, nO))
                 new = len(np.unique(np.concatenate([cs, ca, co])))
                 if new == count or new == nS + nA + nO:     # stable, or every colour alone
                     break
