@@ -85,15 +85,17 @@ def _bench(args, busy: list) -> int:
             warm, warm_wall, _ = _run([*common, "--cache", str(cache)], env)
             rows.append((spec, cold, wall, peak, warm, warm_wall))
     kind = "loaded" if busy else "idle"
-    print("| world | cells | abstract actions | solved (cold) | init (cold) | of which build | "
-          f"wall (cold) | peak | warm init (solved) | reference init ({kind}) | speed-up (init) |")
+    print("| world | cells | abstract actions | solved (+ shared), cold | init (cold) | "
+          "of which build | wall (cold) | peak | warm init (solved) | "
+          f"reference init ({kind}) | speed-up (init) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for spec, cold, wall, peak, warm, warm_wall in rows:
         ref = (REFERENCE_INIT_LOADED if busy else REFERENCE_INIT).get(spec)
         cells = {"2x2x2": 128, "3x2x2": 288, "3x3x2": 648, "3x3x3": 1458}[spec.split("@")[0]]
         init = sum(cold["stages"].values())
         warm_init = sum(warm["stages"].values())
-        print(f"| {spec} | {cells} | {cold['abstract_actions']} | {cold['solved']} | "
+        print(f"| {spec} | {cells} | {cold['abstract_actions']} | "
+              f"{cold['solved']} (+ {cold.get('shared', 0)}) | "
               f"{init:.2f} s | {cold['stages'].get('build', 0):.2f} s | {wall:.2f} s | "
               f"{peak:.0f} MiB | {warm_init:.2f} s ({warm['solved']}) | "
               f"{f'{ref:.1f} s' if ref else '-'} | {f'{ref / init:.1f}x' if ref else '-'} |")

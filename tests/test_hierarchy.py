@@ -584,6 +584,7 @@ def test_isomorphic_abstract_actions_are_solved_once() -> None:
     one are the same vectors, relabelled."""
     h = khc.compile_file(PAPER12, cache_dir=False, **FAST)
     assert h.stats["solved"] == len({a.key for a in h.actions}) < len(h.actions)
+    assert h.stats["shared"] == len(h.actions) - h.stats["solved"] and h.stats["cached"] == 0
     exact = {content_key(a.local, h.options, h.models[a.level + 1].steps) for a in h.actions}
     assert len(exact) == len(h.actions)          # no two are equal without relabelling
     by_key: dict[str, list] = {}

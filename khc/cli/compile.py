@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     h = compiled.hierarchy
     summary = {"output": out, "levels": len(h.sst.levels) - 1,
                "abstract_actions": len(h.actions), "solved": h.stats["solved"],
-               "cached": h.stats["cached"], "jobs": jobs,
+               "shared": h.stats["shared"], "cached": h.stats["cached"], "jobs": jobs,
                "solved_in_workers": h.stats["in_workers"],
                "time_s": round(time.perf_counter() - t0, 3),
                "stages": {k: round(v, 3) for k, v in compiled.timings.stages.items()}}
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"wrote {out}: {summary['levels']} levels below the root, "
               f"{summary['abstract_actions']} abstract actions ({summary['solved']} solved"
-              f"{_workers(summary)}, {summary['cached']} from the cache) in "
+              f"{_workers(summary)}{_shared(summary)}, {summary['cached']} from the cache) in "
               f"{summary['time_s']:.2f} s",
               file=sys.stderr)
     return 0
@@ -108,6 +108,11 @@ def _workers(summary: dict) -> str:
     n = summary["solved_in_workers"]
     return f", {n} of them in {summary['jobs'] - 1} worker process" \
         f"{'es' if summary['jobs'] > 2 else ''}" if n else ""
+
+
+def _shared(summary: dict) -> str:
+    n = summary["shared"]
+    return f", {n} the same problem as one of those" if n else ""
 
 
 class _Progress:

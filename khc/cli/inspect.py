@@ -80,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
       f"{s['solver_status']}\n")
     c = s.get("compile")
     if c:
-        w(f"  last compile: {c['solved']} solved, {c['cached']} from the cache; "
+        shared = f", {c['shared']} the same problem as one of those" if c.get("shared") else ""
+        w(f"  last compile: {c['solved']} solved{shared}, {c['cached']} from the cache; "
           + ", ".join(f"{k} {v:.2f} s" for k, v in c["stages"].items()) + "\n")
         w("  per level: " + ", ".join(f"level {k} {v['time_s']:.2f} s ({v['solved']} solved)"
                                       for k, v in sorted(c["levels"].items())) + "\n")

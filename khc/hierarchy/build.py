@@ -10,10 +10,11 @@ action's row ``T(s_i, a_ij, ·)`` at its level; from any other node it changes n
 (``eq:T-not-s0``); its observation is the node reached (``eq:O-aa``).
 
 The abstract actions of one level are independent: they run in a process pool, and one whose
-local POMDP (matrices, rewards, settings) is identical to one already solved is not solved
-again (content-addressed, in memory and on disk). Results never depend on the order they
-finish in: each abstract action's random stream is seeded from the compile seed and its own
-content hash.
+local POMDP (matrices, rewards, settings) is the same as one already solved, up to a
+renumbering of its states, actions and observations (:mod:`khc.hierarchy.canon`), is not
+solved again (content-addressed, in memory and on disk); the shared result is mapped back
+through each one's numbering. Results never depend on the order they finish in: each solve's
+random stream is seeded from the compile seed and its content hash.
 """
 
 from __future__ import annotations
@@ -448,7 +449,7 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
     models: list[LevelModel | None] = [None] * (sst.depth + 1)
     models[sst.depth] = bottom_level(bottom)
     all_actions: list[AbstractAction] = []
-    stats = {"solved": 0, "cached": 0, "levels": {}}
+    stats = {"solved": 0, "shared": 0, "cached": 0, "levels": {}}
     with ExitStack() as stack:
         solving = _Solving(stack, jobs)
         for d in range(sst.depth - 1, 0, -1):
@@ -468,8 +469,11 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                     key = content_key(local, options, below_model.steps, problem=problem)
                     specs.append((i, j, local, key, relabel, problem))
             todo: dict[str, tuple] = {}
-            for i, j, local, key, relabel, problem in specs:
-                if cache.get(key) is None and key not in todo:
+            shared = 0
+            for i, j, local, key, _, problem in specs:
+                if key in todo:
+                    shared += 1          # the same problem as an abstract action solved now
+                elif cache.get(key) is None:
                     todo[key] = solve_task(local, options, below_model.steps, key,
                                            problem=problem)
             done = 0
@@ -503,7 +507,8 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                     float(entry["mean_steps"]), float(entry["lower"]), entry["upper"],
                     float(entry["solve_time"]), entry["status"], key, key not in todo))
             stats["solved"] += total
-            stats["cached"] += len(specs) - total
+            stats["shared"] += shared
+            stats["cached"] += len(specs) - total - shared
             stats["levels"][d] = {"abstract_actions": len(specs), "solved": total,
                                   "time_s": time.perf_counter() - t0}
             models[d] = abstract_level(level.names, level_actions, options.simulations)

@@ -77,7 +77,7 @@ def write_artefact(compiled: Compiled, out: str | Path) -> None:
     stats = compiled.hierarchy.stats
     atomic_write_text(report_path(out), json.dumps({
         "stages": {k: round(v, 4) for k, v in compiled.timings.stages.items()},
-        "solved": stats["solved"], "cached": stats["cached"],
+        "solved": stats["solved"], "shared": stats["shared"], "cached": stats["cached"],
         "levels": {str(d): {"abstract_actions": v["abstract_actions"], "solved": v["solved"],
                             "time_s": round(v["time_s"], 4)}
                    for d, v in stats["levels"].items()}}, indent=1) + "\n")
