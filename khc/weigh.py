@@ -206,7 +206,6 @@ def row_sums(m: sp.csr_array) -> np.ndarray:
     kernels are turned copies of each other would be renormalised differently in the last bit,
     and their local POMDPs would no longer be equal up to relabelling, docs/hierarchy.md.)"""
     m = sp.csr_array(m)
-    m.sum_duplicates()
     n = m.shape[0]
     counts = np.diff(m.indptr)
     rows = np.repeat(np.arange(n), counts)
