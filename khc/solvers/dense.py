@@ -61,6 +61,9 @@ DECIMALS = 9
 #: Belief sets of at most this many points keep repeated vectors between sweeps (removing them
 #: costs more than the backups they would cost).
 DEDUP_AFTER = 48
+#: Successor rows of a prepared chunk are deduplicated only above this many (below it hashing
+#: and sorting them costs more than the products they would save).
+DEDUP_SUCCESSORS = 64
 #: Sweeps on a belief set that will still grow stop at this multiple of the final tolerance.
 ROUND_TOL = 20.0
 
@@ -277,11 +280,15 @@ class _Dense:
             Zo = self.Zt[a_i, o_i]                                    # (M, S)
             X = BT[n_i, a_i] * Zo
             X /= p_o[:, None]
-            _, first, inv = np.unique(_belief_keys(X), return_index=True, return_inverse=True)
+            if len(X) > DEDUP_SUCCESSORS:
+                _, first, inv = np.unique(_belief_keys(X), return_index=True,
+                                          return_inverse=True)
+                X, inv = np.ascontiguousarray(X[first]), inv.reshape(-1)
+            else:           # a repeated row gets the same values and the same best vector
+                inv = np.arange(len(X))
             q0 = Bc @ self.R.T
             q0[~kc] = -np.inf
-            out.append(_Chunk(Bc, BT, a_i, n_i, n_i * nA + a_i, p_o, Zo,
-                              np.ascontiguousarray(X[first]), inv.reshape(-1), q0))
+            out.append(_Chunk(Bc, BT, a_i, n_i, n_i * nA + a_i, p_o, Zo, X, inv, q0))
         return out
 
     def backup(self, P: list, G: np.ndarray):

@@ -174,3 +174,21 @@ def test_keeping_repeated_vectors_between_sweeps_changes_no_policy(path, monkeyp
     np.testing.assert_array_equal(kept.policy.alphas, deduped.policy.alphas)
     np.testing.assert_array_equal(kept.policy.actions, deduped.policy.actions)
     assert kept.iterations == deduped.iterations
+
+
+@pytest.mark.parametrize("path", LOCAL[-3:], ids=os.path.basename)
+def test_deduplicating_successors_or_not_changes_no_policy(path, monkeypatch):
+    """Small chunks keep repeated successor beliefs (a repeated row gets the same values and
+    the same best vector): the same vectors as deduplicating every chunk, and as never doing it."""
+    from khc.solvers import dense
+
+    model = cassandra.read(path)
+    settings = Settings(precision=5.0, time_limit=10.0)
+    results = []
+    for limit in (dense.DEDUP_SUCCESSORS, 0, 10**9):
+        monkeypatch.setattr(dense, "DEDUP_SUCCESSORS", limit)
+        results.append(solve(model, "dense", settings))
+    for r in results[1:]:
+        np.testing.assert_array_equal(results[0].policy.alphas, r.policy.alphas)
+        np.testing.assert_array_equal(results[0].policy.actions, r.policy.actions)
+        assert results[0].iterations == r.iterations
