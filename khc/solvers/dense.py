@@ -54,7 +54,7 @@ CHUNK_ENTRIES = 1_000_000
 FIB_ITERATIONS = 200
 FIB_SHARE = 0.1
 #: FIB stops once no value changes by more than this share of the sweeps' Bellman tolerance
-#: (each iterate is a bound; iterating further tightened no solve's bound on the paper's worlds).
+#: (each iterate is a bound; a tenth of it changed no vector of a 2x2x2 sigma 1.0 world).
 FIB_TOL = 1.0
 #: Decimals beliefs are rounded to when deciding whether two are the same.
 DECIMALS = 9
