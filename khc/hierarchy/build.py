@@ -200,10 +200,11 @@ def _problem(local: LocalPOMDP, level_steps: np.ndarray, relabel: Relabelling | 
 
 # ------------------------------------------------------------------------------ solve + sim
 def solve_task(local: LocalPOMDP, options: Options, level_steps: np.ndarray, key: str,
-               relabel: Relabelling | None = None, problem: tuple | None = None) -> tuple:
-    """The task :func:`solve_and_simulate` takes for ``local`` (plain data for the pool), in
-    ``relabel``'s order when given (what it returns is then in that order too)."""
-    model, steps = problem or _problem(local, level_steps, relabel)
+               problem: tuple | None = None) -> tuple:
+    """The task :func:`solve_and_simulate` takes for ``local`` (plain data for the pool):
+    ``problem`` (:func:`_problem`) when given, else ``local`` as numbered (what it returns is in
+    the same order)."""
+    model, steps = problem or _problem(local, level_steps, None)
     return (model, local.n_children, len(local.states), steps.tolist(), asdict(options), key)
 
 
