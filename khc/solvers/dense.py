@@ -230,6 +230,7 @@ class _Dense:
         self.Zt = np.ascontiguousarray(self.Z.transpose(0, 2, 1))               # (A, O, S)
         self.Zsum = self.Z.sum(axis=2)                                         # (A, S)
         self.chunk = max(1, CHUNK_ENTRIES // max(1, nA * nS * nO))
+        self._fib = None
 
     def blind_lower_bound(self) -> np.ndarray:
         """``(A, S)``: the exact value of always taking each action (a valid lower bound), all
@@ -353,23 +354,24 @@ class _Dense:
     def fib(self, Q: np.ndarray, clock, precision: float, lower: float, ret_q=False):
         """An upper bound at the start belief: FIB iterates from the MDP values ``Q`` (each one
         a bound), until they settle, the gap to ``lower`` is within ``precision``, or the time
-        share runs out. One iteration is a few array operations over the nonzeros of ``Z``."""
+        share runs out. One iteration is one batched product: ``T_a diag(Z(., a, o))`` (the
+        matrices are built once per model) times the current values, for every reachable
+        ``(a, o)`` at once."""
         start = self.start
         g = self.gamma
         up = float((Q @ start).max())
         if g == 0.0 or up - lower <= precision:
             return (up, Q) if ret_q else up
-        Zt = self.Z.transpose(0, 2, 1)                                  # (A, O, S)
-        a_i, o_i, s_i = np.nonzero(Zt > 0)                               # sorted by (a, o)
-        M = self.T[a_i, :, s_i] * Zt[a_i, o_i, s_i][:, None]             # (NZ, S)
-        gid = a_i * self.nO + o_i
-        first = np.flatnonzero(np.r_[True, gid[1:] != gid[:-1]])         # group starts
-        act_first = np.searchsorted(a_i[first], np.arange(self.nA))     # every action has one
+        if self._fib is None:
+            # one (S, S') matrix T(s, a, s') Z(s', a, o) per reachable (a, o), ordered by action
+            a_i, o_i = np.nonzero(self.Z.any(axis=1))                   # sorted by (a, o)
+            TZ = self.T[a_i] * self.Z[a_i, :, o_i][:, None, :]            # (groups, S, S')
+            self._fib = (TZ, np.searchsorted(a_i, np.arange(self.nA)))    # every action has one
+        TZ, act_first = self._fib
         tol = precision * (1.0 - g) / g * FIB_TOL
         deadline = min(clock.deadline, clock.t0 + FIB_SHARE * clock.limit)
         for _ in range(FIB_ITERATIONS):
-            C = M[:, :, None] * Q.T[s_i][:, None, :]                     # (NZ, S, A')
-            best = np.add.reduceat(C, first, axis=0).max(axis=2)         # (groups, S)
+            best = np.matmul(TZ, Q.T).max(axis=2)                         # (groups, S)
             new = np.minimum(self.R + g * np.add.reduceat(best, act_first, axis=0), Q)
             delta = float(np.abs(new - Q).max())
             Q = new
