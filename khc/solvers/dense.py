@@ -18,7 +18,11 @@ observations (khc's local POMDPs: ~8–40 states, a few tens of actions and obse
   ``precision * (1 - gamma)`` (:data:`ROUND_TOL` times that on a belief set that will still
   grow). The vector-independent part of a backup (``b T_a``, the reachable ``(b, a, o)``, the
   distinct successor beliefs) is prepared once per belief set, and actions whose upper bound at a
-  belief is below its lower bound are left out for the round (they cannot be chosen).
+  belief is below its lower bound are left out for the round (they cannot be chosen). On belief
+  sets of :data:`REEVALUATE_MIN` points or more, every sweep is followed by a cheaper one along
+  the same choices (:meth:`_Dense.reevaluate`: each belief's new vector rebuilt from the vectors
+  just backed up, without searching for the best ones again), which carries value changes one
+  step further per sweep at about a third of its cost.
 * **Upper bound**: the fast informed bound iterated from the MDP values (as :mod:`fib`, here on
   the dense arrays in one batched product per iteration). Every iterate is an upper bound, so it
   is cut off after :data:`FIB_ITERATIONS` iterations or a share of the time limit.
@@ -66,6 +70,9 @@ DEDUP_AFTER = 48
 DEDUP_SUCCESSORS = 64
 #: Sweeps on a belief set that will still grow stop at this multiple of the final tolerance.
 ROUND_TOL = 20.0
+#: Belief sets of at least this many points get a re-evaluation after every sweep (smaller ones
+#: settle in a few sweeps, and the extra products cost more than they save).
+REEVALUATE_MIN = 50
 
 
 class DenseSolver(Solver):
@@ -102,6 +109,9 @@ class DenseSolver(Solver):
 
         G = d.blind_lower_bound()
         acts = np.arange(d.nA)
+        # src[k]: the belief whose backup gave vector k (None while the vectors are not one per
+        # belief of B; B only grows at its end, so the indices stay valid from round to round)
+        src = None
         # upper bound vectors: the MDP values, tightened by FIB after the first round where the
         # gap at the start is still above the precision (the gaps that decide the belief set's
         # growth and the actions a backup may skip are taken against them)
@@ -140,10 +150,16 @@ class DenseSolver(Solver):
                     newG[worse] = G[kold[worse]]
                     newA[worse] = acts[kold[worse]]
                 gain = float((v - old).max())
+                if gain > stop and src is not None and len(B) >= REEVALUATE_MIN:
+                    # a belief takes its re-evaluated vector where it is higher there (not
+                    # where the backup kept an old vector: that one is not of these choices)
+                    alpha = d.reevaluate(P, newG, src)
+                    better = ~worse & (np.einsum("ns,ns->n", B, alpha) >
+                                       np.einsum("ns,ns->n", B, newG))
+                    newG[better] = alpha[better]
                 # copies of one vector change no maximum and no choice (the first copy wins
                 # every tie, and so would the one vector): small sets keep them until the end
-                G, acts = (newG, newA) if len(newG) <= DEDUP_AFTER else \
-                    _unique_vectors(newG, newA)
+                G, acts, src = _distinct(newG, newA)
                 if gain <= stop or g == 0.0:
                     converged = True
                     break
@@ -317,16 +333,43 @@ class _Dense:
         # by all of Z's row plus, per reachable o, Z(t,a,o) times the difference
         kf = (c.BT[c.rows, act] @ G.T).argmax(axis=1)                 # (N,)
         sel = np.flatnonzero(c.a_i == act[c.n_i])                     # ordered by belief
-        n_sel = c.n_i[sel]
-        D = c.Zo[sel] * (G[kbest[sel]] - G[kf[n_sel]])               # (M_a, S)
+        n_sel, kb = c.n_i[sel], kbest[sel]
+        D = c.Zo[sel] * (G[kb] - G[kf[n_sel]])                        # (M_a, S)
         W = G[kf] * self.Zsum[act]
         starts = np.flatnonzero(np.concatenate(([True], n_sel[1:] != n_sel[:-1])))
-        if len(starts) == N:     # one group per belief (each has a reachable observation)
+        if len(starts) != N:     # some belief has no reachable observation: no group of its own
+            starts = None
+        alpha = self.R[act] + g * np.matmul(self.T[act], self._lookahead(
+            W, D, n_sel, starts)[:, :, None])[:, :, 0]
+        c.choice = (act, kb, kf, sel, n_sel, starts)
+        return alpha, act, v
+
+    @staticmethod
+    def _lookahead(W, D, n_sel, starts):
+        """``W`` plus the rows of ``D`` summed per belief (``n_sel``; ``starts``: where each
+        belief's rows begin, when every belief has some)."""
+        if starts is not None:
             W += np.add.reduceat(D, starts, axis=0)
         else:
             np.add.at(W, n_sel, D)
-        alpha = self.R[act] + g * np.matmul(self.T[act], W[:, :, None])[:, :, 0]
-        return alpha, act, v
+        return W
+
+    def reevaluate(self, P: list, V: np.ndarray, src: np.ndarray) -> np.ndarray:
+        """The last backup's choices evaluated with newer vectors: vector ``k`` of that backup's
+        input was backed up at belief ``src[k]``, and ``V`` holds one vector per belief (what
+        the backup gave). Each belief keeps its action and, for each observation, takes the
+        current vector of the belief its chosen vector came from: the value of a conditional
+        plan (that action, then a plan of ``V`` per observation), so a valid lower bound."""
+        g = self.gamma
+        out = []
+        for c in P:
+            act, kb, kf, sel, n_sel, starts = c.choice
+            nf = src[kf]
+            W = V[nf] * self.Zsum[act]
+            D = c.Zo[sel] * (V[src[kb]] - V[nf[n_sel]])
+            out.append(self.R[act] + g * np.matmul(self.T[act], self._lookahead(
+                W, D, n_sel, starts)[:, :, None])[:, :, 0])
+        return out[0] if len(out) == 1 else np.concatenate(out)
 
     def successors(self, B: np.ndarray, w: np.ndarray, actions: np.ndarray | None):
         """The beliefs reachable in one step from ``B``, under every action (``None``) or under
@@ -386,15 +429,18 @@ class _Chunk:
     ``BT = b T_a``, the reachable ``(b, a, o)`` as index arrays (``na = n * A + a``) with their
     probabilities and ``Z(., a, o)`` rows, the distinct successor beliefs ``X`` and which one
     each triple leads to (``inv``), and the expected rewards ``q0`` (``-inf`` where an action
-    is left out)."""
+    is left out); ``choice`` is what the last backup chose."""
 
-    __slots__ = ("B", "BT", "a_i", "n_i", "na", "p_o", "Zo", "X", "inv", "q0", "rows", "urows")
+    __slots__ = ("B", "BT", "a_i", "n_i", "na", "p_o", "Zo", "X", "inv", "q0", "rows", "urows",
+                 "choice")
 
     def __init__(self, B, BT, a_i, n_i, na, p_o, Zo, X, inv, q0) -> None:
         self.B, self.BT, self.a_i, self.n_i, self.na = B, BT, a_i, n_i, na
         self.p_o, self.Zo, self.X, self.inv, self.q0 = p_o, Zo, X, inv, q0
         self.rows = np.arange(len(B))
         self.urows = np.arange(len(X))
+        #: the last backup's choices (:meth:`_Dense._backup`), for :meth:`_Dense.reevaluate`
+        self.choice = None
 
 
 def _mix(z: np.ndarray) -> np.ndarray:
@@ -439,13 +485,28 @@ def _merge(B: np.ndarray, w: np.ndarray, new: np.ndarray, nw: np.ndarray, cap: i
     return np.vstack([B, new[fresh]]), np.concatenate([w, nw[fresh]])
 
 
-def _unique_vectors(G: np.ndarray, acts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distinct (vector, action) pairs, in order of first appearance (rows compared byte for
-    byte: exact, and cheaper than hashing at these sizes)."""
+def _distinct(G: np.ndarray, acts: np.ndarray):
+    """A sweep's vectors (one per belief) as the next sweep takes them: all of them in small
+    sets (:data:`DEDUP_AFTER`), else the distinct ones; and the belief each one is from."""
+    if len(G) <= DEDUP_AFTER:
+        return G, acts, np.arange(len(G))
+    idx = _first_of_each(G, acts)
+    return np.ascontiguousarray(G[idx]), acts[idx], idx
+
+
+def _first_of_each(G: np.ndarray, acts: np.ndarray) -> np.ndarray:
+    """The row of the first appearance of each distinct (vector, action) pair, in order (rows
+    compared byte for byte: exact, and cheaper than hashing at these sizes)."""
     X = np.empty((len(G), G.shape[1] + 1))
     X[:, :-1] = G
     X[:, -1] = acts
     _, idx = np.unique(X.view(np.dtype((np.void, X.itemsize * X.shape[1]))).ravel(),
                        return_index=True)
     idx.sort()
+    return idx
+
+
+def _unique_vectors(G: np.ndarray, acts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct (vector, action) pairs, in order of first appearance."""
+    idx = _first_of_each(G, acts)
     return np.ascontiguousarray(G[idx]), acts[idx]

@@ -151,6 +151,59 @@ def test_the_batched_backup_is_the_point_backup(path):
         G = np.vstack([G, alpha])
 
 
+
+@pytest.mark.parametrize("chunk", [None, 4000], ids=["one chunk", "chunks"])
+@pytest.mark.parametrize("path", LOCAL[-2:] + HARD[:1], ids=os.path.basename)
+def test_reevaluating_a_backups_choices(path, chunk, monkeypatch):
+    """``reevaluate`` keeps each belief's action and, per observation, the belief its best
+    vector came from: with the backup's own input vectors it gives the backup's vectors bit for
+    bit; with newer ones, each belief's vector is R_a + gamma T_a sum_o Z_o * (the newer
+    vector of that belief), computed here observation by observation."""
+    from khc.solvers import dense
+
+    if chunk:
+        monkeypatch.setattr(dense, "CHUNK_ENTRIES", chunk)
+    model = cassandra.read(path)
+    d = dense._Dense(model)
+    rng = np.random.default_rng(1)
+    B = np.vstack([np.eye(d.nS), rng.dirichlet(np.ones(d.nS), size=30)])
+    P = d.prepare(B, np.ones((len(B), d.nA), dtype=bool))
+    assert chunk is None or len(P) > 1
+    V = rng.normal(size=(len(B), d.nS)) * 10.0              # one vector per belief (generic:
+    src = rng.permutation(len(B))                           # no near-ties between them)
+    G = V[src]                                              # vector k is belief src[k]'s
+    alpha, act, _ = d.backup(P, G)                          # choices made against G
+    np.testing.assert_array_equal(d.reevaluate(P, V, src), alpha)
+    newer = alpha + rng.random(alpha.shape)                 # any vectors, one per belief
+    got = d.reevaluate(P, newer, src)
+    for n in range(len(B)):
+        a = act[n]
+        bt = B[n] @ d.T[a]
+        W = np.zeros(d.nS)
+        for o in range(d.nO):
+            p = bt @ d.Z[a, :, o]
+            k = (G @ (bt * d.Z[a, :, o] / p)).argmax() if p > 1e-12 else (G @ bt).argmax()
+            W += d.Z[a, :, o] * newer[src[k]]
+        np.testing.assert_allclose(got[n], d.R[a] + d.gamma * d.T[a] @ W, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("path", LOCAL[-3:] + HARD[:3], ids=os.path.basename)
+def test_reevaluation_keeps_the_bounds(path, monkeypatch):
+    """Solving with a re-evaluation after every sweep, or with none: both lower bounds are
+    below the upper bound, within the precision of each other."""
+    from khc.solvers import dense
+
+    model = cassandra.read(path)
+    settings = Settings(precision=5.0, time_limit=10.0)
+    results = []
+    for least in (0, 10**9):
+        monkeypatch.setattr(dense, "REEVALUATE_MIN", least)
+        results.append(solve(model, "dense", settings))
+    for r in results:
+        assert r.lower <= r.upper + 1e-9
+    assert abs(results[0].lower - results[1].lower) <= settings.precision
+
+
 def test_the_first_beliefs_are_the_start_and_the_other_corners():
     from khc.solvers.dense import _first_beliefs
 
