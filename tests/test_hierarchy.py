@@ -172,6 +172,23 @@ def test_abstract_level_rows_sum_to_one(compiled_p12) -> None:
                 assert row.sum() == pytest.approx(1.0)
 
 
+
+def test_an_abstract_action_changes_only_its_source_node(compiled_p12) -> None:
+    """eq:T-not-s0 and eq:O-aa: the level model's T is the identity but the source's row, which
+    is the simulated outcome; Z is the identity (a well-formed csr either way)."""
+    h, _ = compiled_p12
+    for d in range(1, h.sst.depth):
+        n = h.sst.levels[d].size
+        model = h.models[d]
+        for k, aa in enumerate(a for a in h.actions if a.level == d):
+            expected = np.eye(n)
+            expected[aa.source] = aa.row(n, h.options.simulations)
+            t = model.T[k]
+            assert t.has_canonical_format and t.shape == (n, n)
+            assert np.count_nonzero(t.data) == t.nnz
+            np.testing.assert_array_equal(t.toarray(), expected)
+            np.testing.assert_array_equal(model.Z[k].toarray(), np.eye(n))
+
 def test_one_abstract_action_per_ordered_neighbour_pair(compiled_p12) -> None:
     h, _ = compiled_p12
     for d in range(1, h.sst.depth):

@@ -156,13 +156,19 @@ def bottom_level(bottom: Bottom) -> LevelModel:
 def abstract_level(names: tuple[str, ...], actions: list[AbstractAction],
                    simulations: int) -> LevelModel:
     n = len(names)
-    T, Z = [], []
-    eye = sp.identity(n, format="csr")
+    T = []
     for aa in actions:
-        t = sp.lil_array(eye)
-        t[aa.source, :] = aa.row(n, simulations)
-        T.append(sp.csr_array(t))
-        Z.append(sp.csr_array(eye))
+        # the identity, but the source's row: the simulated outcomes (csr built directly)
+        row = aa.row(n, simulations)
+        cols = np.flatnonzero(row)
+        s = aa.source
+        indptr = np.concatenate([np.arange(s + 1), s + len(cols) + np.arange(n - s)])
+        indices = np.concatenate([np.arange(s), cols, np.arange(s + 1, n)])
+        data = np.concatenate([np.ones(s), row[cols], np.ones(n - s - 1)])
+        T.append(sp.csr_array((data, indices.astype(np.int32), indptr.astype(np.int32)),
+                              shape=(n, n)))
+    eye = sp.identity(n, format="csr")
+    Z = [eye] * len(actions)             # an abstract action observes the node reached
     return LevelModel(names, tuple(a.name for a in actions), names, tuple(T), tuple(Z), None,
                       np.asarray([a.source for a in actions], dtype=np.int64),
                       np.asarray([a.mean_steps for a in actions]))
