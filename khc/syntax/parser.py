@@ -19,6 +19,7 @@ from khc import diagnostics as D
 from khc.diagnostics import Diagnostic, Span
 from khc.resources import grammar_dir
 from khc.syntax import ast as A
+from khc.syntax import tables
 from khc.syntax.fastpairs import extract_pairs, lexical_ranges
 
 #: Stop after this many syntax errors in one file (the rest are usually consequences).
@@ -309,7 +310,8 @@ def _grammar() -> str:
 
 @cache
 def _parser() -> Lark:
-    return Lark(_grammar(), parser="lalr", propagate_positions=True, maybe_placeholders=True)
+    return tables.parser(_grammar(), parser="lalr", propagate_positions=True,
+                         maybe_placeholders=True)
 
 
 @cache
@@ -435,7 +437,7 @@ def _pretty_expected(expected) -> set[str]:
 
 @cache
 def _example_parser() -> Lark:
-    return Lark(_grammar(), parser="lalr")
+    return tables.parser(_grammar(), parser="lalr")
 
 
 def statement_bounds(text: str, pos: int) -> tuple[int, int]:
