@@ -44,6 +44,57 @@ def test_hierarchical_state_of_c12(p12) -> None:
         ["root", "B2", "R3", "S6", "C12"]
 
 
+
+def _same_model(a, b) -> None:
+    assert (a.states, a.actions, a.observations) == (b.states, b.actions, b.observations)
+    for x, y in ((a.T, b.T), (a.Z, b.Z), (a.R, b.R), ((a.start,), (b.start,))):
+        assert all(np.asarray(u).tobytes() == np.asarray(v).tobytes() for u, v in zip(x, y))
+
+
+def test_one_skeleton_serves_every_goal_of_its_sibling_group(p12) -> None:
+    """A request's local POMDP from the sibling group's shared skeleton is, for every goal in
+    the group, the one build_local makes from scratch (the skeleton is never changed)."""
+    from khc.hierarchy.local import build_local
+
+    h, _ = p12
+    opts = h.options
+    for i in range(1, h.sst.depth + 1):
+        level, above = h.sst.levels[i], h.sst.levels[i - 1]
+        for siblings in above.children_of(level):
+            skeleton = h.local_skeleton(i, siblings, i > 1)
+            for goal in siblings.tolist() + siblings.tolist()[:1]:
+                names = (level.names[goal], level.names[goal])
+                got = skeleton.with_goal({goal}, opts.rewards(), names, local_policy=True)
+                ref = build_local(h.models[i], siblings, {goal}, level.neighbours,
+                                  opts.rewards(), opts.discount, names, local_policy=True,
+                                  with_help=i > 1)
+                _same_model(got.model, ref.model)
+                assert got.goal.tolist() == ref.goal.tolist()
+
+
+def test_prepared_requests_build_no_skeleton(p12, monkeypatch) -> None:
+    """HP's initialisation builds every sibling group's skeleton; a request after it builds
+    none, and plans the same policies as one on a fresh hierarchy."""
+    import khc.hierarchy.build as build
+    from khc.run.planners import planner
+
+    h, path = p12
+    fresh = khc.load(path)
+    expected, _ = plan(fresh, "C7")
+    hp = planner("hp", h)
+    assert hp.init_time_s > 0
+    groups = sum(len(h.sst.levels[i - 1].children_of(h.sst.levels[i]))
+                 for i in range(1, h.sst.depth + 1))
+    assert len(h._skeletons) == groups
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a request built a skeleton")
+    monkeypatch.setattr(build, "local_skeleton", refuse)
+    got, _ = plan(h, "C7")
+    for p, q in zip(got, expected):
+        _same_model(p.local.model, q.local.model)
+        np.testing.assert_array_equal(p.alphas, q.alphas)
+
 def test_local_policies_of_a_request(p12) -> None:
     h, _ = p12
     policies, seconds = plan(h, "C12")

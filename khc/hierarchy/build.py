@@ -37,7 +37,8 @@ import scipy.sparse as sp
 from khc import __version__
 from khc.fsutil import atomic_write_bytes
 from khc.hierarchy.canon import Relabelling, canonical
-from khc.hierarchy.local import LevelModel, LocalPOMDP, Rewards, build_local
+from khc.hierarchy.local import LevelModel, LocalPOMDP, LocalSkeleton, Rewards, \
+    local_skeleton
 from khc.hierarchy.sst import SST
 from khc.weigh import Bottom
 
@@ -118,6 +119,22 @@ class Hierarchy:
     actions: tuple[AbstractAction, ...]
     options: Options
     stats: dict = field(default_factory=dict)
+    #: request skeletons built so far (:meth:`local_skeleton`)
+    _skeletons: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def local_skeleton(self, depth: int, states: np.ndarray, with_help: bool) -> LocalSkeleton:
+        """What every request's local POMDP over ``states`` of SST level ``depth`` shares,
+        whatever its goal (:class:`khc.hierarchy.local.LocalSkeleton`), built once per
+        hierarchy: HP's local policies of one sibling group, TLP's final policies over one
+        top-level node."""
+        states = np.asarray(states, dtype=np.int64)
+        key = (depth, states.tobytes(), with_help)
+        got = self._skeletons.get(key)
+        if got is None:
+            got = local_skeleton(self.models[depth], states, self.sst.levels[depth].neighbours,
+                                 self.options.discount, with_help=with_help)
+            self._skeletons[key] = got
+        return got
 
     def plan(self, goal: str | int, *, start: str | int | None = None, belief=None,
              max_steps: int | None = None, confidence: float | None = None,
@@ -466,11 +483,13 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             children = level.children_of(below)
             specs = []
             for i in range(level.size):
+                # every abstract action from s_i shares all but its goal's part
+                skeleton = local_skeleton(below_model, children[i], below.neighbours,
+                                          options.discount)
                 for j in level.neighbours[i]:
                     j = int(j)
-                    local = build_local(below_model, children[i], set(children[j].tolist()),
-                                        below.neighbours, options.rewards(), options.discount,
-                                        (level.names[i], level.names[j]))
+                    local = skeleton.with_goal(set(children[j].tolist()), options.rewards(),
+                                               (level.names[i], level.names[j]))
                     relabel = canonical(local, _problem(local, below_model.steps, None)[1])
                     problem = _problem(local, below_model.steps, relabel)
                     key = content_key(local, options, below_model.steps, problem=problem)

@@ -115,6 +115,59 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
     ``terminate`` is rewarded from the goal only (``eq:help-R-mod-1``), and ``with_help`` adds
     the ``help`` action that leaves ``extra`` (``eq:help-T-add-1`` … ``eq:help-R-add-2``).
     """
+    return local_skeleton(level, children_i, neighbours, discount, with_help=with_help
+                          ).with_goal(children_j, rewards, names, local_policy=local_policy)
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class LocalSkeleton:
+    """The part of a local POMDP over ``children_i`` that no goal changes: its states, actions
+    and observations, ``Z``, and ``T`` but for where ``terminate`` leads from the non-special
+    states (:func:`local_skeleton`). Every abstract action from one node, and every local
+    policy of one sibling group, shares it; :meth:`with_goal` completes it."""
+
+    level: LevelModel
+    states: np.ndarray
+    n_children: int
+    acts: list[int]
+    obs: np.ndarray
+    local_pos: np.ndarray
+    T: np.ndarray
+    Z: np.ndarray
+    discount: float
+    with_help: bool
+    names: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]
+
+    def with_goal(self, children_j: set[int], rewards: Rewards, names: tuple[str, str], *,
+                  local_policy: bool = False) -> LocalPOMDP:
+        """The local POMDP whose goal states are ``children_j`` (level indices): the abstract
+        action's, or with ``local_policy`` a request's local policy (:func:`build_local`)."""
+        states, level = self.states, self.level
+        n = len(states)
+        nA, nS = self.T.shape[0], self.T.shape[1]
+        term = len(self.acts)
+        in_j = np.zeros(len(level.states), dtype=bool)
+        in_j[np.fromiter(children_j, dtype=np.int64, count=len(children_j))] = True
+        goal = np.flatnonzero(in_j[states])
+        is_goal = np.zeros(nS, dtype=bool)
+        is_goal[goal] = True
+        T = self.T.copy()
+        T[term, np.arange(n), np.where(is_goal[:n], n + 1, n + 2)] = 1.0  # eq:aa-t-5, eq:aa-t-6
+        R = _rewards(level, self.acts, states, self.local_pos, self.n_children, is_goal,
+                     rewards, nA, nS, local_policy, term + 1 if self.with_help else None)
+        start = np.zeros(nS)
+        start[:self.n_children] = 1.0 / self.n_children
+        model = POMDP(*self.names, tuple(T), tuple(self.Z), tuple(R), self.discount, start,
+                      "reward", None, {"abstract_action": f"{names[0]} -> {names[1]}"})
+        return LocalPOMDP(model, states, self.n_children, np.asarray(self.acts, dtype=np.int64),
+                          self.obs, goal)
+
+
+def local_skeleton(level: LevelModel, children_i: np.ndarray,
+                   neighbours: tuple[np.ndarray, ...], discount: float, *,
+                   with_help: bool = False) -> LocalSkeleton:
+    """What every local POMDP over ``children_i`` shares, whatever its goal
+    (:class:`LocalSkeleton`)."""
     inside_children = np.sort(np.asarray(children_i, dtype=np.int64))
     child_set = set(inside_children.tolist())
     periph = sorted({int(n) for c in inside_children for n in neighbours[c]} - child_set)
@@ -168,9 +221,6 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
     obs_pos[obs] = np.arange(len(obs))
 
     Z = np.zeros((nA, nS, nO))
-    in_j = np.zeros(nL, dtype=bool)
-    in_j[np.fromiter(children_j, dtype=np.int64, count=len(children_j))] = True
-    goal = np.flatnonzero(in_j[states])
     if acts:
         m = len(acts)
         T[:m, :n, x_extra] = np.clip(total[:m] - T[:m, :n, :n].sum(axis=2), 0.0, None)
@@ -179,33 +229,23 @@ def build_local(level: LevelModel, children_i: np.ndarray, children_j: set[int],
         np.add.at(Z, (zk, zi, obs_pos[zc]), zv)                # eq:aa-o-1
         Z[:m, x_g, o_none] = Z[:m, x_ng, o_none] = 1.0         # eq:aa-o-3
         Z[:m, x_extra, o_extra] = 1.0                          # eq:aa-o-4
-    # terminate: eq:aa-t-4, eq:aa-t-5, eq:aa-t-6, eq:aa-o-2
+    # terminate: eq:aa-t-4, eq:aa-o-2; from extra eq:aa-t-6 (no goal is there), or with help
+    # eq:help-T-mod-1 (it stays); from the other states LocalSkeleton.with_goal (eq:aa-t-5)
     T[term, x_g, x_g] = T[term, x_ng, x_ng] = 1.0
-    is_goal = np.zeros(nS, dtype=bool)
-    is_goal[goal] = True
-    T[term, np.arange(n + 1), np.where(is_goal[:n + 1], x_g, x_ng)] = 1.0
+    T[term, x_extra, x_extra if with_help else x_ng] = 1.0
     if with_help:
-        T[term, x_extra, :] = 0.0
-        T[term, x_extra, x_extra] = 1.0                        # eq:help-T-mod-1
         T[helper, :, x_ng] = 1.0                               # eq:help-T-add-1
         T[helper, x_g, :] = 0.0
         T[helper, x_g, x_g] = 1.0                              # eq:help-T-add-2
         Z[helper, :, o_none] = 1.0                             # eq:help-O-add
     Z[term, :, o_none] = 1.0
 
-    R = _rewards(level, acts, states, local_pos, len(inside_children), is_goal, rewards, nA, nS,
-                 local_policy, helper)
     local_names = tuple(level.states[s] for s in states) + (EXTRA, ABSB_G, ABSB_NG)
     action_names = tuple(level.actions[a] for a in acts) + (TERMINATE,) + \
         ((HELP,) if with_help else ())
     obs_names = tuple(level.observations[o] for o in obs) + (NONE, EXTRA)
-    start = np.zeros(nS)
-    start[:len(inside_children)] = 1.0 / len(inside_children)
-    model = POMDP(local_names, action_names, obs_names, tuple(T), tuple(Z), tuple(R),
-                  float(discount), start, "reward", None,
-                  {"abstract_action": f"{names[0]} -> {names[1]}"})
-    return LocalPOMDP(model, states, len(inside_children), np.asarray(acts, dtype=np.int64),
-                      obs, goal)
+    return LocalSkeleton(level, states, len(inside_children), acts, obs, local_pos, T, Z,
+                         float(discount), with_help, (local_names, action_names, obs_names))
 
 
 def _rows(m, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

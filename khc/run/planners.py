@@ -28,7 +28,7 @@ import numpy as np
 
 from khc.errors import UsageError
 from khc.hierarchy.build import Hierarchy
-from khc.hierarchy.local import build_local
+from khc.hierarchy.local import local_skeleton
 from khc.run.policy import (
     Event,
     HierarchicalPolicy,
@@ -36,6 +36,7 @@ from khc.run.policy import (
     PolicyRun,
     RunFailure,
     RunLimits,
+    prepare_requests,
     solved_policy,
 )
 
@@ -48,15 +49,18 @@ def _bottom(h: Hierarchy):
 
 
 def _goal_policy(run: PolicyRun, prefix: str, states: np.ndarray, with_help: bool,
-                 cache: dict | None) -> tuple[list[Policy], float]:
+                 cache: dict | None, *, shared: bool) -> tuple[list[Policy], float]:
     """A request's one local policy over the bottom ``states``, ``terminate`` rewarded at the
-    goal (FP's and TLP's final policy), and the seconds planning it took."""
+    goal (FP's and TLP's final policy), and the seconds planning it took. With ``shared`` the
+    goal-independent part is the hierarchy's skeleton over ``states`` (TLP builds those at
+    its initialisation); otherwise it is built for this request (FP has no initialisation)."""
     t0 = time.perf_counter()
     d, level, model = _bottom(run.h)
     opts = run.h.options
     name = level.names[run.goal]
-    local = build_local(model, states, {run.goal}, level.neighbours, opts.rewards(),
-                        opts.discount, (prefix, name), local_policy=True, with_help=with_help)
+    skeleton = run.h.local_skeleton(d, states, with_help) if shared else \
+        local_skeleton(model, states, level.neighbours, opts.discount, with_help=with_help)
+    local = skeleton.with_goal({run.goal}, opts.rewards(), (prefix, name), local_policy=True)
     policy, saved = solved_policy(f"{prefix}:{name}", d, local, opts, model.steps, cache)
     return [policy], time.perf_counter() - t0 + saved
 
@@ -67,7 +71,8 @@ class FlatPolicy(PolicyRun):
     kind = "fp"
 
     def _plan(self, cache: dict | None) -> tuple[list[Policy], float]:
-        return _goal_policy(self, "FP", np.arange(self.h.bottom.model.n_states), False, cache)
+        return _goal_policy(self, "FP", np.arange(self.h.bottom.model.n_states), False, cache,
+                            shared=False)
 
     def _run(self) -> Generator[int, int, None]:
         while True:
@@ -87,8 +92,9 @@ class TwoLevelLegs:
     legs: dict[tuple[int, int], Policy]
     #: ``next_hop[a, g]``: the neighbour of node a on a shortest path to node g (-1: none)
     next_hop: np.ndarray
-    #: each bottom state's top-level node
+    #: each bottom state's top-level node, and each node's bottom states
     node_of: np.ndarray
+    cells: list[np.ndarray]
     init_time_s: float
 
 
@@ -125,15 +131,17 @@ def two_level_legs(h: Hierarchy, cache: dict | None = None) -> TwoLevelLegs:
     legs: dict[tuple[int, int], Policy] = {}
     saved = 0.0
     for x in range(top.size):
+        skeleton = local_skeleton(model, cells[x], level.neighbours, opts.discount)
         for y in top.neighbours[x]:
             y = int(y)
-            local = build_local(model, cells[x], set(cells[y].tolist()), level.neighbours,
-                                opts.rewards(), opts.discount, (top.names[x], top.names[y]))
+            local = skeleton.with_goal(set(cells[y].tolist()), opts.rewards(),
+                                       (top.names[x], top.names[y]))
             legs[(x, y)], s = solved_policy(f"TLP:{top.names[x]}->{top.names[y]}", d, local,
                                             opts, model.steps, cache)
             saved += s
+        h.local_skeleton(d, cells[x], True)     # what each request's final policy shares
     hop = next_hops(top.neighbours)
-    return TwoLevelLegs(legs, hop, node_of, time.perf_counter() - t0 + saved)
+    return TwoLevelLegs(legs, hop, node_of, cells, time.perf_counter() - t0 + saved)
 
 
 class TwoLevelPolicy(PolicyRun):
@@ -150,7 +158,7 @@ class TwoLevelPolicy(PolicyRun):
 
     def _plan(self, cache: dict | None) -> tuple[list[Policy], float]:
         node = self.legs.node_of[self.goal]
-        return _goal_policy(self, "TLP", np.flatnonzero(self.legs.node_of == node), True, cache)
+        return _goal_policy(self, "TLP", self.legs.cells[node], True, cache, shared=True)
 
     def _run(self) -> Generator[int, int, None]:
         target = int(self.legs.node_of[self.goal])
@@ -176,8 +184,9 @@ class TwoLevelPolicy(PolicyRun):
 @dataclass(frozen=True, eq=False, slots=True)
 class Planner:
     """A planner ready for requests: ``planner(h, goal, start=..., limits=..., cache=...)``
-    gives the run. ``init_time_s`` is what it computed before any request (TLP's legs; HP's
-    initialisation is the compile, measured there)."""
+    gives the run. ``init_time_s`` is what it computed before any request: TLP's legs and the
+    skeletons of its final policies; HP's request skeletons (:func:`prepare_requests`), to which
+    its compile adds (measured there); FP has none."""
 
     kind: str
     init_time_s: float
@@ -199,4 +208,6 @@ def planner(kind: str, h: Hierarchy, cache: dict | None = None) -> Planner:
     if kind == "tlp":
         legs = two_level_legs(h, cache)
         return Planner(kind, legs.init_time_s, legs)
+    if kind == "hp":
+        return Planner(kind, prepare_requests(h))
     return Planner(kind, 0.0)

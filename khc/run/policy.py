@@ -24,7 +24,7 @@ import numpy as np
 from khc.diagnostics import did_you_mean
 from khc.errors import UsageError
 from khc.hierarchy.build import Hierarchy, Options
-from khc.hierarchy.local import LocalPOMDP, build_local
+from khc.hierarchy.local import LocalPOMDP
 from khc.run import CONFIDENCE
 
 
@@ -169,7 +169,9 @@ def solved_policy(name: str, level: int, local: LocalPOMDP, options: Options,
 
 def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[list[Policy], float]:
     """Algorithm 2: the local policies for reaching ``goal``, top level first, and the seconds
-    spent building and solving them."""
+    spent building and solving them. What does not depend on the goal (each sibling group's
+    :meth:`Hierarchy.local_skeleton`) is built once per hierarchy: by :func:`prepare_requests`
+    before the first request, or else by the first request over that group."""
     if isinstance(goal, str):
         goal = goal_index(h, goal)
     t0 = time.perf_counter()
@@ -181,14 +183,24 @@ def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[l
         level, above = h.sst.levels[i], h.sst.levels[i - 1]
         siblings = above.children_of(level)[gh[i - 1]]
         model = h.models[i]
-        local = build_local(model, siblings, {gh[i]}, level.neighbours, opts.rewards(),
-                            opts.discount, (level.names[gh[i]], level.names[gh[i]]),
-                            local_policy=True, with_help=i > 1)
+        local = h.local_skeleton(i, siblings, i > 1).with_goal(
+            {gh[i]}, opts.rewards(), (level.names[gh[i]], level.names[gh[i]]), local_policy=True)
         policy, s = solved_policy(f"LP{i}:{level.names[gh[i]]}", i, local, opts, model.steps,
                                   cache)
         out.append(policy)
         saved += s
     return out, time.perf_counter() - t0 + saved
+
+
+def prepare_requests(h: Hierarchy) -> float:
+    """Build every sibling group's request skeleton (what :func:`plan` needs whatever the
+    goal), as an initialisation before requests; returns the seconds it took."""
+    t0 = time.perf_counter()
+    for i in range(1, h.sst.depth + 1):
+        for siblings in h.sst.levels[i - 1].children_of(h.sst.levels[i]):
+            if len(siblings):
+                h.local_skeleton(i, siblings, i > 1)
+    return time.perf_counter() - t0
 
 
 # --------------------------------------------------------------------------------- execution
