@@ -397,31 +397,52 @@ class _Dense:
     def fib(self, Q: np.ndarray, clock, precision: float, lower: float, ret_q=False):
         """An upper bound at the start belief: FIB iterates from the MDP values ``Q`` (each one
         a bound), until they settle, the gap to ``lower`` is within ``precision``, or the time
-        share runs out. One iteration is one batched product: ``T_a diag(Z(., a, o))`` (the
-        matrices are built once per model) times the current values, for every reachable
-        ``(a, o)`` at once."""
+        share runs out. One iteration is a few array operations (:meth:`fib_operands`, built once
+        per model)."""
         start = self.start
         g = self.gamma
         up = float((Q @ start).max())
         if g == 0.0 or up - lower <= precision:
             return (up, Q) if ret_q else up
         if self._fib is None:
-            # one (S, S') matrix T(s, a, s') Z(s', a, o) per reachable (a, o), ordered by action
-            a_i, o_i = np.nonzero(self.Z.any(axis=1))                   # sorted by (a, o)
-            TZ = self.T[a_i] * self.Z[a_i, :, o_i][:, None, :]            # (groups, S, S')
-            self._fib = (TZ, np.searchsorted(a_i, np.arange(self.nA)))    # every action has one
-        TZ, act_first = self._fib
+            self._fib = self.fib_operands()[1]
+        step = self._fib
         tol = precision * (1.0 - g) / g * FIB_TOL
         deadline = min(clock.deadline, clock.t0 + FIB_SHARE * clock.limit)
         for _ in range(FIB_ITERATIONS):
-            best = np.matmul(TZ, Q.T).max(axis=2)                         # (groups, S)
-            new = np.minimum(self.R + g * np.add.reduceat(best, act_first, axis=0), Q)
+            new = np.minimum(self.R + g * step(Q), Q)
             delta = float(np.abs(new - Q).max())
             Q = new
             up = float((Q @ start).max())
             if delta <= tol or up - lower <= precision or time.perf_counter() > deadline:
                 break
         return (up, Q) if ret_q else up
+
+
+    def fib_operands(self, dense: bool | None = None):
+        """The FIB step ``Q -> (A, S)``: ``sum_o max_a' sum_s' T(s, a, s') Z(s', a, o)
+        Q(s', a')``. Either one batched product of an ``(S, S')`` matrix per reachable ``(a, o)``
+        (fast on the small models), or products over the nonzeros of ``Z`` only (each state
+        gives a few observations: far less memory on large ones); ``dense=None`` takes the one
+        with the smaller arrays. Returns whether it is the first, and the step."""
+        Zt = self.Z.transpose(0, 2, 1)                                    # (A, O, S)
+        a_i, o_i, s_i = np.nonzero(Zt > 0)                                 # sorted by (a, o)
+        groups = np.flatnonzero(np.r_[True, (a_i[1:] != a_i[:-1]) | (o_i[1:] != o_i[:-1])])
+        act_first = np.searchsorted(a_i[groups], np.arange(self.nA))      # every action has one
+        if dense is None:
+            dense = len(groups) * self.nS <= len(a_i) * self.nA
+        if dense:
+            ga, go = a_i[groups], o_i[groups]
+            TZ = self.T[ga] * self.Z[ga, :, go][:, None, :]                # (groups, S, S')
+            return True, lambda Q: np.add.reduceat(np.matmul(TZ, Q.T).max(axis=2), act_first,
+                                                   axis=0)
+        M = self.T[a_i, :, s_i] * Zt[a_i, o_i, s_i][:, None]              # (NZ, S)
+
+        def step(Q):
+            C = M[:, :, None] * Q.T[s_i][:, None, :]                      # (NZ, S, A')
+            return np.add.reduceat(np.add.reduceat(C, groups, axis=0).max(axis=2), act_first,
+                                   axis=0)
+        return False, step
 
 
 class _Chunk:

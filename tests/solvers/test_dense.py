@@ -204,6 +204,38 @@ def test_reevaluation_keeps_the_bounds(path, monkeypatch):
     assert abs(results[0].lower - results[1].lower) <= settings.precision
 
 
+
+@pytest.mark.parametrize("path", LOCAL[:2] + LOCAL[-2:] + HARD[:1], ids=os.path.basename)
+def test_both_fib_steps_agree(path):
+    """The FIB step as one product per reachable (a, o) and over the nonzeros of Z give the
+    same values; the automatic choice takes the one with the smaller arrays (the dense
+    matrices would be quadratic in the states per observation)."""
+    from khc.solvers import dense
+
+    d = dense._Dense(cassandra.read(path))
+    Q = d.mdp_q()
+    for _ in range(3):
+        a, b = d.fib_operands(dense=True)[1](Q), d.fib_operands(dense=False)[1](Q)
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9)
+        Q = np.minimum(d.R + d.gamma * a, Q)
+    assert dense._Dense(_grid_like(300)).fib_operands()[0] is False  # 300 states: over Z's nonzeros
+
+
+def _grid_like(n: int):
+    """A 300-state chain whose every state gives one of three observations near it."""
+    from khc.pomdp.model import from_dense
+    T = np.zeros((2, n, n))
+    T[0, np.arange(n), np.minimum(np.arange(n) + 1, n - 1)] = 1.0
+    T[1, np.arange(n), np.maximum(np.arange(n) - 1, 0)] = 1.0
+    Z = np.zeros((2, n, n))
+    for s in range(n):
+        near = [o for o in (s - 1, s, s + 1) if 0 <= o < n]
+        Z[:, s, near] = 1.0 / len(near)
+    R = np.zeros((2, n))
+    R[:, n - 1] = 1.0
+    return from_dense([f"s{i}" for i in range(n)], ["r", "l"], [f"o{i}" for i in range(n)],
+                      T, Z, R, 0.9)
+
 def test_the_first_beliefs_are_the_start_and_the_other_corners():
     from khc.solvers.dense import _first_beliefs
 
