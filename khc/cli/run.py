@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
             trace.close()
     summary = summarise(episodes)
     summary["planner"] = args.planner
-    summary["init_time_s"] = chosen.init_time_s if args.planner == "tlp" else None
+    summary["init_time_s"] = chosen.init_time_s if args.planner != "fp" else None
     if args.format == "json":
         print(json.dumps(summary, sort_keys=True), file=out)
     elif not verbose:

@@ -50,11 +50,14 @@ def parser(grammar: str, **options) -> Lark:
     if cached is not None:
         return cached
     built = Lark(grammar, **options)
-    data, memo = built.memo_serialize([TerminalDef, Rule])
+    try:
+        data, memo = built.memo_serialize([TerminalDef, Rule])
+        text = json.dumps(_encode({"data": data, "memo": memo}), separators=(",", ":"))
+    except (AttributeError, TypeError):
+        return built                # a lark that serialises otherwise: no cache, as before
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, json.dumps(_encode({"data": data, "memo": memo}),
-                                           separators=(",", ":")))
+        atomic_write_text(path, text)
     except (OSError, InputError):
         return built                # a read-only cache only costs the build, every run
     return built
