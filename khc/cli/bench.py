@@ -298,8 +298,9 @@ def report(rows: list[dict], meta: dict, figures: list[str]) -> str:
         "* Planning time per request is the time building and solving the request's policies "
         "(HP: one per level; FP: the flat POMDP; TLP: the goal building's POMDP). A policy "
         "reused from an earlier run with the same goal reports the time computing it took.",
-        "* Initialisation: HP's is the whole compile of the world (parse, ground, hierarchy); "
-        "TLP's is solving its building-to-building legs. FP has none.",
+        "* Initialisation: HP's is the whole compile of the world (parse, ground, hierarchy) "
+        "and its request skeletons; TLP's is solving its building-to-building legs and its "
+        "final policies' skeletons. FP has none.",
         "* The same executor and run rules for all: exact Bayes filter, the arrival confidence "
         "0.95, at most 2 × cells + 20 concrete steps.",
         "",
