@@ -197,7 +197,8 @@ def run_unit(unit: Unit, opts: BenchOptions, tick: Tick | None = None) -> list[d
         compile_s = time.perf_counter() - t0
     cache: dict = {}
     planner = make_planner(unit.planner, h, cache)
-    # HP's initialisation is the compile and its request skeletons; TLP's its legs
+    # HP's initialisation is the compile and its request skeletons; TLP's, its legs and the
+    # skeletons of its final policies (both in planner.init_time_s)
     init = compile_s + planner.init_time_s if unit.planner == "hp" else planner.init_time_s
     paths = ShortestPaths(h.bottom.model)
     pairs = draw_pairs(h, opts.runs, opts.seed, unit.world)
