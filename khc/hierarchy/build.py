@@ -35,7 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from khc import __version__
-from khc.fsutil import atomic_write_bytes
+from khc.fsutil import atomic_write_bytes, user_cache_dir
 from khc.hierarchy.canon import Relabelling, canonical
 from khc.hierarchy.local import LevelModel, LocalPOMDP, LocalSkeleton, Rewards, \
     local_skeleton
@@ -346,8 +346,7 @@ class Cache:
 
 
 def default_cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "khc" / "aa"
+    return user_cache_dir() / "aa"
 
 
 # ------------------------------------------------------------------------------------ build

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 
 import lark
@@ -22,7 +21,7 @@ from lark.grammar import Rule
 from lark.lexer import TerminalDef
 
 from khc.errors import InputError
-from khc.fsutil import atomic_write_text
+from khc.fsutil import atomic_write_text, user_cache_dir
 
 #: Bump when the encoding below changes.
 FORMAT = 1
@@ -31,8 +30,7 @@ _ITEMS, _TUPLE = "\u0000items", "\u0000tuple"
 
 
 def cache_folder() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "khc" / "grammar"
+    return user_cache_dir() / "grammar"
 
 
 def cache_path(grammar: str, options: dict) -> Path:
