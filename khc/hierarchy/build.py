@@ -40,6 +40,7 @@ from khc.hierarchy.canon import Relabelling, canonical
 from khc.hierarchy.local import LevelModel, LocalPOMDP, LocalSkeleton, Rewards, \
     local_skeleton
 from khc.hierarchy.sst import SST
+from khc.pomdp.model import stacked
 from khc.weigh import Bottom
 
 #: Bump when what a cache entry means changes (its key or its content).
@@ -246,8 +247,7 @@ def solve_and_simulate(task: tuple) -> dict:
     solve_time = time.perf_counter() - t0
     policy = result.policy
     rng = np.random.default_rng([options.seed, int(key[:15], 16)])
-    T = np.stack([np.asarray(t) for t in model.T])
-    Z = np.stack([np.asarray(z) for z in model.Z])
+    T, Z = stacked(model.T), stacked(model.Z)
     ends, mean_steps = simulate(T, Z, policy.alphas, policy.actions, n_children, n_inside,
                                 np.asarray(steps, dtype=np.float64), options.simulations,
                                 options.max_steps, rng)
