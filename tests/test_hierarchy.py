@@ -557,6 +557,16 @@ def test_a_changed_entry_changes_the_key(sections) -> None:
     assert a != b
 
 
+def test_a_new_revision_of_the_solver_misses_the_cache(sections, monkeypatch) -> None:
+    """Entries solved by a backend whose answers have changed since are not found again."""
+    from khc.solvers import get
+
+    locals_, steps, opts = sections
+    before = content_key(locals_[0], opts, steps)
+    monkeypatch.setattr(type(get(opts.solver)), "revision", get(opts.solver).revision + 1)
+    assert content_key(locals_[0], opts, steps) != before
+
+
 def test_the_relabelling_keeps_the_blocks(sections) -> None:
     locals_, steps, _ = sections
     for local in locals_:

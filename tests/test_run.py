@@ -53,8 +53,10 @@ def _same_model(a, b) -> None:
 
 def test_one_skeleton_serves_every_goal_of_its_sibling_group(p12) -> None:
     """A request's local POMDP from the sibling group's shared skeleton is, for every goal in
-    the group, the one build_local makes from scratch (the skeleton is never changed)."""
-    from khc.hierarchy.local import build_local
+    the group, the one build_local makes from scratch (the skeleton is never changed), and its
+    rewards (the group's shared ones but for terminate's) are those of eq:aa-r-* and
+    eq:help-R-* computed for that goal alone."""
+    from khc.hierarchy.local import _rewards, build_local
 
     h, _ = p12
     opts = h.options
@@ -70,6 +72,14 @@ def test_one_skeleton_serves_every_goal_of_its_sibling_group(p12) -> None:
                                   with_help=i > 1)
                 _same_model(got.model, ref.model)
                 assert got.goal.tolist() == ref.goal.tolist()
+                nA, nS = skeleton.T.shape[:2]
+                is_goal = np.zeros(nS, dtype=bool)
+                is_goal[got.goal] = True
+                direct = _rewards(h.models[i], skeleton.acts, skeleton.states,
+                                  skeleton.local_pos, skeleton.n_children, is_goal,
+                                  opts.rewards(), nA, nS, True,
+                                  len(skeleton.acts) + 1 if skeleton.with_help else None)
+                assert got.model.stack("R").tobytes() == direct.tobytes()
 
 
 def test_prepared_requests_build_no_skeleton(p12, monkeypatch) -> None:

@@ -35,7 +35,6 @@ import numpy as np
 from khc import __version__
 from khc.errors import InputError
 from khc.fsutil import atomic_write_bytes
-from khc.pomdp.model import stacked
 
 FORMAT = "khc-hpomdp"
 FORMAT_VERSION = 1
@@ -85,9 +84,9 @@ def members_of(h, sources: list[str]) -> tuple[dict[str, bytes], dict]:
     for n, aa in enumerate(h.actions):
         loc = aa.local
         lm = loc.model
-        out[f"aa/{n}.T.npy"] = _npy(stacked(lm.T))
-        out[f"aa/{n}.Z.npy"] = _npy(stacked(lm.Z))
-        out[f"aa/{n}.R.npy"] = _npy(stacked(lm.R))
+        out[f"aa/{n}.T.npy"] = _npy(lm.stack("T"))
+        out[f"aa/{n}.Z.npy"] = _npy(lm.stack("Z"))
+        out[f"aa/{n}.R.npy"] = _npy(lm.stack("R"))
         out[f"aa/{n}.json"] = _json({
             "state_names": list(lm.states), "action_names": list(lm.actions),
             "observation_names": list(lm.observations), "discount": lm.discount,

@@ -40,7 +40,6 @@ from khc.hierarchy.canon import Relabelling, canonical
 from khc.hierarchy.local import LevelModel, LocalPOMDP, LocalSkeleton, Rewards, \
     local_skeleton
 from khc.hierarchy.sst import SST
-from khc.pomdp.model import stacked
 from khc.weigh import Bottom
 
 #: Bump when what a cache entry means changes (its key or its content).
@@ -198,8 +197,12 @@ def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray,
     given: :mod:`khc.hierarchy.canon`), its actions' step counts, the options. ``problem`` is
     :func:`_problem`'s answer when the caller has it already."""
     m, steps = problem or _problem(local, level_steps, relabel)
+    from khc.solvers import get
+
     h = hashlib.sha256()
-    h.update(f"khc-aa/{CACHE_FORMAT}/{__version__}\n".encode())
+    # the backend's revision: a cache written by a build whose solver gave other vectors for
+    # the same model is not this build's answer (same input, same artefact, cache or not)
+    h.update(f"khc-aa/{CACHE_FORMAT}/{__version__}/{get(options.solver).revision}\n".encode())
     h.update(json.dumps(options.solve_key(), sort_keys=True).encode())
     h.update(b"\n")
     h.update(np.ascontiguousarray(steps, dtype=np.float64).tobytes())
@@ -247,7 +250,7 @@ def solve_and_simulate(task: tuple) -> dict:
     solve_time = time.perf_counter() - t0
     policy = result.policy
     rng = np.random.default_rng([options.seed, int(key[:15], 16)])
-    T, Z = stacked(model.T), stacked(model.Z)
+    T, Z = model.stack("T"), model.stack("Z")
     ends, mean_steps = simulate(T, Z, policy.alphas, policy.actions, n_children, n_inside,
                                 np.asarray(steps, dtype=np.float64), options.simulations,
                                 options.max_steps, rng)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from khc.hierarchy.local import LocalPOMDP
-from khc.pomdp.model import POMDP, stacked
+from khc.pomdp.model import POMDP, from_dense
 
 #: Refinement rounds at most after each individualisation (colours stop splitting long before:
 #: a round that splits no class ends refinement).
@@ -66,12 +66,13 @@ class Relabelling:
     def model(self, m: POMDP) -> POMDP:
         """``m`` with its states, actions and observations in canonical order."""
         s, a, o = self.states, self.actions, self.observations
-        T = tuple(stacked(m.T)[np.ix_(a, s, s)])
-        Z = tuple(stacked(m.Z)[np.ix_(a, s, o)])
-        R = tuple(stacked(m.R)[np.ix_(a, s, s)])
-        return POMDP(tuple(m.states[i] for i in s), tuple(m.actions[i] for i in a),
-                     tuple(m.observations[i] for i in o), T, Z, R, m.discount,
-                     np.asarray(m.start)[s], m.values, None, dict(m.meta))
+        T = m.stack("T")[np.ix_(a, s, s)]
+        Z = m.stack("Z")[np.ix_(a, s, o)]
+        R = m.stack("R")[np.ix_(a, s, s)]
+        out = from_dense(tuple(m.states[i] for i in s), tuple(m.actions[i] for i in a),
+                         tuple(m.observations[i] for i in o), T, Z, R, m.discount,
+                         np.asarray(m.start)[s], m.values, m.meta)
+        return out
 
     def alphas_back(self, alphas: np.ndarray, actions: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
@@ -105,7 +106,7 @@ def canonical(local: LocalPOMDP, steps: np.ndarray) -> Relabelling:
     """The canonical relabelling of ``local``'s model; ``steps[a]`` is local action ``a``'s
     mean number of concrete steps (part of what makes two actions the same)."""
     m = local.model
-    T, Z, R = stacked(m.T), stacked(m.Z), stacked(m.R)
+    T, Z, R = m.stack("T"), m.stack("Z"), m.stack("R")
     nA, nS, nO = T.shape[0], T.shape[1], Z.shape[2]
     n_inside, n_real_a, n_real_o = len(local.states), len(local.actions), nO - 2
 

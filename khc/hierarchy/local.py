@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from khc.pomdp.model import POMDP
+from khc.pomdp.model import POMDP, from_dense
 
 EXTRA, ABSB_G, ABSB_NG = "extra", "absb_g", "absb_ng"
 TERMINATE = "terminate"
@@ -137,6 +137,9 @@ class LocalSkeleton:
     discount: float
     with_help: bool
     names: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]
+    #: the rewards of a request's local policies but for ``terminate`` from the non-special
+    #: states and ``extra`` (:meth:`with_goal`), per :class:`Rewards`, built on first use
+    _request_R: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def with_goal(self, children_j: set[int], rewards: Rewards, names: tuple[str, str], *,
                   local_policy: bool = False) -> LocalPOMDP:
@@ -153,12 +156,24 @@ class LocalSkeleton:
         is_goal[goal] = True
         T = self.T.copy()
         T[term, np.arange(n), np.where(is_goal[:n], n + 1, n + 2)] = 1.0  # eq:aa-t-5, eq:aa-t-6
-        R = _rewards(level, self.acts, states, self.local_pos, self.n_children, is_goal,
-                     rewards, nA, nS, local_policy, term + 1 if self.with_help else None)
+        helper = term + 1 if self.with_help else None
+        if local_policy and not is_goal[self.n_children:].any():
+            # a request's goal is among the children: only terminate's rewards depend on it
+            # (eq:help-R-mod-1), the rest is the same for every goal of the sibling group
+            base = self._request_R.get(rewards)
+            if base is None:
+                base = self._request_R[rewards] = _rewards(
+                    level, self.acts, states, self.local_pos, self.n_children,
+                    np.zeros(nS, dtype=bool), rewards, nA, nS, True, helper)
+            R = base.copy()
+            R[term, :n + 1, :] = np.where(is_goal[:n + 1], rewards.plus, rewards.minus)[:, None]
+        else:
+            R = _rewards(level, self.acts, states, self.local_pos, self.n_children, is_goal,
+                         rewards, nA, nS, local_policy, helper)
         start = np.zeros(nS)
         start[:self.n_children] = 1.0 / self.n_children
-        model = POMDP(*self.names, tuple(T), tuple(self.Z), tuple(R), self.discount, start,
-                      "reward", None, {"abstract_action": f"{names[0]} -> {names[1]}"})
+        model = from_dense(*self.names, T, self.Z, R, self.discount, start,
+                           meta={"abstract_action": f"{names[0]} -> {names[1]}"})
         return LocalPOMDP(model, states, self.n_children, np.asarray(self.acts, dtype=np.int64),
                           self.obs, goal)
 

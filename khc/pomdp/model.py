@@ -77,6 +77,8 @@ class POMDP:
     R_obs: np.ndarray | None = None
     #: Free-form provenance (e.g. the source file); never affects the mathematics.
     meta: dict[str, str] = field(default_factory=dict)
+    #: ``T``, ``Z``, ``R`` as the stacked arrays their matrices are views of (:func:`from_dense`)
+    _stacks: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def n_states(self) -> int:
@@ -89,6 +91,13 @@ class POMDP:
     @property
     def n_observations(self) -> int:
         return len(self.observations)
+
+    def stack(self, which: str) -> np.ndarray:
+        """``T``, ``Z`` or ``R`` (``which``) as one C-contiguous ``(A, n, m)`` float array: the
+        array the model was built from by :func:`from_dense` (its matrices are views of it, so
+        it costs nothing), else a new one (:func:`stacked`, not kept)."""
+        got = self._stacks.get(which)
+        return stacked(getattr(self, which)) if got is None else got
 
     def is_sparse(self) -> bool:
         return any(sp.issparse(m) for m in self.T)
@@ -162,8 +171,8 @@ def _row_dot(t: Matrix, r: Matrix) -> np.ndarray:
 
 def from_dense(states: Sequence[str], actions: Sequence[str], observations: Sequence[str],
                T: np.ndarray, Z: np.ndarray, R: np.ndarray, discount: float,
-               start: np.ndarray | None = None, values: Literal["reward", "cost"] = "reward"
-               ) -> POMDP:
+               start: np.ndarray | None = None, values: Literal["reward", "cost"] = "reward",
+               meta: dict[str, str] | None = None) -> POMDP:
     """Build a model from stacked dense arrays ``T (A,S,S)``, ``Z (A,S,O)``, ``R (A,S,S)``.
 
     ``R`` may also be ``(A, S)`` (reward of taking ``a`` in ``s``, whatever follows).
@@ -172,15 +181,15 @@ def from_dense(states: Sequence[str], actions: Sequence[str], observations: Sequ
     >>> m.validate()
     []
     """
-    T = np.asarray(T, dtype=float)
-    Z = np.asarray(Z, dtype=float)
-    R = np.asarray(R, dtype=float)
+    T = np.ascontiguousarray(T, dtype=float)
+    Z = np.ascontiguousarray(Z, dtype=float)
+    R = np.ascontiguousarray(R, dtype=float)
     nS = len(states)
     if R.ndim == 2:
         R = np.repeat(R[:, :, None], nS, axis=2)
     if start is None:
         start = np.full(nS, 1.0 / nS)
-    return POMDP(tuple(states), tuple(actions), tuple(observations),
-                 tuple(T[a] for a in range(T.shape[0])), tuple(Z[a] for a in range(Z.shape[0])),
-                 tuple(R[a] for a in range(R.shape[0])), float(discount),
-                 np.asarray(start, dtype=float), values)
+    m = POMDP(tuple(states), tuple(actions), tuple(observations), tuple(T), tuple(Z), tuple(R),
+              float(discount), np.asarray(start, dtype=float), values, None, dict(meta or {}))
+    m._stacks.update(T=T, Z=Z, R=R)
+    return m

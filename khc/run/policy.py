@@ -127,11 +127,13 @@ def hierarchical_state(h: Hierarchy, goal: int) -> list[int]:
 FALLBACK_SOLVER = "sarsop"
 
 
-def backend_for(model, options: Options) -> str:
-    """The compile options' solver if ``model`` fits it, else :data:`FALLBACK_SOLVER`."""
+def backend_for(model, options: Options):
+    """The compile options' solver (a backend object) if ``model`` fits it, else
+    :data:`FALLBACK_SOLVER`'s."""
     from khc.solvers import get
 
-    return options.solver if get(options.solver).fits(model) is True else FALLBACK_SOLVER
+    solver = get(options.solver)
+    return solver if solver.fits(model) is True else get(FALLBACK_SOLVER)
 
 
 def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=None
@@ -140,15 +142,14 @@ def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=No
     alphas, their actions and the seconds computing them took (also when ``cache``, a dict,
     already held them)."""
     from khc.hierarchy.build import content_key
-    from khc.solvers import solve
 
     key = "lp-" + content_key(local, options, steps) if cache is not None else ""
     if cache is not None and key in cache:
         # the time reported is that of computing the policy, never of fetching it
         return cache[key]
     t0 = time.perf_counter()
-    result = solve(local.model, backend_for(local.model, options), options.settings(),
-                   trusted=True)
+    result = backend_for(local.model, options).solve(local.model, options.settings(),
+                                                     trusted=True)
     elapsed = time.perf_counter() - t0
     alphas = np.asarray(result.policy.alphas)
     actions = np.asarray(result.policy.actions)

@@ -43,6 +43,9 @@ class Solver:
     finite_horizon: bool = False
     #: Whether ``lower`` in the result is a lower bound on the optimal value.
     gives_lower_bound: bool = True
+    #: Bumped whenever the backend's answer for the same model and settings changes (it is part
+    #: of the compile cache's keys).
+    revision: int = 1
 
     def fits(self, model: POMDP) -> bool | str:
         """``True``, or why ``model`` is too large for this backend (sizes only: cheap, no

@@ -35,8 +35,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from scipy.linalg.lapack import dgesv as _dgesv
 
-from khc.pomdp.model import stacked
 from khc.solvers._core import PROB_EPS
 from khc.solvers.base import Solver
 from khc.solvers.result import Progress
@@ -67,7 +67,12 @@ DECIMALS = 9
 DEDUP_AFTER = 48
 #: Successor rows of a prepared chunk are deduplicated only above this many (below it hashing
 #: and sorting them costs more than the products they would save).
-DEDUP_SUCCESSORS = 64
+DEDUP_SUCCESSORS = 1024
+#: Chunks whose ``beliefs x O x S`` is at most this take the chosen action's successor vectors
+#: as one ``(beliefs, O)`` index array (:meth:`_Dense._backup`).
+DIRECT_ENTRIES = 16384
+#: Vector sets of at most this many are deduplicated with a dict of their rows' bytes.
+FEW_VECTORS = 32
 #: Sweeps on a belief set that will still grow stop at this multiple of the final tolerance.
 ROUND_TOL = 20.0
 #: Belief sets of at least this many points get a re-evaluation after every sweep (smaller ones
@@ -77,6 +82,9 @@ REEVALUATE_MIN = 50
 
 class DenseSolver(Solver):
     name = "dense"
+    #: 2: the sixth session's backups (vectors as an index array on small chunks, successors
+    #: deduplicated from 1024 rows, no extra sweep once the loose ones reach the precision)
+    revision = 2
 
     def supports(self, model, settings=None, *, validate=True):
         ok = super().supports(model, settings, validate=validate)
@@ -125,11 +133,13 @@ class DenseSolver(Solver):
         status, it, rounds = "iteration_limit", 0, 0
         loose = True
         P = None
+        cur = None
         while True:
             # -- sweeps until the values at the points settle
             converged = False
             rows = np.arange(len(B))
-            cur = B @ G.T                      # the values at the points, kept sweep to sweep
+            if cur is None:
+                cur = B @ G.T                  # the values at the points, kept sweep to sweep
             if P is None:
                 # an action whose upper bound at a belief is below the lower bound there cannot
                 # be the backup's choice (its backed-up value is at most its upper bound) for
@@ -141,14 +151,14 @@ class DenseSolver(Solver):
                 P = d.prepare(B, keep)
             stop = tol * (ROUND_TOL if loose else 1.0)
             while it < max_iter:
-                kold = cur.argmax(axis=1)
-                old = cur[rows, kold]
+                old = cur.max(axis=1)
                 it += 1
                 newG, newA, v = d.backup(P, G)
                 worse = v < old
                 if worse.any():
-                    newG[worse] = G[kold[worse]]
-                    newA[worse] = acts[kold[worse]]
+                    kold = cur[worse].argmax(axis=1)
+                    newG[worse] = G[kold]
+                    newA[worse] = acts[kold]
                 gain = float((v - old).max())
                 if gain > stop and src is not None and len(B) >= REEVALUATE_MIN:
                     # a belief takes its re-evaluated vector where it is higher there (not
@@ -185,14 +195,15 @@ class DenseSolver(Solver):
                 _, Qu = d.fib(Qu, clock, prec, lower, ret_q=True)
             V = B @ G.T
             gap = (B @ Qu.T).max(axis=1) - V.max(axis=1)
-            todo = np.flatnonzero(~expanded & (w * gap > thresh))
+            todo = (~expanded & (w * gap > thresh)).nonzero()[0]
             if not len(todo) or rounds >= MAX_ROUNDS or len(B) >= max_beliefs:
-                if loose:
+                if loose and gain > tol:
                     loose = False          # the last belief set: sweep on to the precision
+                    cur = V
                     continue
-                status = "converged"
+                status = "converged"       # (or the loose sweeps already reached it)
                 break
-            P = None
+            P = cur = None
             rounds += 1
             greedy = acts[V[todo].argmax(axis=1)]
             nb, nw = d.successors(B[todo], w[todo], greedy)
@@ -208,12 +219,23 @@ class DenseSolver(Solver):
                             status=status, beliefs=len(B), history=history)
 
 
+def _solve_system(M: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``M x = b`` for one small system: LAPACK's gesv directly (a third of the cost of
+    ``numpy.linalg.solve`` at these sizes, which adds its checks around the same routine)."""
+    _, _, x, info = _dgesv(M, b)
+    return x if info == 0 else np.linalg.solve(M, b)    # singular: numpy's error
+
+
 def _first_beliefs(start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The first belief set: the start belief, then every corner it is not (rounded as beliefs
     are compared); the start and the corners of its support weigh 1, the other corners 0."""
     nS = len(start)
-    B = np.vstack([start[None, :], np.eye(nS)])
-    w = np.concatenate([[1.0], (start > 0).astype(float)])
+    B = np.empty((nS + 1, nS))
+    B[0] = start
+    B[1:] = np.eye(nS)
+    w = np.empty(nS + 1)
+    w[0] = 1.0
+    np.greater(start, 0.0, out=w[1:])
     r = np.rint(start * 10.0**DECIMALS)
     top = int(r.argmax())
     if r[top] == 10.0**DECIMALS and np.count_nonzero(r) == 1:   # the start is a corner
@@ -234,17 +256,18 @@ class _Dense:
                                                    model.n_observations)
         self.gamma = float(model.discount)
         self.start = np.asarray(model.start, dtype=float)
-        self.T = stacked(model.T)                                               # (A, S, S)
-        self.Z = stacked(model.Z)                                               # (A, S, O)
+        self.T = model.stack("T")                                               # (A, S, S)
+        self.Z = model.stack("Z")                                               # (A, S, O)
         if model.R_obs is None and all(type(r) is np.ndarray for r in model.R):
             # POMDP.expected_reward, all actions in one product
-            R = np.einsum("ast,ast->as", self.T, stacked(model.R))
+            R = np.einsum("ast,ast->as", self.T, model.stack("R"))
             self.R = -R if model.values == "cost" else R
         else:
             self.R = np.ascontiguousarray(model.expected_reward(), dtype=float)
         self.Tcat = np.ascontiguousarray(self.T.transpose(1, 0, 2).reshape(nS, -1))
         self.Zt = np.ascontiguousarray(self.Z.transpose(0, 2, 1))               # (A, O, S)
         self.Zsum = self.Z.sum(axis=2)                                         # (A, S)
+        self._ones_o = np.ones((1, nO))
         self.chunk = max(1, CHUNK_ENTRIES // max(1, nA * nS * nO))
         self._fib = None
 
@@ -262,17 +285,20 @@ class _Dense:
         g = self.gamma
         if g == 0.0:
             return self.R.copy()
-        rows = np.arange(self.nS)
-        eye = np.eye(self.nS)
+        nS = self.nS
+        rows = np.arange(nS)
+        eye = np.eye(nS)
+        Tf, Rf = self.T.reshape(-1, nS), self.R.ravel()     # row a * S + s
         policy = self.R.argmax(axis=0)
         for _ in range(10_000):
-            V = np.linalg.solve(eye - g * self.T[policy, rows], self.R[policy, rows])
+            at = policy * nS + rows
+            V = _solve_system(eye - g * Tf.take(at, axis=0), Rf.take(at))
             Q = self.R + g * (self.T @ V)
             new = Q.argmax(axis=0)
             # keep the old action on ties so policy iteration terminates
-            keep = Q[policy, rows] >= Q[new, rows] - 1e-12
-            new[keep] = policy[keep]
-            if np.array_equal(new, policy):
+            Qf = Q.ravel()
+            new = np.where(Qf.take(at) >= Qf.take(new * nS + rows) - 1e-12, policy, new)
+            if not (new != policy).any():
                 break
             policy = new
         return Q
@@ -294,26 +320,30 @@ class _Dense:
             p_o = po[a_i, n_i, o_i]
             # the successor belief of each reachable (b, a, o), one row each: (M, S); many
             # (b, a, o) lead to the same belief, the best vector is found once per belief
-            Zo = self.Zt[a_i, o_i]                                    # (M, S)
-            X = BT[n_i, a_i] * Zo
+            Zo = self.Zt.reshape(-1, nS).take(a_i * self.nO + o_i, axis=0)   # (M, S)
+            X = BT.reshape(-1, nS).take(n_i * nA + a_i, axis=0) * Zo
             X /= p_o[:, None]
             if len(X) > DEDUP_SUCCESSORS:
                 _, first, inv = np.unique(_belief_keys(X), return_index=True,
                                           return_inverse=True)
                 X, inv = np.ascontiguousarray(X[first]), inv.reshape(-1)
             else:           # a repeated row gets the same values and the same best vector
-                inv = np.arange(len(X))
+                inv = None
             q0 = Bc @ self.R.T
             q0[~kc] = -np.inf
-            out.append(_Chunk(Bc, BT, a_i, n_i, n_i * nA + a_i, p_o, Zo, X, inv, q0))
+            J = None
+            if N * self.nO * nS <= DIRECT_ENTRIES:
+                J = np.full((N * nA, self.nO), -1, dtype=np.int64)
+                J[n_i * nA + a_i, o_i] = np.arange(len(n_i))
+            out.append(_Chunk(Bc, BT, a_i, n_i, n_i * nA + a_i, p_o, Zo, X, inv, q0, J))
         return out
 
     def backup(self, P: list, G: np.ndarray):
         """Point-based backup of every belief of ``P`` (:meth:`prepare`) against ``G``:
         ``(alphas, actions, values)``."""
+        if len(P) == 1:
+            return self._backup(P[0], G)
         res = [self._backup(c, G) for c in P]
-        if len(res) == 1:
-            return res[0]
         return tuple(np.concatenate(x) for x in zip(*res))
 
     def _backup(self, c, G):
@@ -321,33 +351,54 @@ class _Dense:
         g = self.gamma
         vals = c.X @ G.T                                              # (U, K)
         ku = vals.argmax(axis=1)
-        kbest = ku[c.inv]                                             # (M,)
-        best = vals[c.urows, ku][c.inv] * c.p_o
+        best = vals[c.urows, ku]
+        if c.inv is not None:
+            ku, best = ku[c.inv], best[c.inv]                         # (M,)
         # value of each (belief, action): expected reward + gamma * sum_o max_k Pr(o) b_o . g_k
-        q = c.q0 + g * np.bincount(c.na, weights=best, minlength=N * nA).reshape(N, nA)
+        q = c.q0 + g * np.bincount(c.na, weights=best * c.p_o, minlength=N * nA).reshape(N, nA)
         act = q.argmax(axis=1)
-        v = q[c.rows, act]
+        na = c.na_rows + act                      # (b, act[b]) as a row of the (N A) axis
+        v = q.ravel().take(na)
         # the chosen action's vector g_a(s) = R(s,a) + gamma sum_t T(s,a,t) W(t), where
         # W(t) = sum_o Z(t,a,o) g_k(o)(t): each reachable o takes its best vector, the others
         # the vector best at b T_a (any vector is valid there), so W is that vector weighted
         # by all of Z's row plus, per reachable o, Z(t,a,o) times the difference
-        kf = (c.BT[c.rows, act] @ G.T).argmax(axis=1)                 # (N,)
-        sel = np.flatnonzero(c.a_i == act[c.n_i])                     # ordered by belief
-        n_sel, kb = c.n_i[sel], kbest[sel]
-        D = c.Zo[sel] * (G[kb] - G[kf[n_sel]])                        # (M_a, S)
-        W = G[kf] * self.Zsum[act]
-        starts = np.flatnonzero(np.concatenate(([True], n_sel[1:] != n_sel[:-1])))
-        if len(starts) != N:     # some belief has no reachable observation: no group of its own
-            starts = None
-        alpha = self.R[act] + g * np.matmul(self.T[act], self._lookahead(
-            W, D, n_sel, starts)[:, :, None])[:, :, 0]
-        c.choice = (act, kb, kf, sel, n_sel, starts)
-        return alpha, act, v
+        # (take() rather than fancy indexing: the same gather at a third of the cost here)
+        kf = (c.BT.reshape(N * nA, -1).take(na, axis=0) @ G.T).argmax(axis=1)   # (N,)
+        if c.J is not None:
+            # small chunks: every (belief, observation) at once, the vector of each as an
+            # (N, O) index array (fewer array operations than the runs below)
+            Js = c.J.take(na, axis=0)
+            k = np.where(Js >= 0, ku[Js], kf[:, None])
+            c.choice = (act, k)
+            W = self._direct(act, G.take(k, axis=0))
+        else:
+            sel = np.flatnonzero(c.a_i == act[c.n_i])                 # ordered by belief
+            n_sel, kb = c.n_i[sel], ku[sel]
+            starts = np.flatnonzero(np.concatenate(([True], n_sel[1:] != n_sel[:-1])))
+            if len(starts) != N:  # some belief has no reachable observation: no run of its own
+                starts = None
+            c.choice = (act, kb, kf, sel, n_sel, starts)
+            W = self._runs(c, G, kb, kf)
+        return self._vectors(act, W), act, v
 
-    @staticmethod
-    def _lookahead(W, D, n_sel, starts):
-        """``W`` plus the rows of ``D`` summed per belief (``n_sel``; ``starts``: where each
-        belief's rows begin, when every belief has some)."""
+    def _vectors(self, act, W):
+        """``R(s, a) + gamma sum_t T(s, a, t) W(t)`` per belief, ``a = act[b]``."""
+        return self.R.take(act, axis=0) + self.gamma * np.matmul(
+            self.T.take(act, axis=0), W[:, :, None])[:, :, 0]
+
+    def _direct(self, act, Gk):
+        """``W(t) = sum_o Z(t, a, o) Gk[o](t)`` per belief, from its ``(O, S)`` vectors ``Gk``
+        (the sum over o as a product with ones: far cheaper than a sum over a middle axis)."""
+        return np.matmul(self._ones_o, self.Zt.take(act, axis=0) * Gk)[:, 0]
+
+    def _runs(self, c, G, kb, kf):
+        """``W`` of the belief's chosen action from the reachable triples of :attr:`choice`,
+        vector ``kb`` at each (``kf`` per belief at the others): ``G[kf]`` weighted by all of
+        Z's row plus, per reachable o, Z(t,a,o) times the difference."""
+        act, _, _, sel, n_sel, starts = c.choice
+        W = G[kf] * self.Zsum[act]
+        D = c.Zo[sel] * (G[kb] - G[kf[n_sel]])                        # (M_a, S)
         if starts is not None:
             W += np.add.reduceat(D, starts, axis=0)
         else:
@@ -360,15 +411,14 @@ class _Dense:
         the backup gave). Each belief keeps its action and, for each observation, takes the
         current vector of the belief its chosen vector came from: the value of a conditional
         plan (that action, then a plan of ``V`` per observation), so a valid lower bound."""
-        g = self.gamma
         out = []
         for c in P:
-            act, kb, kf, sel, n_sel, starts = c.choice
-            nf = src[kf]
-            W = V[nf] * self.Zsum[act]
-            D = c.Zo[sel] * (V[src[kb]] - V[nf[n_sel]])
-            out.append(self.R[act] + g * np.matmul(self.T[act], self._lookahead(
-                W, D, n_sel, starts)[:, :, None])[:, :, 0])
+            act = c.choice[0]
+            if c.J is not None:
+                W = self._direct(act, V.take(src.take(c.choice[1]), axis=0))
+            else:
+                W = self._runs(c, V, src[c.choice[1]], src[c.choice[2]])
+            out.append(self._vectors(act, W))
         return out[0] if len(out) == 1 else np.concatenate(out)
 
     def successors(self, B: np.ndarray, w: np.ndarray, actions: np.ndarray | None):
@@ -452,13 +502,16 @@ class _Chunk:
     each triple leads to (``inv``), and the expected rewards ``q0`` (``-inf`` where an action
     is left out); ``choice`` is what the last backup chose."""
 
-    __slots__ = ("B", "BT", "a_i", "n_i", "na", "p_o", "Zo", "X", "inv", "q0", "rows", "urows",
-                 "choice")
+    __slots__ = ("B", "BT", "a_i", "n_i", "na", "p_o", "Zo", "X", "inv", "q0", "J", "rows",
+                 "na_rows", "urows", "choice")
 
-    def __init__(self, B, BT, a_i, n_i, na, p_o, Zo, X, inv, q0) -> None:
+    def __init__(self, B, BT, a_i, n_i, na, p_o, Zo, X, inv, q0, J) -> None:
         self.B, self.BT, self.a_i, self.n_i, self.na = B, BT, a_i, n_i, na
         self.p_o, self.Zo, self.X, self.inv, self.q0 = p_o, Zo, X, inv, q0
+        #: on small chunks, ``J[n * A + a, o]``: the reachable triple's row (-1: not reachable)
+        self.J = J
         self.rows = np.arange(len(B))
+        self.na_rows = self.rows * BT.shape[1]
         self.urows = np.arange(len(X))
         #: the last backup's choices (:meth:`_Dense._backup`), for :meth:`_Dense.reevaluate`
         self.choice = None
@@ -517,7 +570,13 @@ def _distinct(G: np.ndarray, acts: np.ndarray):
 
 def _first_of_each(G: np.ndarray, acts: np.ndarray) -> np.ndarray:
     """The row of the first appearance of each distinct (vector, action) pair, in order (rows
-    compared byte for byte: exact, and cheaper than hashing at these sizes)."""
+    compared byte for byte: exact; a dict of the rows' bytes on a few rows, where sorting them
+    costs more)."""
+    if len(G) <= FEW_VECTORS:
+        first: dict[tuple[bytes, int], int] = {}
+        for i, (row, a) in enumerate(zip(G, acts.tolist())):
+            first.setdefault((row.tobytes(), a), i)
+        return np.fromiter(first.values(), dtype=np.int64, count=len(first))
     X = np.empty((len(G), G.shape[1] + 1))
     X[:, :-1] = G
     X[:, -1] = acts

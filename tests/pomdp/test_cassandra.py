@@ -338,3 +338,25 @@ def test_large_model_is_sparse_and_round_trips():
 
 def test_dense_threshold_boundary():
     assert not loads(big_text(40)).is_sparse()
+
+
+def test_a_model_from_stacked_arrays_keeps_them(models):
+    """``from_dense`` keeps the stacked arrays its matrices are views of, and ``stack`` gives
+    them back without a copy; a model read from a file gets a new stack, equal to its
+    matrices, every time."""
+    from khc.pomdp.model import stacked
+
+    T = np.array([np.eye(2), np.eye(2)[::-1]])
+    Z = np.full((2, 2, 2), 0.5)
+    R = np.arange(8.0).reshape(2, 2, 2)
+    m = from_dense(["a", "b"], ["stay", "swap"], ["x", "y"], T, Z, R, 0.9, meta={"k": "v"})
+    assert m.meta == {"k": "v"}
+    for which, array in (("T", T), ("Z", Z), ("R", R)):
+        got = m.stack(which)
+        np.testing.assert_array_equal(got, array)
+        assert got is m.stack(which)
+        assert all(np.shares_memory(got, x) for x in getattr(m, which))
+    tiger = models["Tiger.pomdp"]
+    a, b = tiger.stack("T"), tiger.stack("T")
+    assert a is not b
+    np.testing.assert_array_equal(a, stacked(tiger.T))

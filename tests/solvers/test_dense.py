@@ -129,14 +129,22 @@ def test_hard_models_settle_well_below_the_limit_deterministically(path):
     assert a.policy.actions.tolist() == b.policy.actions.tolist()
 
 
+#: the two ways a backup builds the chosen action's vector: every (belief, observation) as one
+#: index array (small chunks), or runs of the reachable triples (DIRECT_ENTRIES)
+WAYS = {"direct": 10**9, "runs": 0}
+
+
+@pytest.mark.parametrize("way", WAYS)
 @pytest.mark.parametrize("path", LOCAL[:4] + LOCAL[-2:], ids=os.path.basename)
-def test_the_batched_backup_is_the_point_backup(path):
+def test_the_batched_backup_is_the_point_backup(path, way, monkeypatch):
     """The dense backup (successors from the reachable observations only, the others weighted
     by Z's row sums) gives every belief the value of the generic point-based backup of
-    ``_core.Prepared``, and a vector that achieves that value there."""
+    ``_core.Prepared``, and a vector that achieves that value there, either way."""
+    from khc.solvers import dense
     from khc.solvers._core import Prepared
     from khc.solvers.dense import _Dense
 
+    monkeypatch.setattr(dense, "DIRECT_ENTRIES", WAYS[way])
     model = cassandra.read(path)
     d = _Dense(model)
     rng = np.random.default_rng(0)
@@ -152,15 +160,17 @@ def test_the_batched_backup_is_the_point_backup(path):
 
 
 
+@pytest.mark.parametrize("way", WAYS)
 @pytest.mark.parametrize("chunk", [None, 4000], ids=["one chunk", "chunks"])
 @pytest.mark.parametrize("path", LOCAL[-2:] + HARD[:1], ids=os.path.basename)
-def test_reevaluating_a_backups_choices(path, chunk, monkeypatch):
+def test_reevaluating_a_backups_choices(path, chunk, way, monkeypatch):
     """``reevaluate`` keeps each belief's action and, per observation, the belief its best
     vector came from: with the backup's own input vectors it gives the backup's vectors bit for
     bit; with newer ones, each belief's vector is R_a + gamma T_a sum_o Z_o * (the newer
-    vector of that belief), computed here observation by observation."""
+    vector of that belief), computed here observation by observation; either way."""
     from khc.solvers import dense
 
+    monkeypatch.setattr(dense, "DIRECT_ENTRIES", WAYS[way])
     if chunk:
         monkeypatch.setattr(dense, "CHUNK_ENTRIES", chunk)
     model = cassandra.read(path)
@@ -277,3 +287,71 @@ def test_deduplicating_successors_or_not_changes_no_policy(path, monkeypatch):
         np.testing.assert_array_equal(results[0].policy.alphas, r.policy.alphas)
         np.testing.assert_array_equal(results[0].policy.actions, r.policy.actions)
         assert results[0].iterations == r.iterations
+
+
+@pytest.mark.parametrize("path", LOCAL[-3:], ids=os.path.basename)
+def test_both_ways_of_a_backup_solve_alike(path, monkeypatch):
+    """Solving with every chunk's vectors built the direct way or by runs: the same bounds
+    (up to round-off in the last digits), the same number of sweeps."""
+    from khc.solvers import dense
+
+    model = cassandra.read(path)
+    settings = Settings(precision=5.0, time_limit=10.0)
+    results = []
+    for way in WAYS.values():
+        monkeypatch.setattr(dense, "DIRECT_ENTRIES", way)
+        results.append(solve(model, "dense", settings))
+    a, b = results
+    assert a.lower == pytest.approx(b.lower, rel=1e-9)
+    assert a.upper == pytest.approx(b.upper, rel=1e-9)
+    assert a.iterations == b.iterations
+
+
+def test_distinct_vectors_by_dict_or_by_sorting(monkeypatch):
+    """A few vectors are deduplicated with a dict of their bytes, more by sorting them: the
+    same first appearances (an equal vector with another action is another pair; -0.0 and 0.0
+    are told apart, as bytes are)."""
+    from khc.solvers import dense
+
+    rng = np.random.default_rng(3)
+    base = rng.normal(size=(6, 4))
+    base[2, 1] = -0.0
+    G = base[rng.integers(0, 6, size=20)]
+    G[7, 1] = 0.0
+    acts = rng.integers(0, 2, size=20)
+    got = []
+    for few in (10**6, 0):
+        monkeypatch.setattr(dense, "FEW_VECTORS", few)
+        got.append(dense._first_of_each(G, acts).tolist())
+    assert got[0] == got[1]
+    seen, expected = set(), []
+    for i in range(20):
+        key = (G[i].tobytes(), int(acts[i]))
+        if key not in seen:
+            seen.add(key)
+            expected.append(i)
+    assert got[0] == expected
+
+
+def test_one_linear_system_by_lapack():
+    from khc.solvers.dense import _solve_system
+
+    rng = np.random.default_rng(4)
+    M = np.eye(7) - 0.9 * rng.dirichlet(np.ones(7), size=7)
+    b = rng.normal(size=7)
+    np.testing.assert_allclose(_solve_system(M, b), np.linalg.solve(M, b), rtol=1e-12)
+    with pytest.raises(np.linalg.LinAlgError):
+        _solve_system(np.zeros((3, 3)), np.ones(3))
+
+
+def test_loose_sweeps_that_reach_the_precision_end_the_solve():
+    """Where the sweeps of the first belief set already change no value by more than the
+    precision's tolerance and the set does not grow, the solve ends there: a one-state model's
+    first sweep is exact, and it is the only one."""
+    from khc.pomdp.model import from_dense
+
+    m = from_dense(["s"], ["a"], ["o"], np.ones((1, 1, 1)), np.ones((1, 1, 1)),
+                   np.ones((1, 1)), 0.9)
+    r = solve(m, "dense", Settings(precision=1e-3))
+    assert r.iterations == 1
+    assert r.lower == pytest.approx(10.0) and r.upper == pytest.approx(10.0)
