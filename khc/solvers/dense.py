@@ -373,8 +373,8 @@ class _Dense:
             c.choice = (act, k)
             W = self._direct(act, G.take(k, axis=0))
         else:
-            sel = np.flatnonzero(c.a_i == act[c.n_i])                 # ordered by belief
-            n_sel, kb = c.n_i[sel], ku[sel]
+            sel = (c.a_i == act.take(c.n_i)).nonzero()[0]            # ordered by belief
+            n_sel, kb = c.n_i.take(sel), ku.take(sel)
             starts = np.flatnonzero(np.concatenate(([True], n_sel[1:] != n_sel[:-1])))
             if len(starts) != N:  # some belief has no reachable observation: no run of its own
                 starts = None
@@ -397,8 +397,9 @@ class _Dense:
         vector ``kb`` at each (``kf`` per belief at the others): ``G[kf]`` weighted by all of
         Z's row plus, per reachable o, Z(t,a,o) times the difference."""
         act, _, _, sel, n_sel, starts = c.choice
-        W = G[kf] * self.Zsum[act]
-        D = c.Zo[sel] * (G[kb] - G[kf[n_sel]])                        # (M_a, S)
+        Gf = G.take(kf, axis=0)
+        W = Gf * self.Zsum.take(act, axis=0)
+        D = c.Zo.take(sel, axis=0) * (G.take(kb, axis=0) - Gf.take(n_sel, axis=0))  # (M_a, S)
         if starts is not None:
             W += np.add.reduceat(D, starts, axis=0)
         else:
@@ -483,8 +484,11 @@ class _Dense:
             dense = len(groups) * self.nS <= len(a_i) * self.nA
         if dense:
             ga, go = a_i[groups], o_i[groups]
-            TZ = self.T[ga] * self.Z[ga, :, go][:, None, :]                # (groups, S, S')
-            return True, lambda Q: np.add.reduceat(np.matmul(TZ, Q.T).max(axis=2), act_first,
+            # (groups, S', S): the product with Q gives (groups, A', S), whose maximum over
+            # the middle axis is one vectorised pass (over the last, short axis it is not)
+            TZt = np.ascontiguousarray((self.T[ga] * self.Z[ga, :, go][:, None, :]
+                                        ).transpose(0, 2, 1))
+            return True, lambda Q: np.add.reduceat(np.matmul(Q, TZt).max(axis=1), act_first,
                                                    axis=0)
         M = self.T[a_i, :, s_i] * Zt[a_i, o_i, s_i][:, None]              # (NZ, S)
 
