@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from khc.pomdp.model import POMDP, from_dense
+from khc.pomdp.model import POMDP
 
 EXTRA, ABSB_G, ABSB_NG = "extra", "absb_g", "absb_ng"
 TERMINATE = "terminate"
@@ -137,8 +137,9 @@ class LocalSkeleton:
     discount: float
     with_help: bool
     names: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]
-    #: the rewards of a request's local policies but for ``terminate`` from the non-special
-    #: states and ``extra`` (:meth:`with_goal`), per :class:`Rewards`, built on first use
+    #: built on first use: the rewards of a request's local policies but for ``terminate``
+    #: from the non-special states and ``extra`` (:meth:`with_goal`), per :class:`Rewards`;
+    #: and under "shared", what every model of the skeleton shares (:meth:`_shared`)
     _request_R: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def with_goal(self, children_j: set[int], rewards: Rewards, names: tuple[str, str], *,
@@ -149,9 +150,8 @@ class LocalSkeleton:
         n = len(states)
         nA, nS = self.T.shape[0], self.T.shape[1]
         term = len(self.acts)
-        in_j = np.zeros(len(level.states), dtype=bool)
-        in_j[np.fromiter(children_j, dtype=np.int64, count=len(children_j))] = True
-        goal = np.flatnonzero(in_j[states])
+        at = self.local_pos[np.fromiter(children_j, dtype=np.int64, count=len(children_j))]
+        goal = np.sort(at[at >= 0])                       # their local indices
         is_goal = np.zeros(nS, dtype=bool)
         is_goal[goal] = True
         T = self.T.copy()
@@ -170,12 +170,26 @@ class LocalSkeleton:
         else:
             R = _rewards(level, self.acts, states, self.local_pos, self.n_children, is_goal,
                          rewards, nA, nS, local_policy, helper)
-        start = np.zeros(nS)
-        start[:self.n_children] = 1.0 / self.n_children
-        model = from_dense(*self.names, T, self.Z, R, self.discount, start,
-                           meta={"abstract_action": f"{names[0]} -> {names[1]}"})
-        return LocalPOMDP(model, states, self.n_children, np.asarray(self.acts, dtype=np.int64),
-                          self.obs, goal)
+        shared = self._shared()
+        model = POMDP(*self.names, tuple(T), shared["Z"], tuple(R), self.discount,
+                      shared["start"], "reward", None,
+                      {"abstract_action": f"{names[0]} -> {names[1]}"})
+        model._stacks.update(T=T, Z=self.Z, R=R)            # as from_dense keeps them
+        return LocalPOMDP(model, states, self.n_children, shared["actions"], self.obs, goal)
+
+    def _shared(self) -> dict:
+        """What every model of this skeleton holds the same (read-only): Z's matrices, the
+        start belief (uniform over the children), the level indices of the actions."""
+        got = self._request_R.get("shared")
+        if got is None:
+            start = np.zeros(self.T.shape[1])
+            start[:self.n_children] = 1.0 / self.n_children
+            acts = np.asarray(self.acts, dtype=np.int64)
+            for a in (start, acts, self.Z):
+                a.setflags(write=False)
+            got = self._request_R["shared"] = {"Z": tuple(self.Z), "start": start,
+                                               "actions": acts}
+        return got
 
 
 def local_skeleton(level: LevelModel, children_i: np.ndarray,

@@ -136,8 +136,8 @@ def backend_for(model, options: Options):
     return solver if solver.fits(model) is True else get(FALLBACK_SOLVER)
 
 
-def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=None
-                ) -> tuple[np.ndarray, np.ndarray, float]:
+def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=None,
+                settings=None) -> tuple[np.ndarray, np.ndarray, float]:
     """Solve a local POMDP with the compile options' backend (:func:`backend_for`); returns
     alphas, their actions and the seconds computing them took (also when ``cache``, a dict,
     already held them)."""
@@ -148,8 +148,8 @@ def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=No
         # the time reported is that of computing the policy, never of fetching it
         return cache[key]
     t0 = time.perf_counter()
-    result = backend_for(local.model, options).solve(local.model, options.settings(),
-                                                     trusted=True)
+    result = backend_for(local.model, options).solve(
+        local.model, settings or options.settings(), trusted=True)
     elapsed = time.perf_counter() - t0
     alphas = np.asarray(result.policy.alphas)
     actions = np.asarray(result.policy.actions)
@@ -159,11 +159,12 @@ def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=No
 
 
 def solved_policy(name: str, level: int, local: LocalPOMDP, options: Options,
-                  steps: np.ndarray, cache=None) -> tuple[Policy, float]:
+                  steps: np.ndarray, cache=None, settings=None) -> tuple[Policy, float]:
     """The solved :class:`Policy`, and the seconds a cache hit saved (to be added back to a
-    planning time, which is always that of computing the policies)."""
+    planning time, which is always that of computing the policies). ``settings``: the
+    options' solver settings, where the caller has them already."""
     t0 = time.perf_counter()
-    alphas, actions, spent = solve_local(local, options, steps, cache)
+    alphas, actions, spent = solve_local(local, options, steps, cache, settings)
     saved = max(spent - (time.perf_counter() - t0), 0.0)
     return Policy(name, level, local, alphas, actions), saved
 
@@ -180,14 +181,15 @@ def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[l
     gh = hierarchical_state(h, goal)
     out: list[Policy] = []
     opts = h.options
+    rewards, settings = opts.rewards(), opts.settings()
     for i in range(1, h.sst.depth + 1):
         level, above = h.sst.levels[i], h.sst.levels[i - 1]
         siblings = above.children_of(level)[gh[i - 1]]
         model = h.models[i]
         local = h.local_skeleton(i, siblings, i > 1).with_goal(
-            {gh[i]}, opts.rewards(), (level.names[gh[i]], level.names[gh[i]]), local_policy=True)
+            {gh[i]}, rewards, (level.names[gh[i]], level.names[gh[i]]), local_policy=True)
         policy, s = solved_policy(f"LP{i}:{level.names[gh[i]]}", i, local, opts, model.steps,
-                                  cache)
+                                  cache, settings)
         out.append(policy)
         saved += s
     return out, time.perf_counter() - t0 + saved

@@ -355,3 +355,14 @@ def test_loose_sweeps_that_reach_the_precision_end_the_solve():
     r = solve(m, "dense", Settings(precision=1e-3))
     assert r.iterations == 1
     assert r.lower == pytest.approx(10.0) and r.upper == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("path", LOCAL[:3] + LOCAL[-3:], ids=os.path.basename)
+def test_policy_iteration_from_the_blind_vectors_finds_the_same_q(path):
+    """Started from the policy greedy with respect to the blind lower bound, policy iteration
+    ends at the same optimal Q function as from the reward-greedy policy."""
+    from khc.solvers.dense import _Dense
+
+    d = _Dense(cassandra.read(path))
+    np.testing.assert_allclose(d.mdp_q(d.blind_lower_bound()), d.mdp_q(), rtol=1e-10,
+                               atol=1e-8)
