@@ -352,7 +352,8 @@ class _Dense:
     def _backup(self, c, G):
         N, nA = len(c.B), self.nA
         g = self.gamma
-        vals = c.X @ G.T                                              # (U, K)
+        GT = np.ascontiguousarray(G.T)            # (two products with it below)
+        vals = c.X @ GT                                               # (U, K)
         ku = vals.argmax(axis=1)
         best = vals[c.urows, ku]
         if c.inv is not None:
@@ -367,7 +368,7 @@ class _Dense:
         # the vector best at b T_a (any vector is valid there), so W is that vector weighted
         # by all of Z's row plus, per reachable o, Z(t,a,o) times the difference
         # (take() rather than fancy indexing: the same gather at a third of the cost here)
-        kf = (c.BT.reshape(N * nA, -1).take(na, axis=0) @ G.T).argmax(axis=1)   # (N,)
+        kf = (c.BT.reshape(N * nA, -1).take(na, axis=0) @ GT).argmax(axis=1)    # (N,)
         if c.J is not None:
             # small chunks: every (belief, observation) at once, the vector of each as an
             # (N, O) index array (fewer array operations than the runs below)
