@@ -391,6 +391,24 @@ def test_ancestor_map(paper12) -> None:
 
 
 
+def test_forked_workers_take_tasks_before_their_warm_up() -> None:
+    """A forked worker is handed tasks as soon as it is started; a spawned one only once its
+    warm-up (importing numpy, scipy and khc) is done."""
+    from concurrent.futures import Future
+    from contextlib import ExitStack
+    from khc.hierarchy import build
+
+    with ExitStack() as stack:
+        solving = build._Solving(stack, 3)
+        pending, finished = Future(), Future()
+        finished.set_result(True)
+        solving.ready = [pending, finished]
+        solving.method = "spawn"
+        assert solving._workers() == 1
+        solving.method = "fork"
+        assert solving._workers() == 2
+
+
 @pytest.mark.parametrize("method", ["fork", "spawn"])
 def test_the_parent_and_ready_workers_share_a_level(sections, method) -> None:
     """Once the workers are ready they take tasks from the back of the queue while the parent

@@ -413,8 +413,8 @@ def worker_pool(jobs: int, method: str | None = None):
 
 
 def warm_up() -> bool:
-    """A worker's first task: import what solving needs, so that the parent knows when the
-    worker is ready to take real ones."""
+    """A spawned worker's first task: import what solving needs, so that the parent knows
+    when the worker is ready to take real ones (a forked one has everything imported)."""
     import importlib
 
     importlib.import_module("khc.solvers")
@@ -439,6 +439,11 @@ class _Solving:
         self.ready = [self.pool.submit(warm_up) for _ in range(self.jobs - 1)]
 
     def _workers(self) -> int:
+        """How many workers may be handed tasks: every forked one at once (it is ready in
+        milliseconds, and waiting for its warm-up left it idle for up to a whole solve of the
+        parent's: ~20 ms of a 2x2x2 sigma 1.0 compile), a spawned one once warm."""
+        if self.method == "fork":
+            return len(self.ready)
         return sum(f.done() for f in self.ready)
 
     def run(self, tasks: deque, done: Callable[[dict], None]) -> None:
