@@ -573,7 +573,9 @@ def _distinct(G: np.ndarray, acts: np.ndarray):
     if len(G) <= DEDUP_AFTER:
         return G, acts, np.arange(len(G))
     idx = _first_of_each(G, acts)
-    return np.ascontiguousarray(G[idx]), acts[idx], idx
+    if len(idx) == len(G):                  # all distinct (idx is then 0, 1, ...)
+        return G, acts
+    return np.ascontiguousarray(G.take(idx, axis=0)), acts.take(idx), idx
 
 
 def _first_of_each(G: np.ndarray, acts: np.ndarray) -> np.ndarray:
@@ -597,4 +599,6 @@ def _first_of_each(G: np.ndarray, acts: np.ndarray) -> np.ndarray:
 def _unique_vectors(G: np.ndarray, acts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distinct (vector, action) pairs, in order of first appearance."""
     idx = _first_of_each(G, acts)
-    return np.ascontiguousarray(G[idx]), acts[idx]
+    if len(idx) == len(G):                  # all distinct (idx is then 0, 1, ...)
+        return G, acts
+    return np.ascontiguousarray(G.take(idx, axis=0)), acts.take(idx)
