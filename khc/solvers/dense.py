@@ -71,6 +71,8 @@ DEDUP_SUCCESSORS = 1024
 #: Chunks whose ``beliefs x O x S`` is at most this take the chosen action's successor vectors
 #: as one ``(beliefs, O)`` index array (:meth:`_Dense._backup`).
 DIRECT_ENTRIES = 16384
+#: Belief sets of at most this many beliefs x actions back up every action (no pruning).
+PRUNE_MIN = 256
 #: Vector sets of at most this many are deduplicated with a dict of their rows' bytes.
 FEW_VECTORS = 32
 #: Sweeps on a belief set that will still grow stop at this multiple of the final tolerance.
@@ -144,10 +146,13 @@ class DenseSolver(Solver):
                 # an action whose upper bound at a belief is below the lower bound there cannot
                 # be the backup's choice (its backed-up value is at most its upper bound) for
                 # the whole round (the lower bound only grows): its successors are not needed
-                low = cur.max(axis=1)
-                ub = B @ Qu.T
-                keep = ub >= low[:, None] - 1e-9
-                keep[rows, ub.argmax(axis=1)] = True
+                # (on a few beliefs, finding them costs more than their successors do)
+                keep = None
+                if len(B) * d.nA > PRUNE_MIN:
+                    low = cur.max(axis=1)
+                    ub = B @ Qu.T
+                    keep = ub >= low[:, None] - 1e-9
+                    keep[rows, ub.argmax(axis=1)] = True
                 P = d.prepare(B, keep)
             stop = tol * (ROUND_TOL if loose else 1.0)
             while it < max_iter:
@@ -306,19 +311,23 @@ class _Dense:
             policy = new
         return Q
 
-    def prepare(self, B: np.ndarray, keep: np.ndarray) -> list:
+    def prepare(self, B: np.ndarray, keep: np.ndarray | None) -> list:
         """What the backups of the belief set ``B`` need that does not depend on the vectors,
         computed once per belief set (the sweeps of a round all back up the same beliefs): per
         chunk of beliefs, ``b T_a``, the reachable ``(b, a, o)`` (ordered by belief) and the
-        distinct successor beliefs they lead to."""
+        distinct successor beliefs they lead to. ``keep[n, a]``: whether belief ``n`` may take
+        action ``a`` (``None``: every action)."""
         nA, nS = self.nA, self.nS
         out = []
         for lo in range(0, len(B), self.chunk):
-            Bc, kc = B[lo:lo + self.chunk], keep[lo:lo + self.chunk]
+            Bc = B[lo:lo + self.chunk]
+            kc = None if keep is None else keep[lo:lo + self.chunk]
             N = len(Bc)
             BT = (Bc @ self.Tcat).reshape(N, nA, nS)                  # (N, A, S)
             po = np.matmul(BT.transpose(1, 0, 2), self.Z)             # (A, N, O)
-            reach = (po > PROB_EPS) & kc.T[:, :, None]
+            reach = po > PROB_EPS
+            if kc is not None:
+                reach &= kc.T[:, :, None]
             n_i, a_i, o_i = np.nonzero(reach.transpose(1, 0, 2))
             p_o = po[a_i, n_i, o_i]
             # the successor belief of each reachable (b, a, o), one row each: (M, S); many
@@ -333,7 +342,8 @@ class _Dense:
             else:           # a repeated row gets the same values and the same best vector
                 inv = None
             q0 = Bc @ self.R.T
-            q0[~kc] = -np.inf
+            if kc is not None:
+                q0[~kc] = -np.inf
             J = None
             if N * self.nO * nS <= DIRECT_ENTRIES:
                 J = np.full((N * nA, self.nO), -1, dtype=np.int64)

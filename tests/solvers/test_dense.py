@@ -366,3 +366,21 @@ def test_policy_iteration_from_the_blind_vectors_finds_the_same_q(path):
     d = _Dense(cassandra.read(path))
     np.testing.assert_allclose(d.mdp_q(d.blind_lower_bound()), d.mdp_q(), rtol=1e-10,
                                atol=1e-8)
+
+
+@pytest.mark.parametrize("path", LOCAL[:3] + LOCAL[-3:], ids=os.path.basename)
+def test_pruning_actions_or_not_changes_no_policy(path, monkeypatch):
+    """Leaving out the actions whose upper bound is below a belief's lower bound (every belief
+    set, or none): the same vectors, the same sweeps."""
+    from khc.solvers import dense
+
+    model = cassandra.read(path)
+    settings = Settings(precision=5.0, time_limit=10.0)
+    results = []
+    for least in (0, 10**9):
+        monkeypatch.setattr(dense, "PRUNE_MIN", least)
+        results.append(solve(model, "dense", settings))
+    a, b = results
+    np.testing.assert_array_equal(a.policy.alphas, b.policy.alphas)
+    np.testing.assert_array_equal(a.policy.actions, b.policy.actions)
+    assert a.iterations == b.iterations
