@@ -113,6 +113,19 @@ def test_belief_keys_tell_apart_beliefs_a_linear_hash_confuses():
 HARD = sorted(glob.glob(os.path.join(ROOT, "bench", "data", "hard", "*.pomdp")))
 
 
+def _solves_with(monkeypatch, path, name, values):
+    """One solve of the model at ``path`` (precision 5, 10 s) per value of the dense module's
+    constant ``name``."""
+    from khc.solvers import dense
+
+    model = cassandra.read(path)
+    out = []
+    for value in values:
+        monkeypatch.setattr(dense, name, value)
+        out.append(solve(model, "dense", Settings(precision=5.0, time_limit=10.0)))
+    return out
+
+
 @pytest.mark.parametrize("path", HARD[4:7], ids=os.path.basename)
 def test_hard_models_settle_well_below_the_limit_deterministically(path):
     """σ = 1.0 models that used to run to the 2 s limit (sweeps that never settled)."""
@@ -201,17 +214,10 @@ def test_reevaluating_a_backups_choices(path, chunk, way, monkeypatch):
 def test_reevaluation_keeps_the_bounds(path, monkeypatch):
     """Solving with a re-evaluation after every sweep, or with none: both lower bounds are
     below the upper bound, within the precision of each other."""
-    from khc.solvers import dense
-
-    model = cassandra.read(path)
-    settings = Settings(precision=5.0, time_limit=10.0)
-    results = []
-    for least in (0, 10**9):
-        monkeypatch.setattr(dense, "REEVALUATE_MIN", least)
-        results.append(solve(model, "dense", settings))
+    results = _solves_with(monkeypatch, path, "REEVALUATE_MIN", (0, 10**9))
     for r in results:
         assert r.lower <= r.upper + 1e-9
-    assert abs(results[0].lower - results[1].lower) <= settings.precision
+    assert abs(results[0].lower - results[1].lower) <= 5.0
 
 
 
@@ -257,18 +263,19 @@ def test_the_first_beliefs_are_the_start_and_the_other_corners():
     np.testing.assert_array_equal(w, [1, 1, 1, 0])
 
 
+def _same_policy(a, b) -> None:
+    np.testing.assert_array_equal(a.policy.alphas, b.policy.alphas)
+    np.testing.assert_array_equal(a.policy.actions, b.policy.actions)
+    assert a.iterations == b.iterations
+
+
 @pytest.mark.parametrize("path", LOCAL[-3:], ids=os.path.basename)
 def test_keeping_repeated_vectors_between_sweeps_changes_no_policy(path, monkeypatch):
     from khc.solvers import dense
 
-    model = cassandra.read(path)
-    settings = Settings(precision=5.0, time_limit=10.0)
-    kept = solve(model, "dense", settings)
-    monkeypatch.setattr(dense, "DEDUP_AFTER", 0)      # deduplicate after every sweep
-    deduped = solve(model, "dense", settings)
-    np.testing.assert_array_equal(kept.policy.alphas, deduped.policy.alphas)
-    np.testing.assert_array_equal(kept.policy.actions, deduped.policy.actions)
-    assert kept.iterations == deduped.iterations
+    # the default, then deduplicating after every sweep
+    kept, deduped = _solves_with(monkeypatch, path, "DEDUP_AFTER", (dense.DEDUP_AFTER, 0))
+    _same_policy(kept, deduped)
 
 
 @pytest.mark.parametrize("path", LOCAL[-3:], ids=os.path.basename)
@@ -277,31 +284,17 @@ def test_deduplicating_successors_or_not_changes_no_policy(path, monkeypatch):
     the same best vector): the same vectors as deduplicating every chunk, and as never doing it."""
     from khc.solvers import dense
 
-    model = cassandra.read(path)
-    settings = Settings(precision=5.0, time_limit=10.0)
-    results = []
-    for limit in (dense.DEDUP_SUCCESSORS, 0, 10**9):
-        monkeypatch.setattr(dense, "DEDUP_SUCCESSORS", limit)
-        results.append(solve(model, "dense", settings))
+    results = _solves_with(monkeypatch, path, "DEDUP_SUCCESSORS",
+                           (dense.DEDUP_SUCCESSORS, 0, 10**9))
     for r in results[1:]:
-        np.testing.assert_array_equal(results[0].policy.alphas, r.policy.alphas)
-        np.testing.assert_array_equal(results[0].policy.actions, r.policy.actions)
-        assert results[0].iterations == r.iterations
+        _same_policy(results[0], r)
 
 
 @pytest.mark.parametrize("path", LOCAL[-3:], ids=os.path.basename)
 def test_both_ways_of_a_backup_solve_alike(path, monkeypatch):
     """Solving with every chunk's vectors built the direct way or by runs: the same bounds
     (up to round-off in the last digits), the same number of sweeps."""
-    from khc.solvers import dense
-
-    model = cassandra.read(path)
-    settings = Settings(precision=5.0, time_limit=10.0)
-    results = []
-    for way in WAYS.values():
-        monkeypatch.setattr(dense, "DIRECT_ENTRIES", way)
-        results.append(solve(model, "dense", settings))
-    a, b = results
+    a, b = _solves_with(monkeypatch, path, "DIRECT_ENTRIES", WAYS.values())
     assert a.lower == pytest.approx(b.lower, rel=1e-9)
     assert a.upper == pytest.approx(b.upper, rel=1e-9)
     assert a.iterations == b.iterations
@@ -372,15 +365,4 @@ def test_policy_iteration_from_the_blind_vectors_finds_the_same_q(path):
 def test_pruning_actions_or_not_changes_no_policy(path, monkeypatch):
     """Leaving out the actions whose upper bound is below a belief's lower bound (every belief
     set, or none): the same vectors, the same sweeps."""
-    from khc.solvers import dense
-
-    model = cassandra.read(path)
-    settings = Settings(precision=5.0, time_limit=10.0)
-    results = []
-    for least in (0, 10**9):
-        monkeypatch.setattr(dense, "PRUNE_MIN", least)
-        results.append(solve(model, "dense", settings))
-    a, b = results
-    np.testing.assert_array_equal(a.policy.alphas, b.policy.alphas)
-    np.testing.assert_array_equal(a.policy.actions, b.policy.actions)
-    assert a.iterations == b.iterations
+    _same_policy(*_solves_with(monkeypatch, path, "PRUNE_MIN", (0, 10**9)))
