@@ -80,6 +80,12 @@ def test_one_skeleton_serves_every_goal_of_its_sibling_group(p12) -> None:
                                   opts.rewards(), nA, nS, True,
                                   len(skeleton.acts) + 1 if skeleton.with_help else None)
                 assert got.model.stack("R").tobytes() == direct.tobytes()
+                # the stacks are what the matrices are views of; what the group's models share
+                # (Z, the start belief) cannot be written to through any of them
+                for which in ("T", "Z", "R"):
+                    assert np.shares_memory(got.model.stack(which), getattr(got.model, which)[0])
+                assert not got.model.Z[0].flags.writeable
+                assert not got.model.start.flags.writeable
 
 
 def test_prepared_requests_build_no_skeleton(p12, monkeypatch) -> None:

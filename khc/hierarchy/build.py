@@ -196,9 +196,9 @@ def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray,
     """The cache key: the local POMDP's exact arrays (in the order ``relabel`` gives, when
     given: :mod:`khc.hierarchy.canon`), its actions' step counts, the options. ``problem`` is
     :func:`_problem`'s answer when the caller has it already."""
-    m, steps = problem or _problem(local, level_steps, relabel)
     from khc.solvers import get
 
+    m, steps = problem or _problem(local, level_steps, relabel)
     h = hashlib.sha256()
     # the backend's revision: a cache written by a build whose solver gave other vectors for
     # the same model is not this build's answer (same input, same artefact, cache or not)

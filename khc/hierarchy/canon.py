@@ -69,10 +69,9 @@ class Relabelling:
         T = m.stack("T")[np.ix_(a, s, s)]
         Z = m.stack("Z")[np.ix_(a, s, o)]
         R = m.stack("R")[np.ix_(a, s, s)]
-        out = from_dense(tuple(m.states[i] for i in s), tuple(m.actions[i] for i in a),
-                         tuple(m.observations[i] for i in o), T, Z, R, m.discount,
-                         np.asarray(m.start)[s], m.values, m.meta)
-        return out
+        return from_dense(tuple(m.states[i] for i in s), tuple(m.actions[i] for i in a),
+                          tuple(m.observations[i] for i in o), T, Z, R, m.discount,
+                          np.asarray(m.start)[s], m.values, m.meta)
 
     def alphas_back(self, alphas: np.ndarray, actions: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from khc.pomdp.model import POMDP
+from khc.pomdp.model import POMDP, with_stacks
 
 EXTRA, ABSB_G, ABSB_NG = "extra", "absb_g", "absb_ng"
 TERMINATE = "terminate"
@@ -137,10 +137,10 @@ class LocalSkeleton:
     discount: float
     with_help: bool
     names: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]
-    #: built on first use: the rewards of a request's local policies but for ``terminate``
-    #: from the non-special states and ``extra`` (:meth:`with_goal`), per :class:`Rewards`;
-    #: and under "shared", what every model of the skeleton shares (:meth:`_shared`)
-    _request_R: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    #: built on first use: under ("R", rewards) the rewards of a request's local policies but
+    #: for ``terminate`` from the non-special states and ``extra`` (:meth:`with_goal`); under
+    #: "shared" what every model of the skeleton shares (:meth:`_shared`)
+    _memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def with_goal(self, children_j: set[int], rewards: Rewards, names: tuple[str, str], *,
                   local_policy: bool = False) -> LocalPOMDP:
@@ -160,9 +160,9 @@ class LocalSkeleton:
         if local_policy and not is_goal[self.n_children:].any():
             # a request's goal is among the children: only terminate's rewards depend on it
             # (eq:help-R-mod-1), the rest is the same for every goal of the sibling group
-            base = self._request_R.get(rewards)
+            base = self._memo.get(("R", rewards))
             if base is None:
-                base = self._request_R[rewards] = _rewards(
+                base = self._memo[("R", rewards)] = _rewards(
                     level, self.acts, states, self.local_pos, self.n_children,
                     np.zeros(nS, dtype=bool), rewards, nA, nS, True, helper)
             R = base.copy()
@@ -171,24 +171,24 @@ class LocalSkeleton:
             R = _rewards(level, self.acts, states, self.local_pos, self.n_children, is_goal,
                          rewards, nA, nS, local_policy, helper)
         shared = self._shared()
-        model = POMDP(*self.names, tuple(T), shared["Z"], tuple(R), self.discount,
-                      shared["start"], "reward", None,
-                      {"abstract_action": f"{names[0]} -> {names[1]}"})
-        model._stacks.update(T=T, Z=self.Z, R=R)            # as from_dense keeps them
+        model = with_stacks(POMDP(*self.names, tuple(T), shared["Z"], tuple(R), self.discount,
+                                  shared["start"], "reward", None,
+                                  {"abstract_action": f"{names[0]} -> {names[1]}"}),
+                            T=T, Z=self.Z, R=R)
         return LocalPOMDP(model, states, self.n_children, shared["actions"], self.obs, goal)
 
     def _shared(self) -> dict:
         """What every model of this skeleton holds the same (read-only): Z's matrices, the
         start belief (uniform over the children), the level indices of the actions."""
-        got = self._request_R.get("shared")
+        got = self._memo.get("shared")
         if got is None:
             start = np.zeros(self.T.shape[1])
             start[:self.n_children] = 1.0 / self.n_children
             acts = np.asarray(self.acts, dtype=np.int64)
             for a in (start, acts, self.Z):
                 a.setflags(write=False)
-            got = self._request_R["shared"] = {"Z": tuple(self.Z), "start": start,
-                                               "actions": acts}
+            got = self._memo["shared"] = {"Z": tuple(self.Z), "start": start,
+                                          "actions": acts}
         return got
 
 

@@ -169,6 +169,14 @@ def _row_dot(t: Matrix, r: Matrix) -> np.ndarray:
     return np.einsum("ij,ij->i", t, r)
 
 
+def with_stacks(model: POMDP, **stacks: np.ndarray) -> POMDP:
+    """Record that ``model``'s ``T``, ``Z`` or ``R`` matrices are the views, action by action,
+    of these stacked arrays (what :meth:`POMDP.stack` then gives back); for a builder that
+    makes the views itself (:func:`from_dense` does this for its own)."""
+    model._stacks.update(stacks)
+    return model
+
+
 def from_dense(states: Sequence[str], actions: Sequence[str], observations: Sequence[str],
                T: np.ndarray, Z: np.ndarray, R: np.ndarray, discount: float,
                start: np.ndarray | None = None, values: Literal["reward", "cost"] = "reward",
@@ -189,7 +197,6 @@ def from_dense(states: Sequence[str], actions: Sequence[str], observations: Sequ
         R = np.repeat(R[:, :, None], nS, axis=2)
     if start is None:
         start = np.full(nS, 1.0 / nS)
-    m = POMDP(tuple(states), tuple(actions), tuple(observations), tuple(T), tuple(Z), tuple(R),
-              float(discount), np.asarray(start, dtype=float), values, None, dict(meta or {}))
-    m._stacks.update(T=T, Z=Z, R=R)
-    return m
+    return with_stacks(POMDP(tuple(states), tuple(actions), tuple(observations), tuple(T),
+                             tuple(Z), tuple(R), float(discount), np.asarray(start, dtype=float),
+                             values, None, dict(meta or {})), T=T, Z=Z, R=R)
