@@ -144,3 +144,23 @@ def test_metrics_on_hand_computed_episodes(h12) -> None:
     assert s["path_relative_cost_mean"] == pytest.approx(ok.steps / 6)
     assert s["relative_error_mean"] == pytest.approx((0.5 + 0.0) / 2)
     assert s["steps_mean"] == pytest.approx((3 + ok.steps) / 2)
+
+
+@pytest.mark.parametrize("kind", ["fp", "tlp"])
+def test_flat_planners_reuse_a_cached_final_policy(h12, kind, monkeypatch) -> None:
+    """FP's and TLP's final policy for a goal is cached under that goal: a second request for it
+    solves nothing (TLP's legs are cached at its initialisation), another goal solves its own."""
+    import khc.run.policy as P
+
+    h = h12
+    cache: dict = {}
+    p = planner(kind, h, cache)
+    first = p(h, 0, cache=cache)
+    calls = []
+    real = P.backend_for
+    monkeypatch.setattr(P, "backend_for", lambda *a: calls.append(a) or real(*a))
+    again = p(h, 0, cache=cache)
+    assert not calls and again.planning_time >= cache[(kind.upper(), h, 0)][2]
+    np.testing.assert_array_equal(first.final.alphas, again.final.alphas)
+    p(h, 1, cache=cache)
+    assert len(calls) == 1

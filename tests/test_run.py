@@ -377,3 +377,28 @@ def test_external_environment_that_never_answers(p12, monkeypatch) -> None:
     with pytest.raises(InputError, match="no reply"):
         env.step("up")
     env.process.kill()
+
+
+def test_a_cached_request_solves_nothing_and_reports_the_solving(p12, monkeypatch) -> None:
+    """A request whose policies are in the cache gets them without a solve, and its planning
+    time still counts the seconds solving them took; another hierarchy (the same world loaded
+    again) shares no entry of the same cache, and neither do two goals."""
+    import khc.run.policy as P
+
+    h, path = p12
+    cache: dict = {}
+    first, _ = plan(h, "C7", cache=cache)
+    assert len(cache) == len(first)
+    spent = sum(entry[2] for entry in cache.values())
+    calls = []
+    real = P.backend_for
+    monkeypatch.setattr(P, "backend_for", lambda *a: calls.append(a) or real(*a))
+    again, seconds = plan(h, "C7", cache=cache)
+    assert not calls and seconds >= spent
+    for p, q in zip(first, again):
+        np.testing.assert_array_equal(p.alphas, q.alphas)
+    plan(h, "C12", cache=cache)             # another goal: its bottom policy at least is new
+    assert calls
+    calls.clear()
+    plan(khc.load(path), "C7", cache=cache)
+    assert len(calls) == len(first)         # nothing of h's reused for another hierarchy

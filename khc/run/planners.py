@@ -61,7 +61,8 @@ def _goal_policy(run: PolicyRun, prefix: str, states: np.ndarray, with_help: boo
     skeleton = run.h.local_skeleton(d, states, with_help) if shared else \
         local_skeleton(model, states, level.neighbours, opts.discount, with_help=with_help)
     local = skeleton.with_goal({run.goal}, opts.rewards(), (prefix, name), local_policy=True)
-    policy, saved = solved_policy(f"{prefix}:{name}", d, local, opts, model.steps, cache)
+    policy, saved = solved_policy(f"{prefix}:{name}", d, local, opts, model.steps, cache,
+                                  key=(prefix, run.h, run.goal))
     return [policy], time.perf_counter() - t0 + saved
 
 
@@ -137,7 +138,7 @@ def two_level_legs(h: Hierarchy, cache: dict | None = None) -> TwoLevelLegs:
             local = skeleton.with_goal(set(cells[y].tolist()), opts.rewards(),
                                        (top.names[x], top.names[y]))
             legs[(x, y)], s = solved_policy(f"TLP:{top.names[x]}->{top.names[y]}", d, local,
-                                            opts, model.steps, cache)
+                                            opts, model.steps, cache, key=("TLP leg", h, x, y))
             saved += s
         h.local_skeleton(d, cells[x], True)     # what each request's final policy shares
     hop = next_hops(top.neighbours)

@@ -137,13 +137,16 @@ def backend_for(model, options: Options):
 
 
 def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=None,
-                settings=None) -> tuple[np.ndarray, np.ndarray, float]:
+                settings=None, key=None) -> tuple[np.ndarray, np.ndarray, float]:
     """Solve a local POMDP with the compile options' backend (:func:`backend_for`); returns
     alphas, their actions and the seconds computing them took (also when ``cache``, a dict,
-    already held them)."""
-    from khc.hierarchy.build import content_key
+    already held them). ``key`` names the local POMDP in ``cache`` exactly (the planners
+    name theirs by hierarchy, level and node, which fixes the model); without one it is the
+    model's content hash."""
+    if cache is not None and key is None:
+        from khc.hierarchy.build import content_key
 
-    key = "lp-" + content_key(local, options, steps) if cache is not None else ""
+        key = "lp-" + content_key(local, options, steps)
     if cache is not None and key in cache:
         # the time reported is that of computing the policy, never of fetching it
         return cache[key]
@@ -159,12 +162,14 @@ def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=No
 
 
 def solved_policy(name: str, level: int, local: LocalPOMDP, options: Options,
-                  steps: np.ndarray, cache=None, settings=None) -> tuple[Policy, float]:
+                  steps: np.ndarray, cache=None, settings=None, key=None
+                  ) -> tuple[Policy, float]:
     """The solved :class:`Policy`, and the seconds a cache hit saved (to be added back to a
     planning time, which is always that of computing the policies). ``settings``: the
-    options' solver settings, where the caller has them already."""
+    options' solver settings, where the caller has them already; ``key``: as
+    :func:`solve_local`'s."""
     t0 = time.perf_counter()
-    alphas, actions, spent = solve_local(local, options, steps, cache, settings)
+    alphas, actions, spent = solve_local(local, options, steps, cache, settings, key)
     saved = max(spent - (time.perf_counter() - t0), 0.0)
     return Policy(name, level, local, alphas, actions), saved
 
@@ -188,8 +193,9 @@ def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[l
         model = h.models[i]
         local = h.local_skeleton(i, siblings, i > 1).with_goal(
             {gh[i]}, rewards, (level.names[gh[i]], level.names[gh[i]]), local_policy=True)
+        # level i's node fixes this local POMDP within h (its sibling group and goal)
         policy, s = solved_policy(f"LP{i}:{level.names[gh[i]]}", i, local, opts, model.steps,
-                                  cache, settings)
+                                  cache, settings, key=("LP", h, i, gh[i]))
         out.append(policy)
         saved += s
     return out, time.perf_counter() - t0 + saved
