@@ -17,8 +17,9 @@ observations (khc's local POMDPs: ~8–40 states, a few tens of actions and obse
   the belief points never decrease; sweeps stop when the largest change at a point is below
   ``precision * (1 - gamma)`` (:data:`ROUND_TOL` times that on a belief set that will still
   grow). The vector-independent part of a backup (``b T_a``, the reachable ``(b, a, o)``, the
-  distinct successor beliefs) is prepared once per belief set, and actions whose upper bound at a
-  belief is below its lower bound are left out for the round (they cannot be chosen). On belief
+  distinct successor beliefs) is prepared once per belief set, and on sets of more than
+  :data:`PRUNE_MIN` beliefs x actions, actions whose upper bound at a belief is below its lower
+  bound are left out for the round (they cannot be chosen). On belief
   sets of :data:`REEVALUATE_MIN` points or more, every sweep is followed by a cheaper one along
   the same choices (:meth:`_Dense.reevaluate`: each belief's new vector rebuilt from the vectors
   just backed up, without searching for the best ones again), which carries value changes one
@@ -156,14 +157,14 @@ class DenseSolver(Solver):
                 P = d.prepare(B, keep)
             stop = tol * (ROUND_TOL if loose else 1.0)
             while it < max_iter:
-                old = cur.max(axis=1)
+                kold = cur.argmax(axis=1)      # (numpy's max over rows is slower)
+                old = cur[rows, kold]
                 it += 1
                 newG, newA, v = d.backup(P, G)
                 worse = v < old
                 if worse.any():
-                    kold = cur[worse].argmax(axis=1)
-                    newG[worse] = G[kold]
-                    newA[worse] = acts[kold]
+                    newG[worse] = G[kold[worse]]
+                    newA[worse] = acts[kold[worse]]
                 gain = float((v - old).max())
                 if gain > stop and src is not None and len(B) >= REEVALUATE_MIN:
                     # a belief takes its re-evaluated vector where it is higher there (not
@@ -584,7 +585,7 @@ def _distinct(G: np.ndarray, acts: np.ndarray):
         return G, acts, np.arange(len(G))
     idx = _first_of_each(G, acts)
     if len(idx) == len(G):                  # all distinct (idx is then 0, 1, ...)
-        return G, acts
+        return G, acts, idx
     return np.ascontiguousarray(G.take(idx, axis=0)), acts.take(idx), idx
 
 

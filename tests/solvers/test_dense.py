@@ -366,3 +366,21 @@ def test_pruning_actions_or_not_changes_no_policy(path, monkeypatch):
     """Leaving out the actions whose upper bound is below a belief's lower bound (every belief
     set, or none): the same vectors, the same sweeps."""
     _same_policy(*_solves_with(monkeypatch, path, "PRUNE_MIN", (0, 10**9)))
+
+
+@pytest.mark.parametrize("repeat", [False, True], ids=["all distinct", "some repeated"])
+def test_a_sweeps_distinct_vectors_and_their_beliefs(repeat):
+    """Past DEDUP_AFTER vectors a sweep's set keeps the first of each distinct (vector, action)
+    and says which belief each one is from, whether or not any repeats."""
+    from khc.solvers import dense
+
+    n = dense.DEDUP_AFTER + 10
+    G = np.random.default_rng(5).normal(size=(n, 4))
+    acts = np.arange(n) % 3
+    if repeat:
+        G[7], acts[7] = G[2], acts[2]
+    kept, kept_acts, src = dense._distinct(G, acts)
+    expected = [i for i in range(n) if not (repeat and i == 7)]
+    assert src.tolist() == expected
+    np.testing.assert_array_equal(kept, G[expected])
+    np.testing.assert_array_equal(kept_acts, acts[expected])
