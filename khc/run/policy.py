@@ -140,13 +140,10 @@ def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=No
                 settings=None, key=None) -> tuple[np.ndarray, np.ndarray, float]:
     """Solve a local POMDP with the compile options' backend (:func:`backend_for`); returns
     alphas, their actions and the seconds computing them took (also when ``cache``, a dict,
-    already held them). ``key`` names the local POMDP in ``cache`` exactly (the planners
-    name theirs by hierarchy, level and node, which fixes the model); without one it is the
-    model's content hash."""
+    already held them). With a ``cache``, ``key`` names the local POMDP in it exactly (the
+    planners name theirs by hierarchy, level and node, which fix the model)."""
     if cache is not None and key is None:
-        from khc.hierarchy.build import content_key
-
-        key = "lp-" + content_key(local, options, steps)
+        raise ValueError("a cached local policy needs the key that names its local POMDP")
     if cache is not None and key in cache:
         # the time reported is that of computing the policy, never of fetching it
         return cache[key]
