@@ -436,6 +436,39 @@ def test_the_parent_and_ready_workers_share_a_level(sections, method) -> None:
             {f: v for f, v in alone[k].items() if f != "solve_time"}
 
 
+def test_tasks_offered_while_a_level_is_built_reach_the_workers(sections, monkeypatch) -> None:
+    """Tasks handed over one by one while the level is still being built: the parent solves
+    the first at once (its time decides on the workers), the workers start and take the next
+    ones before the build ends, and every task's result is the one the parent alone
+    computes."""
+    from contextlib import ExitStack
+    from khc.hierarchy import build
+
+    locals_, steps, opts = sections
+    tasks = [build.solve_task(local, opts, steps, build.content_key(local, opts, steps))
+             for local in locals_]
+    alone = {t[-1]: build.solve_and_simulate(t) for t in tasks}
+    monkeypatch.setitem(build.POOL_WORTH_S, "fork", 0.0)
+    monkeypatch.setitem(build.POOL_WORTH_S, "spawn", 0.0)
+    got: dict[str, dict] = {}
+    with ExitStack() as stack:
+        solving = build._Solving(stack, 2)
+        handed = 0
+        for n, t in enumerate(tasks):
+            solving.offer(t, lambda e: got.__setitem__(e["key"], e), len(tasks) - n - 1)
+            if n == 0:
+                assert solving.solved == 1 and len(got) == 1   # the first, by the parent
+            handed = max(handed, len(solving.inflight) + solving.in_workers)
+        assert solving.pool is not None and handed > 0        # before the build's end
+        assert solving.solved == 1                            # the parent only built
+        solving.finish(lambda e: got.__setitem__(e["key"], e))
+    assert solving.in_workers > 0 and solving.solved + solving.in_workers == len(tasks)
+    assert got.keys() == alone.keys()
+    for k, e in got.items():
+        assert {f: v for f, v in e.items() if f != "solve_time"} == \
+            {f: v for f, v in alone[k].items() if f != "solve_time"}
+
+
 def test_worker_processes_give_the_same_artefact(tmp_path, run_khc) -> None:
     """A world whose abstract actions are worth workers (2x2x2 at sigma 1.0): with --jobs 2
     some are solved in a worker process, and the artefact is the one --jobs 1 writes."""

@@ -424,7 +424,11 @@ def warm_up() -> bool:
 class _Solving:
     """The abstract actions of one level, solved by the parent and, once they are worth it and
     ready, by ``jobs - 1`` worker processes: the parent takes tasks from the front of the
-    queue and keeps :data:`AHEAD` tasks per ready worker in flight."""
+    queue and keeps :data:`AHEAD` tasks per ready worker in flight.
+
+    Tasks may be :meth:`offer`-ed while the level's local POMDPs are still being built: the
+    workers then solve the first ones while the parent builds the rest (on 2x2x2 at sigma 1.0
+    building them takes ~50 ms, a tenth of the level); :meth:`finish` solves what is left."""
 
     def __init__(self, stack: ExitStack, jobs: int) -> None:
         self.stack, self.jobs = stack, jobs
@@ -433,6 +437,9 @@ class _Solving:
         #: how many tasks the workers solved (the rest were solved by the parent)
         self.in_workers = 0
         self.method = start_method()
+        self.tasks: deque = deque()
+        self.inflight: set = set()
+        self.spent, self.solved = 0.0, 0
 
     def _start(self) -> None:
         self.pool = self.stack.enter_context(worker_pool(self.jobs - 1, self.method))
@@ -446,31 +453,53 @@ class _Solving:
             return len(self.ready)
         return sum(f.done() for f in self.ready)
 
+    def _collect(self, finished, done: Callable[[dict], None]) -> None:
+        for f in finished:
+            self.inflight.discard(f)
+            self.in_workers += 1
+            done(f.result())
+
+    def _solve_here(self, done: Callable[[dict], None]) -> None:
+        t0 = time.perf_counter()
+        done(solve_and_simulate(self.tasks.popleft()))
+        self.spent += time.perf_counter() - t0
+        self.solved += 1
+
+    def _pump(self, done: Callable[[dict], None], coming: int = 0) -> None:
+        """Take the workers' results, start the workers once the tasks queued and ``coming``
+        are expected (from the parent's mean solve) to be worth them, and keep them fed."""
+        self._collect([f for f in self.inflight if f.done()], done)
+        if self.pool is None and self.jobs > 1 and self.solved and \
+                self.spent / self.solved * (len(self.tasks) + coming) > \
+                POOL_WORTH_S[self.method]:
+            self._start()
+        if self.pool is not None:
+            while self.tasks and len(self.inflight) < AHEAD * self._workers():
+                self.inflight.add(self.pool.submit(solve_and_simulate, self.tasks.pop()))
+
+    def offer(self, task: tuple, done: Callable[[dict], None], coming: int) -> None:
+        """Queue ``task`` while the level's other tasks are still being built (up to ``coming``
+        more): the workers, if started, get it at once; the parent solves the level's first
+        task at once (its time decides whether the workers are worth starting)."""
+        self.tasks.append(task)
+        if self.jobs > 1 and self.pool is None and not self.solved:
+            self._solve_here(done)
+        self._pump(done, coming)
+
+    def finish(self, done: Callable[[dict], None]) -> None:
+        """Solve every queued task, the parent from the front, the workers from the back."""
+        while self.tasks or self.inflight:
+            self._pump(done)
+            if self.tasks:
+                self._solve_here(done)
+            elif self.inflight:
+                self._collect(wait(self.inflight, return_when=FIRST_COMPLETED).done, done)
+
     def run(self, tasks: deque, done: Callable[[dict], None]) -> None:
-        inflight: set = set()
-        spent, solved = 0.0, 0
-
-        def collect(finished) -> None:
-            for f in finished:
-                inflight.discard(f)
-                self.in_workers += 1
-                done(f.result())
-
-        while tasks or inflight:
-            collect([f for f in inflight if f.done()])
-            if self.pool is None and self.jobs > 1 and solved and \
-                    spent / solved * len(tasks) > POOL_WORTH_S[self.method]:
-                self._start()
-            if self.pool is not None:
-                while tasks and len(inflight) < AHEAD * self._workers():
-                    inflight.add(self.pool.submit(solve_and_simulate, tasks.pop()))
-            if tasks:
-                t0 = time.perf_counter()
-                done(solve_and_simulate(tasks.popleft()))
-                spent += time.perf_counter() - t0
-                solved += 1
-            elif inflight:
-                collect(wait(inflight, return_when=FIRST_COMPLETED).done)
+        """Solve ``tasks`` (all known at once)."""
+        self.tasks.extend(tasks)
+        tasks.clear()
+        self.finish(done)
 
 
 def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1,
@@ -488,6 +517,21 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             level, below = sst.levels[d], sst.levels[d + 1]
             below_model = models[d + 1]
             children = level.children_of(below)
+            todo: dict[str, tuple] = {}
+            shared = done = 0
+            built = False
+
+            def finished(entry: dict, d: int = d) -> None:
+                nonlocal done
+                cache.put(entry)
+                done += 1
+                # while the level is being built the total so far is reported, short of the end
+                if progress and (built or done < len(todo)):
+                    progress(d, done, len(todo))
+
+            # the tasks go to the solvers as they are built (the workers start on the first
+            # ones while the parent builds the rest)
+            coming = sum(len(level.neighbours[i]) for i in range(level.size))
             specs = []
             for i in range(level.size):
                 # every abstract action from s_i shares all but its goal's part
@@ -495,36 +539,26 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                                           options.discount)
                 for j in level.neighbours[i]:
                     j = int(j)
+                    coming -= 1
                     local = skeleton.with_goal(set(children[j].tolist()), options.rewards(),
                                                (level.names[i], level.names[j]))
                     relabel = canonical(local, _problem(local, below_model.steps, None)[1])
                     problem = _problem(local, below_model.steps, relabel)
                     key = content_key(local, options, below_model.steps, problem=problem)
-                    specs.append((i, j, local, key, relabel, problem))
-            todo: dict[str, tuple] = {}
-            shared = 0
-            for i, j, local, key, _, problem in specs:
-                if key in todo:
-                    shared += 1          # the same problem as an abstract action solved now
-                elif cache.get(key) is None:
-                    todo[key] = solve_task(local, options, below_model.steps, key,
-                                           problem=problem)
-            done = 0
+                    specs.append((i, j, local, key, relabel))
+                    if key in todo:
+                        shared += 1      # the same problem as an abstract action solved now
+                    elif cache.get(key) is None:
+                        todo[key] = task = solve_task(local, options, below_model.steps, key,
+                                                      problem=problem)
+                        solving.offer(task, finished, coming)
+            built = True
             total = len(todo)
             if progress:
-                progress(d, 0, total)
-            tasks = deque(todo.values())
-
-            def finished(entry: dict, d: int = d) -> None:
-                nonlocal done
-                cache.put(entry)
-                done += 1
-                if progress:
-                    progress(d, done, total)
-
-            solving.run(tasks, finished)
+                progress(d, done, total)
+            solving.finish(finished)
             level_actions = []
-            for i, j, local, key, relabel, _ in specs:
+            for i, j, local, key, relabel in specs:
                 entry = cache.get(key)
                 counts: dict[int, int] = {}
                 ends = relabel.states_back(np.asarray(entry["ends"], dtype=np.int64))
