@@ -89,9 +89,11 @@ def test_one_skeleton_serves_every_goal_of_its_sibling_group(p12) -> None:
 
 
 def test_prepared_requests_build_no_skeleton(p12, monkeypatch) -> None:
-    """HP's initialisation builds every sibling group's skeleton; a request after it builds
-    none, and plans the same policies as one on a fresh hierarchy."""
+    """HP's initialisation builds every sibling group's skeleton and the rewards its requests
+    share; a request after it builds neither, and plans the same policies as one on a fresh
+    hierarchy."""
     import khc.hierarchy.build as build
+    import khc.hierarchy.local as local
     from khc.run.planners import planner
 
     h, path = p12
@@ -106,6 +108,7 @@ def test_prepared_requests_build_no_skeleton(p12, monkeypatch) -> None:
     def refuse(*args, **kwargs):
         raise AssertionError("a request built a skeleton")
     monkeypatch.setattr(build, "local_skeleton", refuse)
+    monkeypatch.setattr(local, "_rewards", refuse)
     got, _ = plan(h, "C7")
     for p, q in zip(got, expected):
         _same_model(p.local.model, q.local.model)

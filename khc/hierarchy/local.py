@@ -160,12 +160,7 @@ class LocalSkeleton:
         if local_policy and not is_goal[self.n_children:].any():
             # a request's goal is among the children: only terminate's rewards depend on it
             # (eq:help-R-mod-1), the rest is the same for every goal of the sibling group
-            base = self._memo.get(("R", rewards))
-            if base is None:
-                base = self._memo[("R", rewards)] = _rewards(
-                    level, self.acts, states, self.local_pos, self.n_children,
-                    np.zeros(nS, dtype=bool), rewards, nA, nS, True, helper)
-            R = base.copy()
+            R = self._request_rewards(rewards).copy()
             R[term, :n + 1, :] = np.where(is_goal[:n + 1], rewards.plus, rewards.minus)[:, None]
         else:
             R = _rewards(level, self.acts, states, self.local_pos, self.n_children, is_goal,
@@ -176,6 +171,25 @@ class LocalSkeleton:
                                   {"abstract_action": f"{names[0]} -> {names[1]}"}),
                             T=T, Z=self.Z, R=R)
         return LocalPOMDP(model, states, self.n_children, shared["actions"], self.obs, goal)
+
+    def prepare_requests(self, rewards: Rewards) -> None:
+        """Build now what every request's local policy over this skeleton shares, whatever
+        its goal (the rewards but for ``terminate``'s, ``Z``, the start belief), so that a
+        request builds only its goal's part (a planner's initialisation)."""
+        self._request_rewards(rewards)
+        self._shared()
+
+    def _request_rewards(self, rewards: Rewards) -> np.ndarray:
+        """A request's rewards but for ``terminate`` from the non-special states and
+        ``extra`` (:meth:`with_goal` sets those), built once per ``rewards``."""
+        base = self._memo.get(("R", rewards))
+        if base is None:
+            nA, nS = self.T.shape[0], self.T.shape[1]
+            base = self._memo[("R", rewards)] = _rewards(
+                self.level, self.acts, self.states, self.local_pos, self.n_children,
+                np.zeros(nS, dtype=bool), rewards, nA, nS, True,
+                len(self.acts) + 1 if self.with_help else None)
+        return base
 
     def _shared(self) -> dict:
         """What every model of this skeleton holds the same (read-only): Z's matrices, the

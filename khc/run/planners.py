@@ -140,7 +140,8 @@ def two_level_legs(h: Hierarchy, cache: dict | None = None) -> TwoLevelLegs:
             legs[(x, y)], s = solved_policy(f"TLP:{top.names[x]}->{top.names[y]}", d, local,
                                             opts, model.steps, cache, key=("TLP leg", h, x, y))
             saved += s
-        h.local_skeleton(d, cells[x], True)     # what each request's final policy shares
+        # what each request's final policy shares
+        h.local_skeleton(d, cells[x], True).prepare_requests(opts.rewards())
     hop = next_hops(top.neighbours)
     return TwoLevelLegs(legs, hop, node_of, cells, time.perf_counter() - t0 + saved)
 

@@ -199,13 +199,15 @@ def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[l
 
 
 def prepare_requests(h: Hierarchy) -> float:
-    """Build every sibling group's request skeleton (what :func:`plan` needs whatever the
-    goal), as an initialisation before requests; returns the seconds it took."""
+    """Build every sibling group's request skeleton and what its requests share
+    (:meth:`khc.hierarchy.local.LocalSkeleton.prepare_requests`: what :func:`plan` needs whatever the goal), as an
+    initialisation before requests; returns the seconds it took."""
     t0 = time.perf_counter()
+    rewards = h.options.rewards()
     for i in range(1, h.sst.depth + 1):
         for siblings in h.sst.levels[i - 1].children_of(h.sst.levels[i]):
             if len(siblings):
-                h.local_skeleton(i, siblings, i > 1)
+                h.local_skeleton(i, siblings, i > 1).prepare_requests(rewards)
     return time.perf_counter() - t0
 
 
