@@ -99,6 +99,10 @@ class POMDP:
         got = self._stacks.get(which)
         return stacked(getattr(self, which)) if got is None else got
 
+    def has_stack(self, which: str) -> bool:
+        """Whether :meth:`stack` returns the array the model was built from (no copy)."""
+        return which in self._stacks
+
     def is_sparse(self) -> bool:
         return any(sp.issparse(m) for m in self.T)
 

@@ -264,7 +264,8 @@ class _Dense:
         self.start = np.asarray(model.start, dtype=float)
         self.T = model.stack("T")                                               # (A, S, S)
         self.Z = model.stack("Z")                                               # (A, S, O)
-        if model.R_obs is None and all(type(r) is np.ndarray for r in model.R):
+        if model.R_obs is None and (model.has_stack("R") or
+                                    all(type(r) is np.ndarray for r in model.R)):
             # POMDP.expected_reward, all actions in one product
             R = np.einsum("ast,ast->as", self.T, model.stack("R"))
             self.R = -R if model.values == "cost" else R
@@ -272,7 +273,7 @@ class _Dense:
             self.R = np.ascontiguousarray(model.expected_reward(), dtype=float)
         self.Tcat = np.ascontiguousarray(self.T.transpose(1, 0, 2).reshape(nS, -1))
         self.Zt = np.ascontiguousarray(self.Z.transpose(0, 2, 1))               # (A, O, S)
-        self.Zsum = self.Z.sum(axis=2)                                         # (A, S)
+        self._zsum = None
         self._ones_o = np.ones((1, nO))
         self.chunk = max(1, CHUNK_ENTRIES // max(1, nA * nS * nO))
         self._fib = None
@@ -413,7 +414,9 @@ class _Dense:
         Z's row plus, per reachable o, Z(t,a,o) times the difference."""
         act, _, _, sel, n_sel, starts = c.choice
         Gf = G.take(kf, axis=0)
-        W = Gf * self.Zsum.take(act, axis=0)
+        if self._zsum is None:             # (A, S); only large chunks need it
+            self._zsum = self.Z.sum(axis=2)
+        W = Gf * self._zsum.take(act, axis=0)
         D = c.Zo.take(sel, axis=0) * (G.take(kb, axis=0) - Gf.take(n_sel, axis=0))  # (M_a, S)
         if starts is not None:
             W += np.add.reduceat(D, starts, axis=0)

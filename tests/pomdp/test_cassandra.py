@@ -354,9 +354,9 @@ def test_a_model_from_stacked_arrays_keeps_them(models):
     for which, array in (("T", T), ("Z", Z), ("R", R)):
         got = m.stack(which)
         np.testing.assert_array_equal(got, array)
-        assert got is m.stack(which)
+        assert got is m.stack(which) and m.has_stack(which)
         assert all(np.shares_memory(got, x) for x in getattr(m, which))
     tiger = models["Tiger.pomdp"]
     a, b = tiger.stack("T"), tiger.stack("T")
-    assert a is not b
+    assert a is not b and not tiger.has_stack("T")
     np.testing.assert_array_equal(a, stacked(tiger.T))
