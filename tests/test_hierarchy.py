@@ -263,6 +263,18 @@ def test_changing_one_wall_resolves_only_what_changed(tmp_path, run_khc) -> None
     assert 0 < b["solved"] < a["abstract_actions"]
 
 
+def test_alpha_vectors_are_stored_and_the_rest_deflated(compiled_p12) -> None:
+    """Alpha vectors (float64 values that barely deflate) are stored as they are; every other
+    member is deflated, and loading reads both."""
+    _, good = compiled_p12
+    with zipfile.ZipFile(good) as z:
+        kinds = {i.filename: i.compress_type for i in z.infolist()}
+    alphas = [n for n in kinds if n.endswith(".alphas.npy")]
+    assert alphas and all(kinds[n] == zipfile.ZIP_STORED for n in alphas)
+    assert all(t == zipfile.ZIP_DEFLATED for n, t in kinds.items() if n not in alphas)
+    assert len(khc.load(good).actions) == len(alphas)
+
+
 # ---- damaged artefacts ----------------------------------------------------------------------
 def _rezip(src: Path, dst: Path, edit) -> None:
     with zipfile.ZipFile(src) as z:

@@ -42,6 +42,10 @@ MAX_MEMBER_BYTES = 1 << 30       # 1 GiB uncompressed per member
 MAX_TOTAL_BYTES = 4 << 30        # 4 GiB uncompressed in all
 MAX_RATIO = 200                  # a member may not expand more than this (zip bombs)
 _EPOCH = (1980, 1, 1, 0, 0, 0)
+#: Members stored without compression: alpha vectors are float64 values that deflate to 70 %
+#: of their size at half the cost of compressing every other member (2x2x2 at sigma 1.0:
+#: 14 of 28 ms for 1.1 of 4.8 MB); the matrices, mostly zeros, deflate to 5 %.
+STORED_SUFFIXES = (".alphas.npy",)
 
 
 def _npy(a: np.ndarray) -> bytes:
@@ -123,7 +127,8 @@ def to_bytes(members: dict[str, bytes], manifest: dict) -> bytes:
     with zipfile.ZipFile(buf, "w") as z:
         for name, data in [("manifest.json", _json(manifest)), *sorted(members.items())]:
             info = zipfile.ZipInfo(name, date_time=_EPOCH)
-            info.compress_type = zipfile.ZIP_DEFLATED
+            info.compress_type = zipfile.ZIP_STORED if name.endswith(STORED_SUFFIXES) \
+                else zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
             z.writestr(info, data, compresslevel=1)
     return buf.getvalue()
