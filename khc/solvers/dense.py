@@ -72,6 +72,9 @@ DEDUP_SUCCESSORS = 1024
 #: Chunks whose ``beliefs x O x S`` is at most this take the chosen action's successor vectors
 #: as one ``(beliefs, O)`` index array (:meth:`_Dense._backup`).
 DIRECT_ENTRIES = 16384
+#: Successor rows x vectors above which the best vector of each row is searched in blocks of
+#: rows of about this many entries (:func:`_best_vectors`).
+BLOCK_ENTRIES = 1 << 15
 #: Belief sets of at most this many beliefs x actions back up every action (no pruning).
 PRUNE_MIN = 256
 #: Vector sets of at most this many are deduplicated with a dict of their rows' bytes.
@@ -86,8 +89,10 @@ REEVALUATE_MIN = 50
 class DenseSolver(Solver):
     name = "dense"
     #: 2: the sixth session's backups (vectors as an index array on small chunks, successors
-    #: deduplicated from 1024 rows, no extra sweep once the loose ones reach the precision)
-    revision = 2
+    #: deduplicated from 1024 rows, no extra sweep once the loose ones reach the precision);
+    #: 3: the best vectors of large successor sets searched in blocks of rows (the same
+    #: vectors on every model tried, but a product's round-off may depend on its rows)
+    revision = 3
 
     def supports(self, model, settings=None, *, validate=True):
         ok = super().supports(model, settings, validate=validate)
@@ -365,9 +370,7 @@ class _Dense:
         N, nA = len(c.B), self.nA
         g = self.gamma
         GT = np.ascontiguousarray(G.T)            # (two products with it below)
-        vals = c.X @ GT                                               # (U, K)
-        ku = vals.argmax(axis=1)
-        best = vals[c.urows, ku]
+        ku, best = _best_vectors(c.X, GT, c.urows)
         if c.inv is not None:
             ku, best = ku[c.inv], best[c.inv]                         # (M,)
         # value of each (belief, action): expected reward + gamma * sum_o max_k Pr(o) b_o . g_k
@@ -537,6 +540,29 @@ class _Chunk:
         self.urows = np.arange(len(X))
         #: the last backup's choices (:meth:`_Dense._backup`), for :meth:`_Dense.reevaluate`
         self.choice = None
+
+
+def _best_vectors(X: np.ndarray, GT: np.ndarray, urows: np.ndarray):
+    """Per row of ``X``, the column of ``GT`` with the largest product and that product: in
+    blocks of rows when the whole ``(rows, vectors)`` product would leave the cache (the
+    search over it then reads from memory: 1600 x 150 takes 270 us whole, 195 in blocks)."""
+    n, k = len(X), GT.shape[1]
+    if n * k <= BLOCK_ENTRIES:
+        vals = X @ GT
+        ku = vals.argmax(axis=1)
+        return ku, vals[urows, ku]
+    # blocks of even sizes, at least 2 rows each: a 1-row product goes to another BLAS routine
+    # (a matrix-vector one), whose round-off differs from the matrix product's
+    blocks = max(1, min(n // 2, -(-n * k // max(BLOCK_ENTRIES, 1))))
+    ku = np.empty(n, dtype=np.int64)
+    best = np.empty(n)
+    for i in range(blocks):
+        lo, hi = i * n // blocks, (i + 1) * n // blocks
+        vals = X[lo:hi] @ GT
+        kb = vals.argmax(axis=1)
+        ku[lo:hi] = kb
+        best[lo:hi] = vals[urows[:hi - lo], kb]
+    return ku, best
 
 
 def _mix(z: np.ndarray) -> np.ndarray:

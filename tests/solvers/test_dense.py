@@ -290,6 +290,36 @@ def test_deduplicating_successors_or_not_changes_no_policy(path, monkeypatch):
         _same_policy(results[0], r)
 
 
+def test_the_best_vectors_in_blocks_of_rows_are_those_of_the_whole_product(monkeypatch):
+    """Searched in blocks of rows (a product too large for the cache), every row's best vector
+    and value are those of the whole product, ties (repeated vectors) included."""
+    from khc.solvers import dense
+
+    rng = np.random.default_rng(3)
+    X = rng.random((1000, 12))
+    G = rng.random((90, 12))
+    G[45:] = G[:45]                        # every best vector has a twin: the first one wins
+    GT = np.ascontiguousarray(G.T)
+    rows = np.arange(len(X))
+    vals = X @ GT
+    for entries in (7 * 90 + 5, 1, 10**9):     # 7-row blocks, 2-row blocks, the whole product
+        monkeypatch.setattr(dense, "BLOCK_ENTRIES", entries)
+        ku, best = dense._best_vectors(X, GT, rows)
+        assert (ku == vals.argmax(axis=1)).all() and (ku < 45).all()
+        assert best.tobytes() == vals[rows, ku].tobytes()
+
+
+@pytest.mark.parametrize("path", [p for p in LOCAL if "s1.0-L3" in p], ids=os.path.basename)
+def test_searching_the_best_vectors_in_blocks_or_not_changes_no_policy(path, monkeypatch):
+    """The default blocks, blocks of 2 rows, and the whole product: the same vectors (the sigma
+    1.0 sections' models, whose late belief sets are searched in blocks by default)."""
+    from khc.solvers import dense
+
+    results = _solves_with(monkeypatch, path, "BLOCK_ENTRIES", (dense.BLOCK_ENTRIES, 1, 10**9))
+    for r in results[1:]:
+        _same_policy(results[0], r)
+
+
 @pytest.mark.parametrize("path", LOCAL[-3:], ids=os.path.basename)
 def test_both_ways_of_a_backup_solve_alike(path, monkeypatch):
     """Solving with every chunk's vectors built the direct way or by runs: the same bounds
