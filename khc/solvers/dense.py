@@ -34,6 +34,7 @@ Fully deterministic (no sampling): the same model gives the same vectors, whatev
 from __future__ import annotations
 
 import time
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
@@ -63,6 +64,8 @@ FIB_SHARE = 0.1
 FIB_TOL = 1.0
 #: Decimals beliefs are rounded to when deciding whether two are the same.
 DECIMALS = 9
+#: Seed of the belief hash's weights (:func:`_key_weights`).
+_KEY_SEED = 0x6B68632D6B657973
 #: Belief sets of at most this many points keep repeated vectors between sweeps (removing them
 #: costs more than the backups they would cost).
 DEDUP_AFTER = 48
@@ -90,8 +93,9 @@ class DenseSolver(Solver):
     name = "dense"
     #: 2: the sixth session's backups (vectors as an index array on small chunks, successors
     #: deduplicated from 1024 rows, no extra sweep once the loose ones reach the precision);
-    #: 3: the best vectors of large successor sets searched in blocks of rows (the same
-    #: vectors on every model tried, but a product's round-off may depend on its rows)
+    #: 3: the best vectors of large successor sets searched in blocks of rows, successors
+    #: grouped by a weighted hash in another order (the same vectors on every model tried, but
+    #: a product's round-off may depend on its rows)
     revision = 3
 
     def supports(self, model, settings=None, *, validate=True):
@@ -343,9 +347,8 @@ class _Dense:
             X = BT.reshape(-1, nS).take(n_i * nA + a_i, axis=0) * Zo
             X /= p_o[:, None]
             if len(X) > DEDUP_SUCCESSORS:
-                _, first, inv = np.unique(_belief_keys(X), return_index=True,
-                                          return_inverse=True)
-                X, inv = np.ascontiguousarray(X[first]), inv.reshape(-1)
+                first, inv = _groups(_belief_keys(X))
+                X = np.ascontiguousarray(X[first])
             else:           # a repeated row gets the same values and the same best vector
                 inv = None
             q0 = Bc @ self.R.T
@@ -565,25 +568,42 @@ def _best_vectors(X: np.ndarray, GT: np.ndarray, urows: np.ndarray):
     return ku, best
 
 
-def _mix(z: np.ndarray) -> np.ndarray:
-    """The splitmix64 finaliser, elementwise on a uint64 array (wrapping arithmetic)."""
-    z = z ^ (z >> np.uint64(30))
-    z *= np.uint64(0xBF58476D1CE4E5B9)
-    z ^= z >> np.uint64(27)
-    z *= np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
+@lru_cache(maxsize=None)
+def _key_weights(n: int) -> np.ndarray:
+    """The belief hash's ``n`` weights: odd pseudo-random 64-bit integers from a fixed seed
+    (the first ``n`` of one stream, so every width gets the same leading weights)."""
+    w = (np.random.default_rng(_KEY_SEED).integers(0, 2**64, size=n, dtype=np.uint64)
+         | np.uint64(1)).view(np.int64)
+    w.setflags(write=False)
+    return w
 
 
 def _keys(X: np.ndarray) -> np.ndarray:
-    """One 64-bit hash per row of an int64 array: every entry, offset by its column, goes
-    through a mixing function before the row sum (exact, deterministic). A linear hash (a
-    weighted sum of the entries) is not enough: two beliefs with the same mass on the same
-    linear combinations of states collide, and the backups then share one successor vector
-    between different beliefs."""
-    n = X.shape[1]
-    col = np.arange(1, n + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
-    with np.errstate(over="ignore"):
-        return _mix(_mix(X.view(np.uint64) + col).sum(axis=1)).view(np.int64)
+    """One 64-bit hash per row of an int64 array: the row's sum weighted by
+    :func:`_key_weights`, modulo 2^64 (numpy's integer products wrap). Structured weights
+    are not enough (the first version summed the total, the first moment and the mass on even
+    states: ``[1/2, 0, 0, 1/2]`` and ``[0, 1/2, 1/2, 0]`` collided, and the backups then shared
+    one successor vector between different beliefs). With pseudo-random odd weights two
+    distinct rows collide only when their difference is orthogonal to the weights modulo
+    2^64: about 2^-64 for a given difference with an odd entry, at most 2^-34 for any
+    difference of beliefs rounded to 1e-9 (whose entries are below 2^30)."""
+    return X @ _key_weights(X.shape[1])
+
+
+def _groups(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(keys, return_index=True, return_inverse=True)[1:]``: the first row of each
+    distinct key (keys in increasing order) and each row's group. numpy sorts stably for the
+    first rows; here a faster unstable sort is enough, the first row of a group being its
+    smallest index."""
+    order = np.argsort(keys)
+    ks = keys.take(order)
+    new = np.empty(len(keys), dtype=bool)
+    new[:1] = True
+    np.not_equal(ks[1:], ks[:-1], out=new[1:])
+    first = np.minimum.reduceat(order, np.flatnonzero(new)) if len(keys) else order
+    inv = np.empty(len(keys), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return first, inv
 
 
 def _belief_keys(B: np.ndarray) -> np.ndarray:

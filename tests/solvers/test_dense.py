@@ -101,13 +101,47 @@ def test_supports_says_why_not():
 
 
 def test_belief_keys_tell_apart_beliefs_a_linear_hash_confuses():
-    """The old weighted-sum hash gave these the same key (same total, same first moment, same
-    mass on even states); the backups then shared one successor vector between them and the
-    sweeps never settled (the solve ran to its time limit)."""
+    """The first hash, a sum with structured weights, gave these the same key (same total, same
+    first moment, same mass on even states); the backups then shared one successor vector
+    between them and the sweeps never settled (the solve ran to its time limit)."""
     from khc.solvers.dense import _belief_keys
     B = np.array([[0.5, 0, 0, 0.5], [0, 0.5, 0.5, 0], [0.25, 0.25, 0.25, 0.25]])
     assert len(set(_belief_keys(B).tolist())) == 3
     assert _belief_keys(B).tolist() == _belief_keys(B.copy()).tolist()
+
+
+def test_belief_keys_of_distinct_beliefs_differ():
+    """Every permutation of a few structured beliefs (halves, quarters, thirds: differences that
+    cancel in many sums) and 200,000 random ones get distinct keys, at any width; beliefs that
+    round to the same 1e-9 get the same key."""
+    import itertools
+    from khc.solvers.dense import _belief_keys
+
+    rows = set()
+    for base in ([0.5, 0.5, 0, 0, 0, 0], [0.25] * 4 + [0, 0], [1 / 3] * 3 + [0] * 3,
+                 [0.5, 0.25, 0.25, 0, 0, 0], [0.4, 0.3, 0.2, 0.1, 0, 0]):
+        rows.update(itertools.permutations(base))
+    B = np.array(sorted(rows))
+    assert len(set(_belief_keys(B).tolist())) == len(B)
+    R = np.random.default_rng(5).random((200_000, 9))
+    R /= R.sum(axis=1, keepdims=True)
+    assert len(set(_belief_keys(R).tolist())) == len(R)
+    same = np.rint(R * 1e9) / 1e9                     # other floats, the same to 1e-9
+    assert not (same == R).all() and (_belief_keys(same) == _belief_keys(R)).all()
+    wide = np.eye(300)[:5]
+    assert len(set(_belief_keys(wide).tolist())) == 5
+
+
+def test_groups_of_keys_are_numpys_unique():
+    from khc.solvers.dense import _groups
+
+    rng = np.random.default_rng(2)
+    for n in (0, 1, 2, 7, 1000):
+        keys = rng.integers(-5, 5, size=n) * 7919 if n != 1000 else \
+            rng.integers(-2**62, 2**62, size=n)[rng.integers(0, 40, size=n)]
+        first, inv = _groups(keys)
+        _, f, i = np.unique(keys, return_index=True, return_inverse=True)
+        assert first.tolist() == f.tolist() and inv.tolist() == i.reshape(-1).tolist()
 
 
 HARD = sorted(glob.glob(os.path.join(ROOT, "bench", "data", "hard", "*.pomdp")))
