@@ -347,7 +347,7 @@ class _Dense:
             X = BT.reshape(-1, nS).take(n_i * nA + a_i, axis=0) * Zo
             X /= p_o[:, None]
             if len(X) > DEDUP_SUCCESSORS:
-                first, inv = _groups(_belief_keys(X))
+                first, inv = _group_rows(_rounded(X))
                 X = np.ascontiguousarray(X[first])
             else:           # a repeated row gets the same values and the same best vector
                 inv = None
@@ -586,7 +586,9 @@ def _keys(X: np.ndarray) -> np.ndarray:
     one successor vector between different beliefs). With pseudo-random odd weights two
     distinct rows collide only when their difference is orthogonal to the weights modulo
     2^64: about 2^-64 for a given difference with an odd entry, at most 2^-34 for any
-    difference of beliefs rounded to 1e-9 (whose entries are below 2^30)."""
+    difference of beliefs rounded to 1e-9 (whose entries are below 2^30). Grouping rows
+    checks them anyway (:func:`_group_rows`); :func:`_merge` does not, where a collision
+    could only leave a new belief out of the set."""
     return X @ _key_weights(X.shape[1])
 
 
@@ -606,8 +608,25 @@ def _groups(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return first, inv
 
 
+def _group_rows(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact groups of equal rows of an int64 array: the first row of each group and each
+    row's group (:func:`_groups` of the rows' keys, checked entry by entry: should two
+    distinct rows ever share a key, the rows are grouped by their bytes instead)."""
+    first, inv = _groups(_keys(X))
+    if (X.take(first.take(inv), axis=0) == X).all():
+        return first, inv
+    _, first, inv = np.unique(X.view(np.dtype((np.void, X.itemsize * X.shape[1]))).ravel(),
+                              return_index=True, return_inverse=True)
+    return first, inv.reshape(-1)
+
+
+def _rounded(B: np.ndarray) -> np.ndarray:
+    """Beliefs as the integers they are compared by (rounded to :data:`DECIMALS`)."""
+    return np.rint(B * 10.0**DECIMALS).astype(np.int64)
+
+
 def _belief_keys(B: np.ndarray) -> np.ndarray:
-    return _keys(np.rint(B * 10.0**DECIMALS).astype(np.int64))
+    return _keys(_rounded(B))
 
 
 def _merge(B: np.ndarray, w: np.ndarray, new: np.ndarray, nw: np.ndarray, cap: int):
@@ -640,8 +659,8 @@ def _distinct(G: np.ndarray, acts: np.ndarray):
 
 def _first_of_each(G: np.ndarray, acts: np.ndarray) -> np.ndarray:
     """The row of the first appearance of each distinct (vector, action) pair, in order (rows
-    compared byte for byte: exact; a dict of the rows' bytes on a few rows, where sorting them
-    costs more)."""
+    compared byte for byte: exact; a dict of the rows' bytes on a few rows, where grouping
+    them costs more)."""
     if len(G) <= FEW_VECTORS:
         first: dict[tuple[bytes, int], int] = {}
         for i, (row, a) in enumerate(zip(G, acts.tolist())):
@@ -650,10 +669,9 @@ def _first_of_each(G: np.ndarray, acts: np.ndarray) -> np.ndarray:
     X = np.empty((len(G), G.shape[1] + 1))
     X[:, :-1] = G
     X[:, -1] = acts
-    _, idx = np.unique(X.view(np.dtype((np.void, X.itemsize * X.shape[1]))).ravel(),
-                       return_index=True)
-    idx.sort()
-    return idx
+    first, _ = _group_rows(X.view(np.int64))          # the float64 bits: byte for byte
+    first.sort()
+    return first
 
 
 def _unique_vectors(G: np.ndarray, acts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

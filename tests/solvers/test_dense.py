@@ -132,6 +132,19 @@ def test_belief_keys_of_distinct_beliefs_differ():
     assert len(set(_belief_keys(wide).tolist())) == 5
 
 
+def test_rows_sharing_a_key_are_still_told_apart(monkeypatch):
+    """Grouping rows checks them entry by entry: with every key the same (as if they all
+    collided) the groups are still exactly the distinct rows."""
+    from khc.solvers import dense
+
+    X = np.array([[1, 2], [3, 4], [1, 2], [5, 6], [3, 4]], dtype=np.int64)
+    honest = dense._group_rows(X)
+    monkeypatch.setattr(dense, "_keys", lambda rows: np.zeros(len(rows), dtype=np.int64))
+    for first, inv in (honest, dense._group_rows(X)):
+        assert sorted(first.tolist()) == [0, 1, 3]
+        assert (X[first[inv]] == X).all() and len(set(inv.tolist())) == 3
+
+
 def test_groups_of_keys_are_numpys_unique():
     from khc.solvers.dense import _groups
 
