@@ -200,8 +200,8 @@ def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[l
 
 def prepare_requests(h: Hierarchy) -> float:
     """Build every sibling group's request skeleton and what its requests share
-    (:meth:`khc.hierarchy.local.LocalSkeleton.prepare_requests`: what :func:`plan` needs whatever the goal), as an
-    initialisation before requests; returns the seconds it took."""
+    (:meth:`khc.hierarchy.local.LocalSkeleton.prepare_requests`): what :func:`plan` needs
+    whatever the goal, as an initialisation before requests; returns the seconds it took."""
     t0 = time.perf_counter()
     rewards = h.options.rewards()
     for i in range(1, h.sst.depth + 1):
