@@ -440,7 +440,9 @@ def test_the_parent_and_ready_workers_share_a_level(sections, method) -> None:
         solving.method = method
         solving._start()
         wait(solving.ready)
-        solving.run(build.deque(tasks), lambda e: got.__setitem__(e["key"], e))
+        for t in tasks:
+            solving.offer(t, lambda e: got.__setitem__(e["key"], e), 0)
+        solving.finish(lambda e: got.__setitem__(e["key"], e))
     assert solving.in_workers > 0
     assert got.keys() == alone.keys()
     for k, e in got.items():

@@ -495,12 +495,6 @@ class _Solving:
             elif self.inflight:
                 self._collect(wait(self.inflight, return_when=FIRST_COMPLETED).done, done)
 
-    def run(self, tasks: deque, done: Callable[[dict], None]) -> None:
-        """Solve ``tasks`` (all known at once)."""
-        self.tasks.extend(tasks)
-        tasks.clear()
-        self.finish(done)
-
 
 def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1,
                     cache: Cache | None = None, progress: ProgressFn | None = None
