@@ -421,6 +421,24 @@ def test_forked_workers_take_tasks_before_their_warm_up() -> None:
         assert solving._workers() == 2
 
 
+def _section_tasks(sections):
+    """The sections' abstract actions as solver tasks, and each one's result solved alone."""
+    from khc.hierarchy import build
+
+    locals_, steps, opts = sections
+    tasks = [build.solve_task(local, opts, steps, build.content_key(local, opts, steps))
+             for local in locals_]
+    return tasks, {t[-1]: build.solve_and_simulate(t) for t in tasks}
+
+
+def _same_results(got: dict, alone: dict) -> None:
+    """Every task solved once, each with the result it has alone (but for its time)."""
+    assert got.keys() == alone.keys()
+    for k, e in got.items():
+        assert {f: v for f, v in e.items() if f != "solve_time"} == \
+            {f: v for f, v in alone[k].items() if f != "solve_time"}
+
+
 @pytest.mark.parametrize("method", ["fork", "spawn"])
 def test_the_parent_and_ready_workers_share_a_level(sections, method) -> None:
     """Once the workers are ready they take tasks from the back of the queue while the parent
@@ -430,10 +448,7 @@ def test_the_parent_and_ready_workers_share_a_level(sections, method) -> None:
     from contextlib import ExitStack
     from khc.hierarchy import build
 
-    locals_, steps, opts = sections
-    tasks = [build.solve_task(local, opts, steps, build.content_key(local, opts, steps))
-             for local in locals_]
-    alone = {t[-1]: build.solve_and_simulate(t) for t in tasks}
+    tasks, alone = _section_tasks(sections)
     got: dict[str, dict] = {}
     with ExitStack() as stack:
         solving = build._Solving(stack, 2)
@@ -444,10 +459,7 @@ def test_the_parent_and_ready_workers_share_a_level(sections, method) -> None:
             solving.offer(t, lambda e: got.__setitem__(e["key"], e), 0)
         solving.finish(lambda e: got.__setitem__(e["key"], e))
     assert solving.in_workers > 0
-    assert got.keys() == alone.keys()
-    for k, e in got.items():
-        assert {f: v for f, v in e.items() if f != "solve_time"} == \
-            {f: v for f, v in alone[k].items() if f != "solve_time"}
+    _same_results(got, alone)
 
 
 def test_tasks_offered_while_a_level_is_built_reach_the_workers(sections, monkeypatch) -> None:
@@ -458,10 +470,7 @@ def test_tasks_offered_while_a_level_is_built_reach_the_workers(sections, monkey
     from contextlib import ExitStack
     from khc.hierarchy import build
 
-    locals_, steps, opts = sections
-    tasks = [build.solve_task(local, opts, steps, build.content_key(local, opts, steps))
-             for local in locals_]
-    alone = {t[-1]: build.solve_and_simulate(t) for t in tasks}
+    tasks, alone = _section_tasks(sections)
     monkeypatch.setitem(build.POOL_WORTH_S, "fork", 0.0)
     monkeypatch.setitem(build.POOL_WORTH_S, "spawn", 0.0)
     got: dict[str, dict] = {}
@@ -477,10 +486,7 @@ def test_tasks_offered_while_a_level_is_built_reach_the_workers(sections, monkey
         assert solving.solved == 1                            # the parent only built
         solving.finish(lambda e: got.__setitem__(e["key"], e))
     assert solving.in_workers > 0 and solving.solved + solving.in_workers == len(tasks)
-    assert got.keys() == alone.keys()
-    for k, e in got.items():
-        assert {f: v for f, v in e.items() if f != "solve_time"} == \
-            {f: v for f, v in alone[k].items() if f != "solve_time"}
+    _same_results(got, alone)
 
 
 def test_worker_processes_give_the_same_artefact(tmp_path, run_khc) -> None:
