@@ -36,6 +36,7 @@ from khc.run.policy import (
     PolicyRun,
     RunFailure,
     RunLimits,
+    load_compiled,
     prepare_requests,
     solved_policy,
 )
@@ -207,6 +208,9 @@ def planner(kind: str, h: Hierarchy, cache: dict | None = None) -> Planner:
     """The planner ``kind`` (``hp``, ``fp`` or ``tlp``) for ``h``, initialised."""
     if kind not in PLANNERS:
         raise UsageError(f"unknown planner {kind!r}; known: {', '.join(PLANNERS)}")
+    # loading the solver's compiled loops is loading code, as an import is: once per process,
+    # before the initialisation's clock starts (docs/solvers.md, "Compiled loops")
+    load_compiled(h.options)
     if kind == "tlp":
         legs = two_level_legs(h, cache)
         return Planner(kind, legs.init_time_s, legs)

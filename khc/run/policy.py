@@ -129,11 +129,21 @@ FALLBACK_SOLVER = "sarsop"
 
 def backend_for(model, options: Options):
     """The compile options' solver (a backend object) if ``model`` fits it, else
-    :data:`FALLBACK_SOLVER`'s."""
+    :data:`FALLBACK_SOLVER`'s. Either may run its compiled loops where it has them
+    (:attr:`khc.solvers.base.Solver.compiled`): a planner's policies are solved for its
+    run, not stored in an artefact, and every planner solves through here."""
     from khc.solvers import get
 
-    solver = get(options.solver)
-    return solver if solver.fits(model) is True else get(FALLBACK_SOLVER)
+    solver = get(options.solver, compiled=True)
+    return solver if solver.fits(model) is True else get(FALLBACK_SOLVER, compiled=True)
+
+
+def load_compiled(options: Options) -> float:
+    """Load the compiled loops that :func:`backend_for`'s solver may run (once per process;
+    the seconds it took)."""
+    from khc.solvers import get
+
+    return get(options.solver, compiled=True).load_compiled()
 
 
 def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=None,

@@ -41,13 +41,14 @@ def available() -> tuple[str, ...]:
     return tuple(REGISTRY)
 
 
-def get(name: str) -> "Solver":
-    """The backend called ``name``; :class:`UsageError` naming the known ones otherwise."""
+def get(name: str, *, compiled: bool = False) -> "Solver":
+    """The backend called ``name``; :class:`UsageError` naming the known ones otherwise.
+    ``compiled``: it may run its compiled loops (:attr:`Solver.compiled`)."""
     try:
         module, cls, _ = REGISTRY[name]
     except KeyError:
         raise UsageError(f"unknown solver {name!r}; known: {', '.join(REGISTRY)}") from None
-    return getattr(importlib.import_module(module), cls)()
+    return getattr(importlib.import_module(module), cls)(compiled=compiled)
 
 
 def solve(model: "POMDP", solver: str = DEFAULT, settings: "Settings | None" = None,

@@ -47,6 +47,17 @@ class Solver:
     #: of the compile cache's keys).
     revision: int = 1
 
+    def __init__(self, *, compiled: bool = False) -> None:
+        #: whether the backend may run its compiled loops where it has them (numba, the
+        #: ``fast`` extra; only ``dense`` has one): their sums run in another order than
+        #: numpy's, so a compile never asks, and its artefacts do not depend on the extra
+        self.compiled = compiled
+
+    def load_compiled(self) -> float:
+        """Compile (or load from their cache) the loops a solve may run, so that the first
+        solve does not pay for them; the seconds it took (0: none, or already loaded)."""
+        return 0.0
+
     def fits(self, model: POMDP) -> bool | str:
         """``True``, or why ``model`` is too large for this backend (sizes only: cheap, no
         validation; :meth:`supports` checks both)."""
@@ -81,6 +92,7 @@ class Solver:
         if ok is not True:
             cls = InputError if str(ok).startswith("the model is invalid") else UsageError
             raise cls(str(ok))
+        self.load_compiled()              # (before the clock: loading code is not solving)
         clock = Clock(settings.time_limit)
         prep = self.prepare(model)
         return self._solve(model, prep, settings, clock, progress or (lambda p: None))

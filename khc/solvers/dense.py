@@ -29,6 +29,13 @@ observations (khc's local POMDPs: ~8–40 states, a few tens of actions and obse
   is cut off after :data:`FIB_ITERATIONS` iterations or a share of the time limit.
 
 Fully deterministic (no sampling): the same model gives the same vectors, whatever the seed.
+
+**Compiled loops** (:mod:`._sweeps`, numba, where a solver is made with ``compiled=True``: the
+planners' solves, never a compile's): the same algorithm with its array operations as loops.
+A model of at most :data:`COMPILED_SMALL` states is solved in one call while its belief set
+stays that small (then the loop below goes on from where it got); larger sets are prepared,
+backed up and re-evaluated by loops, the rest as here. Their sums run in another order than
+BLAS's, so their vectors may differ from this module's in the last bits and where vectors tie.
 """
 
 from __future__ import annotations
@@ -87,6 +94,25 @@ ROUND_TOL = 20.0
 #: Belief sets of at least this many points get a re-evaluation after every sweep (smaller ones
 #: settle in a few sweeps, and the extra products cost more than they save).
 REEVALUATE_MIN = 50
+#: Sweeps one call of the compiled loop makes at most before the time limit is looked at.
+SWEEPS_PER_CALL = 16
+#: Entries (beliefs x A x O x S) of a chunk of the compiled loops at most.
+COMPILED_CHUNK_ENTRIES = 4_000_000
+#: Belief sets of at most this many points are solved by one compiled call
+#: (:func:`._sweeps.solve_small`: the sets whose vectors are not deduplicated between sweeps
+#: and that get no re-evaluation, :data:`DEDUP_AFTER`, :data:`REEVALUATE_MIN`).
+COMPILED_SMALL = DEDUP_AFTER
+
+
+#: :func:`._sweeps.solve_small`'s statuses, by their codes (``_sweeps.CONVERGED`` ...).
+_STATUSES = ("converged", "time_limit", "iteration_limit", "precision_reached")
+
+
+def _kernels():
+    """The compiled loops' module, imported on first use (it imports numba, which a compile
+    never needs)."""
+    from khc.solvers import _sweeps
+    return _sweeps
 
 
 class DenseSolver(Solver):
@@ -97,6 +123,9 @@ class DenseSolver(Solver):
     #: grouped by a weighted hash in another order (the same vectors on every model tried, but
     #: a product's round-off may depend on its rows)
     revision = 3
+
+    def load_compiled(self) -> float:
+        return load_compiled() if self.compiled else 0.0
 
     def supports(self, model, settings=None, *, validate=True):
         ok = super().supports(model, settings, validate=validate)
@@ -127,25 +156,54 @@ class DenseSolver(Solver):
         history: list[Progress] = []
         start = d.start
 
-        G = d.blind_lower_bound()
-        acts = np.arange(d.nA)
-        # src[k]: the belief whose backup gave vector k (None while the vectors are not one per
-        # belief of B; B only grows at its end, so the indices stay valid from round to round)
-        src = None
-        # upper bound vectors: the MDP values, tightened by FIB after the first round where the
-        # gap at the start is still above the precision (the gaps that decide the belief set's
-        # growth and the actions a backup may skip are taken against them)
-        Qu = d.mdp_q(G)
-        tightened = False
-        # the belief set: corners and start; start and the start's support (where the hierarchy
-        # starts its runs) have weight 1, the other corners 0 (expanded only when reached)
-        B, w = _first_beliefs(start)
-        expanded = np.zeros(len(B), dtype=bool)
+        compiled = self.compiled and _kernels().COMPILED
+        loops = _kernels() if compiled else None
         thresh = EXPAND_SHARE * prec
-        status, it, rounds = "iteration_limit", 0, 0
-        loose = True
         P = None
         cur = None
+        if compiled and 0.0 < g < 1.0 and d.nS <= COMPILED_SMALL:
+            # the whole solve in one compiled call while the belief set stays small
+            (code, G, acts, it, upper, B, w, expanded, Qu, tightened, rounds, loose,
+             hist) = loops.solve_small(
+                *d.kernel_arrays(), g, prec, max_beliefs, max_iter, COMPILED_SMALL,
+                clock.deadline, min(clock.deadline, clock.t0 + FIB_SHARE * clock.limit),
+                clock.t0, _key_weights(d.nS), EXPAND_SHARE, ROUND_TOL, MAX_ROUNDS, PRUNE_MIN,
+                FIB_ITERATIONS, FIB_TOL, PROB_EPS, 10.0**DECIMALS, SWEEPS_PER_CALL)
+            for t, lo, up, k, n in hist.tolist():
+                history.append(Progress(t, lo, up, int(k), int(n)))
+                progress(history[-1])
+            if code != loops.CONTINUE:
+                return self._result(model, d, settings, clock, G, acts, upper=upper,
+                                    iterations=it, status=_STATUSES[code], beliefs=len(B),
+                                    history=history)
+            # it outgrew the small sets: on from the next round (after a sweep, one vector
+            # per belief of the set before it grew)
+            src = np.arange(len(G)) if it else None
+            status = "iteration_limit"
+        else:
+            # lower bound vectors: the blind policies'; upper bound vectors: the MDP values,
+            # tightened by FIB after the first round where the gap at the start is still above
+            # the precision (the gaps that decide the belief set's growth and the actions a
+            # backup may skip are taken against them)
+            if compiled and 0.0 < g < 1.0:
+                T, _, _, R, _ = d.kernel_arrays()
+                G, Qu = loops.bounds(T, R, g)
+            else:
+                G = d.blind_lower_bound()
+                Qu = d.mdp_q(G)
+            acts = np.arange(d.nA)
+            # src[k]: the belief whose backup gave vector k (None while the vectors are not
+            # one per belief of B; B only grows at its end, so the indices stay valid from
+            # round to round)
+            src = None
+            tightened = False
+            # the belief set: corners and start; start and the start's support (where the
+            # hierarchy starts its runs) have weight 1, the other corners 0 (expanded only
+            # when reached)
+            B, w = _first_beliefs(start)
+            expanded = np.zeros(len(B), dtype=bool)
+            status, it, rounds = "iteration_limit", 0, 0
+            loose = True
         while True:
             # -- sweeps until the values at the points settle
             converged = False
@@ -163,7 +221,7 @@ class DenseSolver(Solver):
                     ub = B @ Qu.T
                     keep = ub >= low[:, None] - 1e-9
                     keep[rows, ub.argmax(axis=1)] = True
-                P = d.prepare(B, keep)
+                P = d.prepare_compiled(B, keep) if compiled else d.prepare(B, keep)
             stop = tol * (ROUND_TOL if loose else 1.0)
             while it < max_iter:
                 kold = cur.argmax(axis=1)      # (numpy's max over rows is slower)
@@ -234,6 +292,47 @@ class DenseSolver(Solver):
                             status=status, beliefs=len(B), history=history)
 
 
+def compiled_loops() -> str | None:
+    """What runs the compiled loops (``"numba 0.68.1"``), or ``None`` without numba."""
+    loops = _kernels()
+    return f"numba {loops.numba.__version__}" if loops.COMPILED else None
+
+
+_loaded = False
+
+
+def load_compiled() -> float:
+    """Compile the loops of :mod:`._sweeps` (or load them from numba's cache) for the argument
+    types the solver passes, so that the first solve does not pay for it; once per process
+    (later calls return 0). Returns the seconds it took (0 without numba)."""
+    global _loaded
+    if _loaded or not _kernels().COMPILED:
+        return 0.0
+    _sweeps = _kernels()
+    t0 = time.perf_counter()
+    # a two-state model: its solve by solve_small, then each loop of the large sets once
+    nS, nA = 2, 2
+    T = np.array([[[0.9, 0.1], [0.1, 0.9]], [[0.5, 0.5], [0.5, 0.5]]])
+    Z = np.array([[[0.8, 0.2], [0.2, 0.8]], [[0.5, 0.5], [0.5, 0.5]]])
+    Zt = np.ascontiguousarray(Z.transpose(0, 2, 1))
+    R = np.array([[1.0, 0.0], [0.0, 0.5]])
+    start = np.full(nS, 1.0 / nS)
+    weights = _key_weights(nS)
+    now = time.perf_counter()
+    _sweeps.solve_small(T, Z, Zt, R, start, 0.9, 1e-3, MAX_BELIEFS, 10**9, COMPILED_SMALL,
+                        now + 60.0, now + 60.0, now, weights, EXPAND_SHARE, ROUND_TOL,
+                        MAX_ROUNDS, PRUNE_MIN, FIB_ITERATIONS, FIB_TOL, PROB_EPS,
+                        10.0**DECIMALS, SWEEPS_PER_CALL)
+    G, _ = _sweeps.bounds(T, R, 0.9)
+    B = np.ascontiguousarray(np.vstack([start, np.eye(nS)]))
+    arrays = _sweeps.prepare(B, np.ones((len(B), nA), dtype=bool), T, Z, R, PROB_EPS,
+                             10.0**DECIMALS, weights)
+    V, act, _, k = _sweeps.backup(G, *arrays, Zt, T, R, 0.9)
+    _sweeps.reevaluate(V, np.zeros(len(G), dtype=np.int64), act, k, Zt, T, R, 0.9)
+    _loaded = True
+    return time.perf_counter() - t0
+
+
 def _solve_system(M: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``M x = b`` for one small system: LAPACK's gesv directly (a third of the cost of
     ``numpy.linalg.solve`` at these sizes, which adds its checks around the same routine)."""
@@ -285,7 +384,22 @@ class _Dense:
         self._zsum = None
         self._ones_o = np.ones((1, nO))
         self.chunk = max(1, CHUNK_ENTRIES // max(1, nA * nS * nO))
+        #: beliefs per chunk of the compiled loops (no 4-d joint array: their largest array,
+        #: the successors, has at most beliefs x A x O rows of S)
+        self.compiled_chunk = max(1, COMPILED_CHUNK_ENTRIES // max(1, nA * nS * nO))
         self._fib = None
+        self._kernel = None
+
+    def kernel_arrays(self) -> tuple:
+        """``(T, Z, Zt, R, start)`` as the compiled loops take them: C-contiguous, writable
+        float64 arrays (numba compiles a loop again for each other layout or a read-only array:
+        a request's ``Z`` and start belief are its skeleton's, read-only), built once."""
+        if self._kernel is None:
+            self._kernel = tuple(
+                x if x.flags.c_contiguous and x.flags.writeable and x.dtype == np.float64
+                else np.array(x, dtype=np.float64, order="C")
+                for x in (self.T, self.Z, self.Zt, self.R, self.start))
+        return self._kernel
 
     def blind_lower_bound(self) -> np.ndarray:
         """``(A, S)``: the exact value of always taking each action (a valid lower bound), all
@@ -361,15 +475,35 @@ class _Dense:
             out.append(_Chunk(Bc, BT, a_i, n_i, n_i * nA + a_i, p_o, Zo, X, inv, q0, J))
         return out
 
+    def prepare_compiled(self, B: np.ndarray, keep: np.ndarray | None) -> list:
+        """:meth:`prepare` for the compiled loops (:func:`._sweeps.prepare`), in chunks of
+        :attr:`compiled_chunk` beliefs."""
+        weights = _key_weights(self.nS)
+        T, Z, _, R, _ = self.kernel_arrays()
+        out = []
+        for lo in range(0, len(B), self.compiled_chunk):
+            Bc = B[lo:lo + self.compiled_chunk]
+            kc = np.ones((len(Bc), self.nA), dtype=bool) if keep is None else \
+                np.ascontiguousarray(keep[lo:lo + self.compiled_chunk])
+            out.append(_CompiledChunk(_kernels().prepare(
+                np.ascontiguousarray(Bc), kc, T, Z, R, PROB_EPS, 10.0**DECIMALS, weights)))
+        return out
+
     def backup(self, P: list, G: np.ndarray):
-        """Point-based backup of every belief of ``P`` (:meth:`prepare`) against ``G``:
-        ``(alphas, actions, values)``."""
+        """Point-based backup of every belief of ``P`` (:meth:`prepare` or
+        :meth:`prepare_compiled`) against ``G``: ``(alphas, actions, values)``."""
         if len(P) == 1:
             return self._backup(P[0], G)
         res = [self._backup(c, G) for c in P]
         return tuple(np.concatenate(x) for x in zip(*res))
 
     def _backup(self, c, G):
+        if type(c) is _CompiledChunk:
+            T, _, Zt, R, _ = self.kernel_arrays()
+            newG, act, v, k = _kernels().backup(np.ascontiguousarray(G), *c.arrays, Zt, T,
+                                                R, self.gamma)
+            c.choice = (act, k)
+            return newG, act, v
         N, nA = len(c.B), self.nA
         g = self.gamma
         GT = np.ascontiguousarray(G.T)            # (two products with it below)
@@ -439,6 +573,11 @@ class _Dense:
         out = []
         for c in P:
             act = c.choice[0]
+            if type(c) is _CompiledChunk:
+                T, _, Zt, R, _ = self.kernel_arrays()
+                out.append(_kernels().reevaluate(np.ascontiguousarray(V), src, act,
+                                                 c.choice[1], Zt, T, R, self.gamma))
+                continue
             if c.J is not None:
                 W = self._direct(act, V.take(src.take(c.choice[1]), axis=0))
             else:
@@ -542,6 +681,18 @@ class _Chunk:
         self.na_rows = self.rows * BT.shape[1]
         self.urows = np.arange(len(X))
         #: the last backup's choices (:meth:`_Dense._backup`), for :meth:`_Dense.reevaluate`
+        self.choice = None
+
+
+class _CompiledChunk:
+    """One chunk of a belief set prepared for the compiled loops
+    (:meth:`_Dense.prepare_compiled`): ``arrays`` as :mod:`._sweeps` takes them, and the last
+    backup's choices."""
+
+    __slots__ = ("arrays", "choice")
+
+    def __init__(self, arrays: tuple) -> None:
+        self.arrays = arrays
         self.choice = None
 
 
