@@ -142,6 +142,11 @@ def test_resume_after_a_kill_gives_the_same_csv(tmp_path) -> None:
     assert len(_without_times(killed_dir / "results.csv")) == 3
     report = (killed_dir / "report.md").read_text()
     assert "Rules every planner follows" in report and report.count("--resume") == 1
+    from khc.solvers.dense import compiled_loops
+
+    meta = json.loads((killed_dir / "results.json").read_text())["meta"]
+    assert meta["compiled"] == (compiled_loops() or "none (numba is not installed: numpy only)")
+    assert f"compiled loops where they apply: {meta['compiled']}." in report
 
 
 def test_argument_errors(run_khc, tmp_path) -> None:

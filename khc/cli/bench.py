@@ -119,6 +119,13 @@ class Progress:
             print(file=self.stream)
 
 
+def _compiled() -> str:
+    """What runs the planners' compiled loops (the dense backend's, with numba)."""
+    from khc.solvers.dense import compiled_loops
+
+    return compiled_loops() or "none (numba is not installed: numpy only)"
+
+
 def _machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -201,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
     todo = units(configs, done)
     command = "khc " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
         if Path(sys.argv[0]).name in ("khc", "__main__.py") else "khc bench …"
-    meta = {"khc_version": __version__, "machine": _machine(),
+    meta = {"khc_version": __version__, "machine": _machine(), "compiled": _compiled(),
             "options": {"runs": opts.runs, "seed": opts.seed, **opts.compile_options()},
             "commands": meta.get("commands", []) + [command],
             "elapsed_s": float(meta.get("elapsed_s", 0.0))}
@@ -295,6 +302,10 @@ def report(rows: list[dict], meta: dict, figures: list[str]) -> str:
         f"* Every local POMDP, whoever plans it, is solved by `{o['solver']}` (or `sarsop` where "
         f"it does not take the model: over 400 states) with a {o['time_limit']:g} s limit and "
         f"precision {o['precision']:g}; rewards R+ = 100, R− = −100, step −1, γ = 0.95.",
+        "* Every planner solves its requests' policies (and TLP its legs) with `dense`'s "
+        f"compiled loops where they apply: {meta.get('compiled', 'not recorded')}. A compile "
+        "never does (its artefacts do not depend on numba). Loading them, once per process "
+        "before any planner starts, is in no initialisation time, as imports are not.",
         "* Planning time per request is the time building and solving the request's policies "
         "(HP: one per level; FP: the flat POMDP; TLP: the goal building's POMDP). A policy "
         "reused from an earlier run with the same goal reports the time computing it took.",
