@@ -162,12 +162,14 @@ class DenseSolver(Solver):
         P = None
         cur = None
         if compiled and 0.0 < g < 1.0 and d.nS <= COMPILED_SMALL:
-            # the whole solve in one compiled call while the belief set stays small
+            # the whole solve in one compiled call while the belief set stays small (the
+            # scalars as the types it was compiled for: an int would compile it again)
             (code, G, acts, it, upper, B, w, expanded, Qu, tightened, rounds, loose,
              hist) = loops.solve_small(
-                *d.kernel_arrays(), g, prec, max_beliefs, max_iter, COMPILED_SMALL,
-                clock.deadline, min(clock.deadline, clock.t0 + FIB_SHARE * clock.limit),
-                clock.t0, _key_weights(d.nS), EXPAND_SHARE, ROUND_TOL, MAX_ROUNDS, PRUNE_MIN,
+                *d.kernel_arrays(), g, float(prec), int(max_beliefs), int(max_iter),
+                COMPILED_SMALL, clock.deadline,
+                min(clock.deadline, clock.t0 + FIB_SHARE * clock.limit), clock.t0,
+                _key_weights(d.nS), EXPAND_SHARE, ROUND_TOL, MAX_ROUNDS, PRUNE_MIN,
                 FIB_ITERATIONS, FIB_TOL, PROB_EPS, 10.0**DECIMALS, SWEEPS_PER_CALL)
             for t, lo, up, k, n in hist.tolist():
                 history.append(Progress(t, lo, up, int(k), int(n)))

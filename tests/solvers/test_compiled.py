@@ -19,7 +19,7 @@ from khc.solvers import dense, get
 from khc.solvers.result import Settings
 
 from .conftest import PRECISION, REFERENCE, load, tiger
-from .test_dense import HARD, LOCAL, ROUNDING, SARSOP
+from .test_dense import HARD, LOCAL, ROUNDING, SARSOP, _grid_like
 
 loops = dense._kernels()
 ROOT = Path(__file__).resolve().parents[2]
@@ -306,6 +306,24 @@ def test_every_planner_solves_with_them_where_numba_is(monkeypatch, h12):
         run = planner(kind, h12)(h12, "C12")
         assert run.policies
         assert bool(calls) == loops.COMPILED, kind
+
+
+@needs_numba
+def test_each_loop_is_compiled_once(h12):
+    """Whatever a solve passes (read-only skeleton arrays, an integer precision, the large
+    sets' loops), it runs the versions ``load_compiled`` compiled: none is compiled inside a
+    solve (~20 s)."""
+    from khc.run.planners import planner
+
+    names = ("solve_small", "bounds", "prepare", "backup", "reevaluate")
+    get("dense", compiled=True).load_compiled()
+    made = {name: list(getattr(loops, name).signatures) for name in names}
+    assert all(made.values())
+    for kind in ("hp", "tlp"):
+        planner(kind, h12)(h12, "C12")
+    for model in (cassandra.read(LOCAL[0]), cassandra.read(HARD[0]), _grid_like(60)):
+        get("dense", compiled=True).solve(model, Settings(precision=5, time_limit=10))
+    assert {name: list(getattr(loops, name).signatures) for name in names} == made
 
 
 def test_loading_them_once_per_process():
