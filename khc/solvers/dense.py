@@ -41,7 +41,7 @@ BLAS's, so their vectors may differ from this module's in the last bits and wher
 from __future__ import annotations
 
 import time
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
@@ -381,16 +381,24 @@ class _Dense:
             self.R = -R if model.values == "cost" else R
         else:
             self.R = np.ascontiguousarray(model.expected_reward(), dtype=float)
-        self.Tcat = np.ascontiguousarray(self.T.transpose(1, 0, 2).reshape(nS, -1))
         self.Zt = np.ascontiguousarray(self.Z.transpose(0, 2, 1))               # (A, O, S)
         self._zsum = None
-        self._ones_o = np.ones((1, nO))
         self.chunk = max(1, CHUNK_ENTRIES // max(1, nA * nS * nO))
         #: beliefs per chunk of the compiled loops (no 4-d joint array: their largest array,
         #: the successors, has at most beliefs x A x O rows of S)
         self.compiled_chunk = max(1, COMPILED_CHUNK_ENTRIES // max(1, nA * nS * nO))
         self._fib = None
         self._kernel = None
+
+    @cached_property
+    def Tcat(self) -> np.ndarray:
+        """``(S, A S)``: ``T`` with the actions side by side (``b T_a`` for every action in
+        one product; the compiled loops do not need it)."""
+        return np.ascontiguousarray(self.T.transpose(1, 0, 2).reshape(self.nS, -1))
+
+    @cached_property
+    def _ones_o(self) -> np.ndarray:
+        return np.ones((1, self.nO))
 
     def kernel_arrays(self) -> tuple:
         """``(T, Z, Zt, R, start)`` as the compiled loops take them: C-contiguous, writable

@@ -62,7 +62,7 @@ class AlphaPolicy:
         return int(self.actions[self.best(belief)])
 
     def value(self, belief: np.ndarray) -> float:
-        return float(np.max(self.alphas @ np.asarray(belief, dtype=float)))
+        return float((self.alphas @ np.asarray(belief, dtype=float)).max())
 
     def values(self, beliefs: np.ndarray) -> np.ndarray:
         """``V(b)`` for each row of an ``(N, S)`` array."""
