@@ -77,22 +77,16 @@ def prepare(B, keep, T, Z, R, eps, scale, weights):
     for n in range(N):
         for a in range(nA):
             row = n * nA + a
-            q = 0.0
-            for s in range(S):
-                x = B[n, s]
-                if x != 0.0:
-                    q += x * R[a, s]
-                    for t in range(S):
-                        BT[row, t] += x * T[a, s, t]
+            _predict(B[n], a, T, BT[row])
             if not keep[n, a]:
                 q0[n, a] = -np.inf
                 continue
+            q = 0.0
+            for s in range(S):
+                if B[n, s] != 0.0:
+                    q += B[n, s] * R[a, s]
             q0[n, a] = q
-            for t in range(S):
-                x = BT[row, t]
-                if x != 0.0:
-                    for o in range(nO):
-                        po[row, o] += x * Z[a, t, o]
+            _observe(BT[row], a, Z, po[row])
             for o in range(nO):
                 if po[row, o] > eps:
                     J[row, o] = m
@@ -101,15 +95,12 @@ def prepare(B, keep, T, Z, R, eps, scale, weights):
     p_o = np.empty(m)
     Xall = np.empty((m, S))
     for row in range(N * nA):
-        a = row % nA
         for o in range(nO):
             i = J[row, o]
             if i >= 0:
-                p = po[row, o]
-                for t in range(S):
-                    Xall[i, t] = BT[row, t] * Z[a, t, o] / p
+                _posterior(BT[row], row % nA, o, Z, po[row, o], Xall[i])
                 na[i] = row
-                p_o[i] = p
+                p_o[i] = po[row, o]
     first, inv, n_groups = _group(Xall, scale, weights)
     X = np.empty((n_groups, S))
     for gi in range(n_groups):
@@ -643,24 +634,45 @@ def _successors(B, w, rows, actions, T, Z, eps):
     m = 0
     for i in range(len(rows)):
         n, a = rows[i], actions[i]
-        bt[:] = 0.0
-        for s in range(S):
-            x = B[n, s]
-            if x != 0.0:
-                for t in range(S):
-                    bt[t] += x * T[a, s, t]
-        po[:] = 0.0
-        for t in range(S):
-            if bt[t] != 0.0:
-                for o in range(nO):
-                    po[o] += bt[t] * Z[a, t, o]
+        _predict(B[n], a, T, bt)
+        _observe(bt, a, Z, po)
         for o in range(nO):
             if po[o] > eps:
-                for t in range(S):
-                    out[m, t] = bt[t] * Z[a, t, o] / po[o]
+                _posterior(bt, a, o, Z, po[o], out[m])
                 ow[m] = w[n] * po[o]
                 m += 1
     return out[:m], ow[:m]
+
+
+@_jit
+def _predict(b, a, T, out):
+    """``b T_a`` (the state distribution after action ``a``) into ``out``."""
+    S = len(b)
+    out[:] = 0.0
+    for s in range(S):
+        x = b[s]
+        if x != 0.0:
+            for t in range(S):
+                out[t] += x * T[a, s, t]
+
+
+@_jit
+def _observe(bt, a, Z, out):
+    """``Pr(o | b, a)`` for every ``o`` into ``out``, from ``bt = b T_a``."""
+    out[:] = 0.0
+    for t in range(len(bt)):
+        x = bt[t]
+        if x != 0.0:
+            for o in range(len(out)):
+                out[o] += x * Z[a, t, o]
+
+
+@_jit
+def _posterior(bt, a, o, Z, p, out):
+    """The belief after ``a`` and ``o`` into ``out``, from ``bt = b T_a`` and ``p = Pr(o | b,
+    a)``."""
+    for t in range(len(bt)):
+        out[t] = bt[t] * Z[a, t, o] / p
 
 
 @_jit
