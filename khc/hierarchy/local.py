@@ -142,6 +142,11 @@ class LocalSkeleton:
     #: "shared" what every model of the skeleton shares (:meth:`_shared`)
     _memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
+    @property
+    def helper(self) -> int | None:
+        """The index of the ``help`` action (after ``terminate``), or ``None`` without it."""
+        return len(self.acts) + 1 if self.with_help else None
+
     def with_goal(self, children_j: set[int], rewards: Rewards, names: tuple[str, str], *,
                   local_policy: bool = False) -> LocalPOMDP:
         """The local POMDP whose goal states are ``children_j`` (level indices): the abstract
@@ -156,7 +161,7 @@ class LocalSkeleton:
         is_goal[goal] = True
         T = self.T.copy()
         T[term, np.arange(n), np.where(is_goal[:n], n + 1, n + 2)] = 1.0  # eq:aa-t-5, eq:aa-t-6
-        helper = term + 1 if self.with_help else None
+        helper = self.helper
         if local_policy and not is_goal[self.n_children:].any():
             # a request's goal is among the children: only terminate's rewards depend on it
             # (eq:help-R-mod-1), the rest is the same for every goal of the sibling group
@@ -188,7 +193,7 @@ class LocalSkeleton:
             base = self._memo[("R", rewards)] = _rewards(
                 self.level, self.acts, self.states, self.local_pos, self.n_children,
                 np.zeros(nS, dtype=bool), rewards, nA, nS, True,
-                len(self.acts) + 1 if self.with_help else None)
+                self.helper)
         return base
 
     def _shared(self) -> dict:
