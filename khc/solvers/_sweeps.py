@@ -307,29 +307,22 @@ def bounds(T, R, g):
     nA, S = R.shape
     G = np.empty((nA, S))
     M = np.empty((S, S))
+    policy = np.empty(S, dtype=np.int64)
+    r = np.empty(S)
     for a in range(nA):
-        for s in range(S):
-            for t in range(S):
-                M[s, t] = -g * T[a, s, t]
-            M[s, s] += 1.0
-        G[a] = _solve(M, R[a].copy())
+        policy[:] = a
+        _system(T, R, g, policy, M, r)
+        G[a] = _solve(M, r.copy())
     V = np.empty(S)
     for s in range(S):
         V[s] = G[0, s]
         for a in range(1, nA):
             V[s] = max(V[s], G[a, s])
     Q = _q(T, R, g, V)
-    policy = np.empty(S, dtype=np.int64)
     for s in range(S):
         policy[s] = np.argmax(Q[:, s])
-    r = np.empty(S)
     for _ in range(10_000):
-        for s in range(S):
-            a = policy[s]
-            for t in range(S):
-                M[s, t] = -g * T[a, s, t]
-            M[s, s] += 1.0
-            r[s] = R[a, s]
+        _system(T, R, g, policy, M, r)
         V = _solve(M, r.copy())
         Q = _q(T, R, g, V)
         changed = False
@@ -341,6 +334,19 @@ def bounds(T, R, g):
         if not changed:
             break
     return G, Q
+
+
+@_jit
+def _system(T, R, g, policy, M, r):
+    """The policy's value equations ``(I - g T_pi) V = R_pi`` into ``M`` and ``r``, state ``s``
+    taking action ``policy[s]``."""
+    S = len(policy)
+    for s in range(S):
+        a = policy[s]
+        for t in range(S):
+            M[s, t] = -g * T[a, s, t]
+        M[s, s] += 1.0
+        r[s] = R[a, s]
 
 
 @_jit
