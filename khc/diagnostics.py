@@ -52,15 +52,17 @@ class Code:
     name: str
     severity: Severity
     summary: str
+    #: why the code is what it is (its severity, what it counts), for docs/diagnostics.md
+    detail: str = ""
 
 
 CODES: dict[str, Code] = {}
 
 
-def _register(code: str, name: str, severity: Severity, summary: str) -> str:
+def _register(code: str, name: str, severity: Severity, summary: str, detail: str = "") -> str:
     if code in CODES:
         raise ValueError(f"diagnostic code {code} registered twice")
-    CODES[code] = Code(code, name, severity, summary)
+    CODES[code] = Code(code, name, severity, summary, detail)
     return code
 
 
@@ -218,6 +220,20 @@ EMPTY_RELATION = _register("KH801", "empty-relation", W,
                            "a relation that no pair and no rule gives any tuple (always false)")
 ASP_ERROR = _register("KH802", "asp-error", E, "the ASP solver rejects a rule")
 ASP_WARNING = _register("KH803", "asp-warning", W, "the ASP solver warns about a rule")
+DISCONNECTED_STATES = _register(
+    "KH804", "disconnected-states", W,
+    "states that cannot all reach each other under the world's actions: the world falls into "
+    "parts",
+    "Computed on the weighed bottom POMDP, so executability conditions and state constraints "
+    "count as they do for planning; the parts are the strongly connected components of its "
+    "possible transitions. The message gives each part's size and first states; the notes "
+    "give the tuples of the transition entries' relations that would join two parts but that "
+    "no transition uses (with the condition that forbids them), or, when there are none, the "
+    "world's pairs statements to add a joining pair to. A warning, not an error: a world cut "
+    "in two, or one whose parts are joined one way only (an irreversible action), is still a "
+    "well-defined POMDP, and requests inside one part plan and run as in any other world; "
+    "`khc run` refuses a request whose start cannot reach its goal (exit 1, docs/run.md). "
+    "docs/semantics.md, \"Connectivity\", has the reasons.")
 
 # -- weighing (KH9xx): the bottom POMDP's probabilities ------------------------------------------
 TRANSITION_ROW_SUM = _register("KH901", "transition-row-sum", E,

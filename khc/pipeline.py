@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from khc import diagnostics as D
-from khc.check import CheckResult, check_file
+from khc.check import CheckResult
 from khc.check.checker import check_loaded
 from khc.check.loader import Loaded, load
 from khc.diagnostics import Diagnostic
@@ -53,16 +53,19 @@ class BottomResult:
 
 
 def bottom_pomdp(path: str | Path, *, text: str | None = None, discount: float = 0.95,
-                 timings: Timings | None = None, checked: CheckResult | None = None
-                 ) -> BottomResult:
-    """``.kh`` file → bottom POMDP: parse, check, lower, ground and weigh.
+                 timings: Timings | None = None, checked: CheckResult | None = None,
+                 loaded: Loaded | None = None) -> BottomResult:
+    """``.kh`` file → bottom POMDP: parse, check, lower, ground and weigh; then the passes
+    over the weighed model (connectivity).
 
-    ``checked`` is the check stage's result when the caller already has it.
+    ``checked`` is the check stage's result when the caller already has it, ``loaded`` the
+    parsed files it came from (the passes point into the world's text with them).
     """
     timings = timings or Timings()
     if checked is None:
         with timings.stage("check"):
-            checked = check_file(path, text)
+            loaded = load(path, text)
+            checked = check_loaded(loaded)
     if checked.kb is None:
         return BottomResult(checked, None, checked.diagnostics, timings)
     from khc.ground import ground
@@ -82,6 +85,12 @@ def bottom_pomdp(path: str | Path, *, text: str | None = None, discount: float =
     with timings.stage("weigh"):
         weighed = weigh(kb, diagram, discount)
     diags.extend(_own(weighed.diagnostics, root))
+    if weighed.bottom is not None:
+        from khc.check.connectivity import connectivity
+
+        with timings.stage("connectivity"):
+            diags.extend(connectivity(kb, diagram, weighed.bottom,
+                                      loaded.files if loaded is not None else ()))
     parent = None
     if kb.hierarchy is not None:
         parent = kb.hierarchy.parent
@@ -123,4 +132,4 @@ def lint_file(path: str | Path, *, text: str | None = None, ground: bool = True,
     kb = checked.kb
     if not ground or kb is None or kb.kind != "world" or not kb.variables or not kb.actions:
         return checked.diagnostics
-    return bottom_pomdp(path, text=text, checked=checked).diagnostics
+    return bottom_pomdp(path, text=text, checked=checked, loaded=loaded).diagnostics

@@ -59,6 +59,8 @@ def generate() -> str:
                    f"{c.summary} |")
     for c in CODES.values():
         out += ["", f"## {c.code}", "", f"`{c.name}` ({c.severity.value}): {c.summary}.", ""]
+        if c.detail:
+            out += [c.detail, ""]
         if c.code in NOT_FROM_KB:
             out.append("clingo reports this about a rule the checker accepted. The checker "
                        "rejects every KB that could provoke it first, so no corpus file does; "
