@@ -9,7 +9,10 @@ from __future__ import annotations
 
 
 class KhcError(Exception):
-    """Base class: a failure the CLI reports as one line and exit code 2."""
+    """Base class: a failure the CLI reports as one line and exit code :attr:`exit_code`."""
+
+    #: the CLI's exit code for it: 2, a usage error or an unreadable input (DESIGN.md)
+    exit_code = 2
 
 
 class UsageError(KhcError):
@@ -37,3 +40,10 @@ class InputError(KhcError):
             where += ": "
         super().__init__(where + message)
         self.message = message
+
+
+class UnreachableGoal(KhcError):
+    """A request whose goal the start cannot reach under the world's actions (the world falls
+    into parts, KH804): the job cannot be done on its own terms, so the CLI exits 1."""
+
+    exit_code = 1

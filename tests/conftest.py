@@ -59,6 +59,22 @@ def shared_dir() -> Path:
     return d
 
 
+@pytest.fixture(scope="session")
+def compiled_artefact(tmp_path_factory):
+    """``compiled_artefact(world)``: compile a ``.kh`` world quickly (a coarse solve, 50
+    simulations, no cache), write its ``.hpomdp`` and return (the loaded hierarchy, its path)."""
+    import khc
+    from khc.hierarchy import artefact
+
+    def build(world: Path):
+        h = khc.compile_file(world, cache_dir=False, precision=5.0, simulations=50)
+        out = tmp_path_factory.mktemp(world.stem) / f"{world.stem}.hpomdp"
+        artefact.write(h, out, [str(world)])
+        return khc.load(out), out
+
+    return build
+
+
 @pytest.fixture
 def run_khc(monkeypatch, capsys):
     """Run the CLI in-process: returns (exit code, stdout, stderr)."""

@@ -14,7 +14,6 @@ import pytest
 
 import khc
 from khc.errors import UsageError
-from khc.hierarchy import artefact
 from khc.hierarchy.local import EXTRA, HELP, TERMINATE
 from khc.run.episodes import Episode, ShortestPaths, summarise
 from khc.run.policy import entropy_weighted, hierarchical_state, local_belief, plan
@@ -25,11 +24,8 @@ PAPER12 = ROOT / "examples" / "paper12.kh"
 
 
 @pytest.fixture(scope="module")
-def p12(tmp_path_factory):
-    h = khc.compile_file(PAPER12, cache_dir=False, precision=5.0, simulations=50)
-    out = tmp_path_factory.mktemp("run") / "p12.hpomdp"
-    artefact.write(h, out, [str(PAPER12)])
-    return khc.load(out), out
+def p12(compiled_artefact):
+    return compiled_artefact(PAPER12)
 
 
 def _idx(h, name: str) -> int:

@@ -84,7 +84,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(run(args))
     except KhcError as exc:
         print(f"khc: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return exc.exit_code
     except KeyboardInterrupt:
         print("khc: interrupted", file=sys.stderr)
         return 130

@@ -46,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from khc.run.env import JsonLinesEnvironment
     from khc.run.episodes import ShortestPaths, summarise
     from khc.run.policy import RunLimits, goal_index
+    from khc.run.reachable import request_reach
     from khc.run.runner import run_episode
 
     if args.episodes < 1:
@@ -60,6 +61,13 @@ def run(args: argparse.Namespace) -> int:
     elif belief == "known" and start is None and args.env != "sim":
         raise UsageError("an external environment's start is unknown to khc: give --start, or "
                          "--belief uniform")
+    # before any planning: a start that cannot reach the goal is refused (exit 1), a belief
+    # only partly able to reach it is warned about once (khc.run.reachable, docs/run.md)
+    vector = belief if not isinstance(belief, str) else \
+        np.full(model.n_states, 1.0 / model.n_states) if belief == "uniform" else None
+    reach = request_reach(model, goal, start=start, belief=vector)
+    if reach.warning:
+        print(f"khc: warning: {reach.warning}", file=sys.stderr)
     limits = RunLimits(max_steps=args.max_steps or 0, confidence=args.confidence)
     rng = np.random.default_rng(args.seed)
     paths = ShortestPaths(model)
@@ -76,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     verbose = args.episodes == 1 and args.format == "text"
     try:
         for k in range(args.episodes):
-            s0 = start if start is not None else _sample_start(rng, model.n_states, goal, paths)
+            s0 = start if start is not None else _sample_start(rng, reach.able, goal, paths)
             env = None
             if args.env == "stdio":
                 env = JsonLinesEnvironment.stdio(model)
@@ -145,12 +153,13 @@ def _argmax_name(policy, level: int) -> str:
     return policy.h.sst.levels[level].names[int(np.argmax(b))]
 
 
-def _sample_start(rng, n: int, goal: int, paths) -> int:
+def _sample_start(rng, able: np.ndarray, goal: int, paths) -> int:
+    """A start with a shortest path to the goal, else one that can reach it at all."""
     d = paths.to(goal)
     candidates = np.flatnonzero(np.isfinite(d) & (d > 0))
     if not len(candidates):
-        candidates = np.asarray([s for s in range(n) if s != goal] or [goal])
-    return int(rng.choice(candidates))
+        candidates = np.flatnonzero(able & (np.arange(len(able)) != goal))
+    return int(rng.choice(candidates)) if len(candidates) else goal
 
 
 def _belief_file(path: str, model) -> np.ndarray:
