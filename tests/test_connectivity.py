@@ -48,6 +48,13 @@ def test_a_world_cut_in_two_gets_kh804_in_text_and_json(run_khc) -> None:
     assert code == 0 and "KH804" not in out
 
 
+def test_compile_reports_kh804_and_still_writes_the_artefact(run_khc, tmp_path) -> None:
+    out = tmp_path / "cut.hpomdp"
+    code, text, err = run_khc("compile", str(CUT), "-o", str(out), "--no-cache")
+    assert code == 0 and out.is_file()
+    assert "warning[KH804]" in text + err
+
+
 def test_a_closed_doorway_names_the_moves_that_would_join_the_parts() -> None:
     (diag,) = _kh804(DOORWAY)
     assert "2 parts with no transition between them" in diag.message
