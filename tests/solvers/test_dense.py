@@ -353,7 +353,9 @@ def test_the_best_vectors_in_blocks_of_rows_are_those_of_the_whole_product(monke
         monkeypatch.setattr(dense, "BLOCK_ENTRIES", entries)
         ku, best = dense._best_vectors(X, GT, rows)
         assert (ku == vals.argmax(axis=1)).all() and (ku < 45).all()
-        assert best.tobytes() == vals[rows, ku].tobytes()
+        # a block's product is the same sums, but BLAS may tile blocks of other heights
+        # differently (OpenBLAS does on some processors): the values agree to the last bits
+        np.testing.assert_array_max_ulp(best, vals[rows, ku], maxulp=4)
 
 
 @pytest.mark.parametrize("path", [p for p in LOCAL if "s1.0-L3" in p], ids=os.path.basename)
