@@ -15,7 +15,7 @@ from pathlib import Path
 
 from khc import diagnostics as D
 from khc.check import CheckResult, check_file
-from khc.check.checker import check_loaded
+from khc.check.checker import check_grounded, check_loaded
 from khc.check.loader import Loaded, load
 from khc.diagnostics import Diagnostic
 
@@ -82,26 +82,13 @@ def bottom_pomdp(path: str | Path, *, text: str | None = None, discount: float =
     with timings.stage("weigh"):
         weighed = weigh(kb, diagram, discount)
     diags.extend(_own(weighed.diagnostics, root))
-    parent = None
-    if kb.hierarchy is not None:
-        parent = kb.hierarchy.parent
-        if parent is None:  # rules derive the pairs: the same tree checks, on what they gave
-            parent, tree_diags = _derived_tree(kb, diagram)
-            diags.extend(tree_diags)
+    weighed_ok = not any(d.is_error for d in weighed.diagnostics)
+    grounded = check_grounded(kb, diagram, weighed.bottom if weighed_ok else None)
+    diags.extend(grounded.diags)
+    parent = grounded.parent
     diags = sorted(set(diags), key=Diagnostic.sort_key)
     bottom = None if any(d.is_error for d in diags) else weighed.bottom
     return BottomResult(checked, bottom, tuple(diags), timings, parent)
-
-
-def _derived_tree(kb, diagram):
-    from khc.check.checker import check_tree
-
-    h = kb.hierarchy
-    concrete = kb.sorts[kb.variables[h.variable].sort].values or ()
-    facts = [((c, p), h.span) for c, p in diagram.hierarchy or ()]
-    parent, tree_diags, _ = check_tree(h.variable, h.relation, concrete,
-                                       {a: h.span for a in h.abstract}, facts, {}, h.span)
-    return parent, tree_diags
 
 
 def _own(diags, root: str) -> list[Diagnostic]:

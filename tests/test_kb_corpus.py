@@ -62,7 +62,7 @@ def test_clean_pairs_shortcut_changes_nothing(monkeypatch, tmp_path) -> None:
     """The checker's whole-block test for clean pairs gives what checking tuple by tuple
     gives: the same diagnostics (the broken corpus), the same KB (the examples and a
     generated world)."""
-    from khc.check.checker import _Checker
+    from khc.check.passes import pairs as pairs_pass
     from khc.gen import PRESETS, WorldSpec, generate, render
 
     p = PRESETS["3x3x3"]
@@ -74,6 +74,6 @@ def test_clean_pairs_shortcut_changes_nothing(monkeypatch, tmp_path) -> None:
         monkeypatch.chdir(path.parent)
         fast = check_file(path.name)
         with monkeypatch.context() as m:
-            m.setattr(_Checker, "clean_pairs", lambda *args: False)
+            m.setattr(pairs_pass, "clean_pairs", lambda *args: False)
             slow = check_file(path.name)
         assert fast == slow, path
