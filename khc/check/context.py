@@ -58,6 +58,13 @@ class Context:
     param_spans: dict[tuple[str, str], Span] = field(default_factory=dict)
     #: the params and lets some expression reads (parameters, tables)
     used_params: set[tuple[str, str]] = field(default_factory=set)
+    #: (file, name) → the param's or let's own expression in that file
+    param_exprs: dict[tuple[str, str], A.Expr] = field(default_factory=dict)
+    #: (module, param) → the import argument that sets it, and the importer's path
+    set_by_import: dict[tuple[str, str], tuple[A.Assign, str]] = field(default_factory=dict)
+    #: (code, span) of what was reported at an import argument: one diagnostic per argument
+    #: (parameters, tables), however many of the module's expressions it breaks
+    reported_at_import: set[tuple[str, Span]] = field(default_factory=set)
 
     # -- pairs ---------------------------------------------------------------------------
     #: relation → its explicit tuples with their spans (the hierarchy's relation too)

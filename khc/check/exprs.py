@@ -15,12 +15,16 @@ FUNCTIONS: dict[str, Callable[[float], float]] = {
 
 
 class ExprError(Exception):
-    """``name`` is the undefined name when that is what went wrong."""
+    """``name`` is the undefined name when that is what went wrong; ``computed`` says the
+    names all had values and computing with them failed (a division by zero, a domain error,
+    an overflow): a value an import sets can be what breaks the expression."""
 
-    def __init__(self, diagnostic: Diagnostic, name: str | None = None) -> None:
+    def __init__(self, diagnostic: Diagnostic, name: str | None = None, *,
+                 computed: bool = False) -> None:
         super().__init__(diagnostic.message)
         self.diagnostic = diagnostic
         self.name = name
+        self.computed = computed
 
 
 def names_in(expr: A.Expr) -> list[A.Name]:
@@ -72,10 +76,12 @@ def _checked(compute: Callable[[], float], expr: A.Expr) -> float:
     try:
         value = compute()
     except ZeroDivisionError:
-        raise ExprError(Diagnostic.make(D.BAD_EXPRESSION, "division by zero", expr.span))
+        raise ExprError(Diagnostic.make(D.BAD_EXPRESSION, "division by zero", expr.span),
+                        computed=True)
     except (OverflowError, ValueError) as exc:
-        raise ExprError(Diagnostic.make(D.BAD_EXPRESSION, f"cannot evaluate: {exc}", expr.span))
+        raise ExprError(Diagnostic.make(D.BAD_EXPRESSION, f"cannot evaluate: {exc}", expr.span),
+                        computed=True)
     if isinstance(value, complex) or not math.isfinite(value):
         raise ExprError(Diagnostic.make(D.BAD_EXPRESSION, "the result is not a finite real number",
-                                        expr.span))
+                                        expr.span), computed=True)
     return float(value)

@@ -5,9 +5,10 @@ observation set's); each value entry's values are of those sorts; no entry is gi
 no action's entries sum to more than 1.
 
 Reads: ``actions``, ``variables``, ``obs``, ``relations``, ``sort_decl``, ``sort_values``,
-``value_sorts``, ``scopes`` and ``param_spans`` (through :func:`parameters.probability`).
+``value_sorts``, ``scopes``, ``param_spans``, ``param_exprs`` and ``set_by_import`` (through
+:mod:`parameters`).
 Writes: ``written``, ``transitions``, ``observations``; ``used`` (the relations entries
-name), ``used_params``; diagnostics.
+name), ``used_params``, ``reported_at_import``; diagnostics.
 """
 
 from __future__ import annotations
@@ -17,8 +18,7 @@ from collections import defaultdict
 from khc import diagnostics as D
 from khc import kb as K
 from khc.check.context import Context
-from khc.check.exprs import names_in
-from khc.check.passes.parameters import probability
+from khc.check.passes.parameters import import_to_blame, probability, report_at_import
 from khc.diagnostics import Note, Span, did_you_mean
 from khc.syntax import ast as A
 
@@ -32,7 +32,6 @@ def tables(ctx: Context) -> None:
     Example: ``transition up: go_up = p_move;`` in navigation adds a
     :class:`khc.kb.RelationEntry` of probability 0.9 to ``ctx.transitions["up"]``.
     """
-    reported: set[tuple[str, Span]] = set()  # one range error per import argument
     out: dict[str, dict[str, list]] = {"transition": defaultdict(list),
                                        "observation": defaultdict(list)}
     first: dict[tuple[str, str, object], Span] = {}
@@ -46,7 +45,7 @@ def tables(ctx: Context) -> None:
             p = probability(ctx, f, entry.expr)
             if p is not None:
                 if p < 0 or p > 1:
-                    _out_of_range(ctx, p, entry.expr, f, reported)
+                    _out_of_range(ctx, p, entry.expr, f)
                     p = None
                 elif p == 0:
                     ctx.err(D.ZERO_PROBABILITY, "this entry has probability 0 and no effect",
@@ -82,28 +81,25 @@ def tables(ctx: Context) -> None:
                         per_source[e.source] = float("-inf")
     ctx.transitions, ctx.observations = dict(out["transition"]), dict(out["observation"])
 
-def _out_of_range(ctx: Context, p: float, expr: A.Expr, f: A.File,
-                  reported: set[tuple[str, Span]]) -> None:
+def _out_of_range(ctx: Context, p: float, expr: A.Expr, f: A.File) -> None:
     if f.path == ctx.root.path:
         ctx.err(D.PROBABILITY_RANGE, f"probability {p:g} is outside [0, 1]", expr.span)
         return
-    # a module's entry: what makes it wrong is the world's import argument, if it sets one
-    # of the entry's names; one diagnostic per argument (or import), not one per entry
-    where = ctx.in_root(expr.span)
-    names = {n.text for n in names_in(expr)}
-    for e in ctx.loaded.edges:
-        if e.importer == ctx.root.path and e.node.target_span == where:
-            for arg in e.node.args:
-                if arg.name.text in names:
-                    where = arg.expr.span
-                    break
-    if (D.PROBABILITY_RANGE, where) in reported:
-        return
-    reported.add((D.PROBABILITY_RANGE, where))
+    # a module's entry: what makes it wrong is the import argument that sets one of the
+    # params it reads, if one does and the module's own values give a probability, else the
+    # world's import of the module; one diagnostic per argument (or import), not per entry
     module = f.header.name.text if f.header else f.path
-    ctx.err(D.PROBABILITY_RANGE, f"this makes a probability of '{module}' {p:g}, outside "
-             "[0, 1]", where,
-             notes=[Note("the probability", expr.span)])
+    message = f"this makes a probability of '{module}' {p:g}, outside [0, 1]"
+    notes = (Note("the probability", expr.span),)
+    arg = import_to_blame(ctx, f.path, expr, lambda own: 0 <= own <= 1)
+    if arg is not None:
+        report_at_import(ctx, arg, D.PROBABILITY_RANGE, message, notes)
+        return
+    where = ctx.in_root(expr.span)
+    if (D.PROBABILITY_RANGE, where) not in ctx.reported_at_import:
+        ctx.reported_at_import.add((D.PROBABILITY_RANGE, where))
+        ctx.err(D.PROBABILITY_RANGE, message, where, notes=notes)
+
 
 def _entry(ctx: Context, kind: str, act: str, entry: A.Entry, p: float | None):
     modifies = ctx.actions[act][1]
