@@ -26,6 +26,19 @@ def test_golden_pomdp(name: str, golden) -> None:
     golden(f"pomdp/{name}.pomdp", cassandra.dumps(_bottom(f"{name}.kh").model))
 
 
+def test_value_list_without_braces_compiles_to_the_golden_pomdp(golden, tmp_path) -> None:
+    """paper12 with its cells written as two ranges without braces (``values cell = C1..C6,
+    C7..C12;``) is the same world: the same bottom POMDP, byte for byte."""
+    text = (ROOT / "examples" / "paper12.kh").read_text(encoding="utf-8")
+    assert "values cell = C1..C12;" in text
+    world = tmp_path / "paper12.kh"
+    world.write_text(text.replace("values cell = C1..C12;", "values cell = C1..C6, C7..C12;"),
+                     encoding="utf-8")
+    result = bottom_pomdp(world)
+    assert result.bottom is not None and not result.diagnostics, result.diagnostics
+    golden("pomdp/paper12.pomdp", cassandra.dumps(result.bottom.model))
+
+
 @pytest.mark.parametrize("name", ["paper12", "carry"])
 def test_golden_asp(name: str, golden) -> None:
     from khc.check import check_file

@@ -87,3 +87,30 @@ def test_bad_character_is_located() -> None:
 def test_empty_text_parses() -> None:
     r = parse_text("", "e.kh")
     assert r.file.statements == () and r.diagnostics == ()
+
+
+@pytest.mark.parametrize("bare,braced", [
+    ("values cell = A1..A6, B1..B6;", "values cell = {A1..A6, B1..B6};"),
+    ("sort s = a, b, 1..3;", "sort s = {a, b, 1..3};"),
+    ("sort level = 0..9;", "sort level = {0..9};"),
+    ("values cell = C1;", "values cell = {C1};"),
+])
+def test_value_list_without_braces_is_the_braced_one(bare: str, braced: str) -> None:
+    """Wherever a value list is accepted, its items (names, integers, ranges) may be written
+    without braces: the same items, each with its own span; the list's span runs from the
+    first item to the last."""
+    a, b = parse_text(bare, "f.kh"), parse_text(braced, "f.kh")
+    assert a.diagnostics == () and b.diagnostics == ()
+    (sa,), (sb,) = a.file.statements, b.file.statements
+    va, vb = sa.values, sb.values
+    shift = 1  # the '{' before the first item
+    assert [(type(i), i.span.start + shift) for i in va.items] == \
+        [(type(i), i.span.start) for i in vb.items]
+    first, last = va.items[0].span, va.items[-1].span
+    assert (va.span.start, va.span.end) == (first.start, last.end)
+    assert bare[va.span.start:va.span.end] == bare.split("= ", 1)[1].rstrip(";")
+
+
+def test_value_list_without_braces_still_needs_its_terminator() -> None:
+    r = parse_text("world w;\nvalues cell = A1..A2, B1..B2\nabstract S;\n", "f.kh")
+    assert [(d.code, d.span.line) for d in r.diagnostics] == [(D.MISSING_TERMINATOR, 2)]

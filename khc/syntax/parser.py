@@ -111,8 +111,8 @@ class _Builder(Transformer):
         return A.ValueSet(tuple(c for c in ch if c is not None), self.sp(meta))
 
     @v_args(meta=True)
-    def single_range(self, meta, ch):
-        return A.ValueSet((ch[0],), self.sp(meta))
+    def value_list(self, meta, ch):  # without braces: A1..A6, B1..B6
+        return A.ValueSet(tuple(ch), self.sp(meta))
 
     def value_name(self, ch):
         return A.ValueName(self.name(ch[0]))
