@@ -1,5 +1,5 @@
 """Connectivity: KH804 for a world whose states cannot all reach each other (the lint pass
-khc/check/connectivity.py), and ``khc run`` / ``Hierarchy.plan`` refusing a request whose
+khc/check/passes/connectivity.py), and ``khc run`` / ``Hierarchy.plan`` refusing a request whose
 start cannot reach its goal (khc/run/reachable.py); docs/semantics.md "Connectivity",
 docs/run.md "Requests that cannot succeed"."""
 

@@ -1,4 +1,5 @@
-"""Connectivity pass: are all the states of a world mutually reachable under its actions?
+"""Post-grounding pass, connectivity: are all the states of a world mutually reachable under
+its actions?
 
 It runs on the weighed bottom POMDP (:mod:`khc.weigh`), so executability conditions and state
 constraints count exactly as they do for planning: a move an ``impossible`` condition forbids
@@ -14,23 +15,28 @@ A warning, not an error (docs/semantics.md, "Connectivity"): a world cut in two 
 well-defined POMDP whose requests inside one part plan and run as in any other; a request
 whose start cannot reach its goal is refused by ``khc run`` (:mod:`khc.run.reachable`).
 
->>> # diags = connectivity(kb, diagram, bottom, loaded.files)
+Reads: ``kb``, ``diagram``, ``bottom``, ``files``. Writes: diagnostics (KH804). Skipped where
+weighing found errors (``bottom`` is ``None``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-
-import numpy as np
-import scipy.sparse as sp
+from typing import TYPE_CHECKING
 
 from khc import diagnostics as D
 from khc import kb as K
+from khc.check.context import Grounded
 from khc.diagnostics import Diagnostic, Note, Span
-from khc.ground import Diagram
-from khc.pomdp.reach import Parts, parts, reaches, transition_graph
 from khc.syntax import ast as A
-from khc.weigh import Bottom, value_name
+
+if TYPE_CHECKING:  # numpy, scipy and clingo are imported when a grounded world is checked:
+    # the checker's module loads this one, and `khc lint --check-only` never needs them
+    import scipy.sparse as sp
+
+    from khc.ground import Diagram
+    from khc.pomdp.reach import Parts
+    from khc.weigh import Bottom
 
 #: Parts named in the message, members named per part, joining pairs named in notes.
 PARTS_SHOWN = 4
@@ -41,12 +47,23 @@ PAIRS_SHOWN = 3
 SEARCHES = 8
 
 
-def connectivity(kb: K.KB, diagram: Diagram, bottom: Bottom,
+def connectivity(g: Grounded) -> None:
+    """Add KH804 to ``g.diags`` when the world's states are not all mutually reachable.
+
+    Example: paper12 without its two corridor pairs ``(C5, C2)`` and ``(C7, C4)`` gets one
+    KH804 naming parts of 8 and 4 cells."""
+    if g.bottom is not None:
+        g.diags.extend(disconnected(g.kb, g.diagram, g.bottom, g.files))
+
+
+def disconnected(kb: K.KB, diagram: Diagram, bottom: Bottom,
                  files: Sequence[A.File] = ()) -> tuple[Diagnostic, ...]:
     """KH804 when the world's states are not all mutually reachable (else nothing).
 
     ``files`` are the parsed sources, the world's first (:class:`khc.check.loader.Loaded`):
     the diagnostic points at the world's values declaration and its pairs where they are."""
+    from khc.pomdp.reach import parts, transition_graph
+
     model = bottom.model
     graph = transition_graph(model.T)
     found = parts(graph)
@@ -97,6 +114,8 @@ def _part(found: Parts, p: int, names: Sequence[str]) -> str:
 
 def _one_way_notes(graph: sp.csr_matrix, found: Parts) -> list[Note]:
     """Where actions lead from one part to another but never back (a few, in part order)."""
+    import numpy as np
+
     if found.n_groups == found.count:
         return []
     coo = graph.tocoo()
@@ -112,6 +131,11 @@ def _joining_pairs(kb: K.KB, diagram: Diagram, bottom: Bottom, graph: sp.csr_mat
     """Tuples of the relations (and explicit entries) of the transition tables that would lead
     from a state of one part to a state of another that it cannot reach yet, but that no
     transition uses: each as a note's text and the span of what forbids it."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    from khc.pomdp.reach import reaches
+
     model = bottom.model
     sv = bottom.state_values
     sizes = [len(bottom.values[v]) for v in bottom.variables]
@@ -176,6 +200,8 @@ def _joining_pairs(kb: K.KB, diagram: Diagram, bottom: Bottom, graph: sp.csr_mat
 
 def _join_note(kb: K.KB, bottom: Bottom, action: str, relation: str | None, v, w, state: int,
                src: int, dst: int, entry_span: Span) -> tuple[str, Span]:
+    from khc.weigh import value_name
+
     pair = f"{relation}({value_name(v)}, {value_name(w)})" if relation else \
         f"the entry '{value_name(v)} -> {value_name(w)}'"
     where = bottom.model.states[state]
