@@ -300,6 +300,12 @@ def _range(prefix: str, count: int) -> str:
     return f"{prefix}1" if count == 1 else f"{prefix}1..{prefix}{count}"
 
 
+def _value_list(prefix: str, count: int) -> str:
+    """A ``values`` declaration's list: one value is a set of one (``values cell = C1;`` is
+    not a value list, ``{C1}`` is)."""
+    return _range(prefix, count) if count > 1 else f"{{{prefix}1}}"
+
+
 def _pairs(name: str, pairs: tuple[tuple[str, str], ...], width: int = 100) -> str:
     if not pairs:
         return f"pairs {name} = {{}};\n"
@@ -406,7 +412,7 @@ def render(world: World) -> str:
         head.extend(f"%   {line}" if line else "%" for line in ascii_map(world).splitlines())
     out = ["\n".join(head), "\n", f"world {world.name};\n\n",
            f"import navigation(sigma = {spec.sigma!r}, p_move = {spec.p_move!r});\n\n",
-           f"values cell = {_range('C', len(world.cells))};\n",
+           f"values cell = {_value_list('C', len(world.cells))};\n",
            f"abstract {_range('S', len(world.sections))}, {_range('R', len(world.rooms))}, "
            f"{_range('B', len(world.buildings))};\n\n",
            _pairs("is_above", world.is_above), "\n",

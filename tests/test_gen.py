@@ -29,6 +29,8 @@ SPECS = [pytest.param(preset(n), id=n) for n in PAPER] + [
     pytest.param(WorldSpec((3, 2), (2, 1), (3, 2), buildings=3, seed=5), id="rect-3b"),
     pytest.param(WorldSpec(1, 1, 2, buildings=1), id="one-room"),
     pytest.param(WorldSpec(2, 3, 1, buildings=2, seed=9), id="1-cell-sections"),
+    pytest.param(WorldSpec(2, 2, 2, buildings=1), id="one-building"),
+    pytest.param(WorldSpec(1, 1, 1, buildings=1), id="one-cell"),
 ]
 
 

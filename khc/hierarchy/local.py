@@ -60,7 +60,11 @@ class LevelModel:
         got = self._stacks.get(which)
         if got is None:
             mats = self.T if which == "T" else self.Z
-            got = sp.csr_array(sp.vstack([sp.csr_array(m) for m in mats], format="csr"))
+            width = len(self.states) if which == "T" else len(self.observations)
+            # a level without actions (a single node with no neighbours: one building) has
+            # no rows to stack
+            got = sp.csr_array(sp.vstack([sp.csr_array(m) for m in mats], format="csr")) \
+                if mats else sp.csr_array((0, width))
             self._stacks[which] = got
         return got
 
