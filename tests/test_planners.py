@@ -132,7 +132,8 @@ def test_metrics_on_hand_computed_episodes(h12) -> None:
     fail, _ = run_episode(h12, c12, c1, planner=planner("fp", h12),
                           env=Scripted([("C2", "C2"), ("C5", "C5"), ("C7", "C7")], "C1"),
                           limits=RunLimits(max_steps=3))
-    assert not fail.success and fail.steps == 3 and "step bound" in fail.failure
+    assert not fail.success and fail.steps == 3 and fail.failure == "step_bound"
+    assert "step bound" in fail.detail
     assert (fail.sp_initial, fail.sp_final) == (6, 3) and fail.final == _idx(h12, "C7")
     assert fail.relative_error == pytest.approx(0.5) and fail.path_relative_cost is None
     ok, _ = run_episode(h12, c12, c1, planner=planner("fp", h12),

@@ -289,14 +289,14 @@ def test_api_errors(p12) -> None:
 # ---- metrics ----------------------------------------------------------------------------------
 def test_metric_formulas_by_hand() -> None:
     eps = [Episode(0, 5, 5, 8, True, 4.0, 0.0, 0.01, None),
-           Episode(1, 5, 3, 20, False, 5.0, 2.0, 0.03, "stuck: x"),
+           Episode(1, 5, 3, 20, False, 5.0, 2.0, 0.03, "bouncing"),
            Episode(2, 5, 5, 6, True, 6.0, 0.0, 0.02, None)]
     s = summarise(eps)
     assert s["success_ratio"] == pytest.approx(2 / 3)                     # eq:ev-sr
     assert s["path_relative_cost_mean"] == pytest.approx((8 / 4 + 6 / 6) / 2)  # eq:ev-rc
     assert s["relative_error_mean"] == pytest.approx((0 + 2 / 5 + 0) / 3)     # eq:ev-re
     assert s["planning_time_s_mean"] == pytest.approx(0.02)
-    assert s["failures"] == {"stuck": 1}
+    assert s["failures"] == {"bouncing": 1}
 
 
 def test_shortest_paths_by_bfs(p12) -> None:
@@ -316,7 +316,9 @@ def test_cli_single_run_trace(p12, run_khc, tmp_path) -> None:
     assert code == 0, err
     assert "reached the goal" in text and "LP1:B2 > B1_to_B2" in text
     rows = [json.loads(line) for line in trace.read_text().splitlines()]
-    assert rows[-1]["state"] == "C12" and rows[0]["control"][0] == "LP1:B2"
+    assert rows[-2]["state"] == "C12" and rows[0]["control"][0] == "LP1:B2"
+    assert rows[-1] == {"episode": 0, "outcome": "success", "failure": None, "detail": None,
+                        "steps": rows[-2]["step"], "goal": "C12", "final": "C12"}
 
 
 def test_cli_episodes_json(p12, run_khc) -> None:
@@ -405,3 +407,116 @@ def test_a_cached_request_solves_nothing_and_reports_the_solving(p12, monkeypatc
     calls.clear()
     plan(khc.load(path), "C7", cache=cache)
     assert len(calls) == len(first)         # nothing of h's reused for another hierarchy
+
+
+# ---- why a run fails: every unsuccessful episode has exactly one reason ----------------------
+#: two buildings of one two-cell section each, with no pair between them (the world cut in two)
+CUT = """world cut;
+import navigation(sigma = 0.3);
+values cell = {C1, C2, C3, C4};
+abstract S1, S2, R1, R2, B1, B2;
+pairs is_above = {};
+pairs is_at_right = {(C2, C1), (C4, C3)};
+pairs is_in = {(C1, S1), (C2, S1), (C3, S2), (C4, S2), (S1, R1), (S2, R2), (R1, B1), (R2, B2)};
+"""
+
+
+@pytest.fixture(scope="module")
+def cut(tmp_path_factory):
+    path = tmp_path_factory.mktemp("cut") / "cut.kh"
+    path.write_text(CUT)
+    return khc.compile_file(path, cache_dir=False, simulations=20)
+
+
+def _arrived_elsewhere(p12, cut):
+    """The robot believes for sure it is at the goal C12, but it is in C11: the bottom policy
+    terminates at once, and the run declares arrival one cell off the goal."""
+    h, _ = p12
+    b = np.zeros(12)
+    b[_idx(h, "C12")] = 1.0
+    return run_episode(h, _idx(h, "C12"), _idx(h, "C11"), belief=b)
+
+
+def _step_bound(p12, cut):
+    h, _ = p12
+    from khc.run.policy import RunLimits
+
+    return run_episode(h, _idx(h, "C12"), _idx(h, "C1"), limits=RunLimits(max_steps=3))
+
+
+def _bouncing(p12, cut):
+    """HP in the world cut in two: the level-1 policy has nothing to do (no abstract action
+    joins B1 and B2) and terminates, the levels below see the goal outside their states and
+    ask for help: control passes up and down without a step."""
+    return run_episode(cut, _idx(cut, "C3"), _idx(cut, "C1"))
+
+
+def _no_path(p12, cut):
+    from khc.run.planners import planner
+
+    return run_episode(cut, _idx(cut, "C3"), _idx(cut, "C1"), planner=planner("tlp", cut))
+
+
+CASES = {"arrived_elsewhere": _arrived_elsewhere, "step_bound": _step_bound,
+         "bouncing": _bouncing, "no_path": _no_path}
+
+
+def test_every_documented_reason_has_a_case() -> None:
+    from khc.run import FAILURES
+
+    assert set(CASES) == set(FAILURES)
+    doc = (ROOT / "docs" / "run.md").read_text(encoding="utf-8")
+    assert all(f"`{reason}`" in doc for reason in FAILURES)
+
+
+@pytest.mark.parametrize("reason", sorted(CASES))
+def test_each_reason_can_occur(reason, p12, cut) -> None:
+    ep, policy = CASES[reason](p12, cut)
+    assert not ep.success and ep.failure == reason and ep.detail
+    assert summarise([ep])["failures"] == {reason: 1}
+    if reason != "arrived_elsewhere":            # a guard's: the policy knows it, and says so
+        assert policy.failure == reason and policy.trace[-1].kind == "fail"
+    else:                                        # the policy believes it arrived
+        assert policy.failure is None and ep.steps == 0 and "C11" in ep.detail
+
+
+def test_an_episode_succeeds_exactly_without_a_reason() -> None:
+    with pytest.raises(ValueError):
+        Episode(1, 5, 3, 20, False, 5.0, 2.0, 0.03, None)
+    with pytest.raises(ValueError):
+        Episode(1, 5, 5, 20, True, 5.0, 0.0, 0.03, "step_bound")
+    with pytest.raises(ValueError):
+        Episode(1, 5, 3, 20, False, 5.0, 2.0, 0.03, "stuck")
+
+
+@pytest.mark.parametrize("extra", [["--max-steps", "5"],
+                                   ["--confidence", "0", "--belief", "uniform", "--max-steps",
+                                    "8"]])
+def test_cli_failures_count_every_unsuccessful_episode(extra, p12, run_khc, tmp_path) -> None:
+    """Counted over the episodes' own outcomes in the trace: the failures sum to the
+    unsuccessful episodes, each under its one reason."""
+    from khc.run import FAILURES
+
+    _, out = p12
+    trace = tmp_path / "t.jsonl"
+    code, text, err = run_khc("run", str(out), "--goal", "C12", "--episodes", "40",
+                              "--format", "json", "--seed", "3", "--trace", str(trace), *extra)
+    assert code == 0, err
+    doc = json.loads(text)
+    ends = [r for r in map(json.loads, trace.read_text().splitlines()) if "outcome" in r]
+    assert [r["episode"] for r in ends] == list(range(40))
+    unsuccessful = [r for r in ends if r["outcome"] == "failure"]
+    assert unsuccessful, "the case is meant to have unsuccessful episodes"
+    assert sum(doc["failures"].values()) == len(unsuccessful) == \
+        round(40 * (1 - doc["success_ratio"]))
+    assert set(doc["failures"]) <= set(FAILURES)
+    assert {k: sum(r["failure"] == k for r in unsuccessful) for k in doc["failures"]} == \
+        doc["failures"]
+    assert all(r["failure"] is None for r in ends if r["outcome"] == "success")
+
+
+def test_cli_names_the_reason_of_a_failed_run(p12, run_khc) -> None:
+    _, out = p12
+    code, text, _ = run_khc("run", str(out), "--goal", "C12", "--start", "C1", "--max-steps",
+                            "2")
+    assert code == 1 and "failed (step_bound: no goal after 2 steps" in text

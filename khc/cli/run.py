@@ -90,9 +90,11 @@ def run(args: argparse.Namespace) -> int:
                                      limits=limits, cache=cache, paths=paths, on_step=step_fn,
                                      planner=chosen)
             episodes.append(ep)
+            if trace:
+                trace.write(json.dumps(_outcome(k, ep, model)) + "\n")
             if verbose:
                 verdict = "reached the goal" if ep.success else \
-                    f"failed ({ep.failure or 'ended elsewhere'})"
+                    f"failed ({ep.failure}: {ep.detail})"
                 print(f"{verdict}: {ep.steps} steps, final state {model.states[ep.final]}, "
                       f"shortest path {ep.sp_initial:g}, planning {ep.planning_time_s * 1e3:.1f}"
                       " ms", file=out)
@@ -138,6 +140,13 @@ def _stepper(h, out, trace, episode: int, verbose: bool):
             shown[0] = len(policy.trace)
 
     return on_step
+
+
+def _outcome(episode: int, ep, model) -> dict:
+    """The trace's last line for an episode: how it ended (docs/run.md, "Why a run fails")."""
+    return {"episode": episode, "outcome": "success" if ep.success else "failure",
+            "failure": ep.failure, "detail": ep.detail, "steps": ep.steps,
+            "goal": model.states[ep.goal], "final": model.states[ep.final]}
 
 
 def _argmax_name(policy, level: int) -> str:

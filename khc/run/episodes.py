@@ -16,6 +16,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import shortest_path
 
 from khc.pomdp.model import POMDP
+from khc.run import FAILURES
 
 
 def most_likely_graph(model: POMDP) -> sp.csr_array:
@@ -53,6 +54,10 @@ class ShortestPaths:
 
 @dataclass(frozen=True, slots=True)
 class Episode:
+    """One run's outcome. It is a success exactly when it has no ``failure``: an unsuccessful
+    episode has one reason, one of :data:`khc.run.FAILURES`, and ``detail`` says it in
+    words."""
+
     start: int
     goal: int
     final: int
@@ -62,6 +67,14 @@ class Episode:
     sp_final: float
     planning_time_s: float
     failure: str | None
+    detail: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.success == (self.failure is not None) or \
+                (self.failure is not None and self.failure not in FAILURES):
+            raise ValueError(f"an episode succeeds exactly when it has no failure, and a "
+                             f"failure is one of {', '.join(FAILURES)}: success "
+                             f"{self.success}, failure {self.failure!r}")
 
     @property
     def path_relative_cost(self) -> float | None:
@@ -93,11 +106,10 @@ def summarise(episodes: list[Episode]) -> dict:
     prc_m, prc_s = _mean_std(prc)
     rel_m, rel_s = _mean_std(rel)
     plan_m, plan_s = _mean_std(plan)
-    failures: dict[str, int] = {}
+    failures: dict[str, int] = {}       # every unsuccessful episode under its one reason
     for e in episodes:
-        if e.failure:
-            kind = e.failure.split(":")[0].split(" (")[0]
-            failures[kind] = failures.get(kind, 0) + 1
+        if e.failure is not None:
+            failures[e.failure] = failures.get(e.failure, 0) + 1
     return {
         "episodes": n,
         "success_ratio": sum(e.success for e in episodes) / n if n else None,  # eq:ev-sr

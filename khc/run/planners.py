@@ -29,6 +29,7 @@ import numpy as np
 from khc.errors import UsageError
 from khc.hierarchy.build import Hierarchy
 from khc.hierarchy.local import local_skeleton
+from khc.run import NO_PATH
 from khc.run.policy import (
     Event,
     HierarchicalPolicy,
@@ -173,8 +174,8 @@ class TwoLevelPolicy(PolicyRun):
                 nxt = int(self.legs.next_hop[here, target])
                 if nxt < 0:
                     names = self.h.sst.levels[1].names
-                    raise RunFailure(f"no path from {names[here]} to {names[target]} at the top "
-                                     "level")
+                    raise RunFailure(NO_PATH, f"no path from {names[here]} to {names[target]} "
+                                     "at the top level")
                 pol = self.legs.legs[(here, nxt)]
             outcome = yield from self._execute(pol)
             self.trace.append(Event(self.steps, outcome, pol.level, pol.name))

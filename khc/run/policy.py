@@ -7,9 +7,10 @@ hierarchical state. :class:`HierarchicalPolicy` executes them (Algorithms 3–6)
 abstract actions runs their policies, down to concrete actions) is a Python generator, so the
 same code serves the simulator, an external robot and an embedding program.
 
-Guards make every run end: a bound on concrete steps, a bound on how often one policy may
-choose the same abstract action in a row without a concrete step in between ("stuck"), and a
-bound on control passing up and down between levels without a concrete step ("bouncing").
+Guards make every run end: a bound on concrete steps and a bound on control passing up and
+down between levels without a concrete step ("bouncing"); a policy never runs an abstract action
+again that returned without a concrete step before the next one. Each ends the run with its
+reason (:data:`khc.run.FAILURES`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from khc.diagnostics import did_you_mean
 from khc.errors import UsageError
 from khc.hierarchy.build import Hierarchy, Options
 from khc.hierarchy.local import LocalPOMDP
-from khc.run import CONFIDENCE
+from khc.run import BOUNCING, CONFIDENCE, STEP_BOUND
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -54,7 +55,6 @@ class RunLimits:
     least this (0: whenever it chooses terminate, the paper's letter)."""
 
     max_steps: int = 0
-    stuck: int = 10
     bounce: int = 0  # 0: 4 x the number of levels
     confidence: float = CONFIDENCE
 
@@ -274,9 +274,12 @@ def local_belief(level_belief: np.ndarray, states: np.ndarray, n_local: int) -> 
 
 
 class RunFailure(Exception):
-    def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.reason = reason
+    """A guard ended the run: ``reason`` is one of :data:`khc.run.FAILURES`, ``detail`` says
+    what happened in words."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason, self.detail = reason, detail
 
 
 class PolicyRun:
@@ -319,7 +322,10 @@ class PolicyRun:
         self.stack: list[str] = []
         self.trace: list[Event] = []
         self.done = False
+        #: why a guard ended the run (one of :data:`khc.run.FAILURES`), or ``None``
         self.failure: str | None = None
+        #: the failure in words
+        self.failure_detail: str | None = None
         self._pending: int | None = None
         self._since_step_bounces = 0
         self._gen = self._run()
@@ -379,8 +385,8 @@ class PolicyRun:
             self.done = True
             self._pending = None
         except RunFailure as exc:
-            self.failure = exc.reason
-            self.trace.append(Event(self.steps, "fail", 0, "", detail=exc.reason))
+            self.failure, self.failure_detail = exc.reason, exc.detail
+            self.trace.append(Event(self.steps, "fail", 0, "", detail=str(exc)))
             self.done = True
             self._pending = None
 
@@ -410,8 +416,8 @@ class PolicyRun:
     def _check_bounces(self) -> None:
         self._since_step_bounces += 1
         if self._since_step_bounces > self.limits.bounce_limit(self.h.sst.depth):
-            raise RunFailure(f"control bounced between policies {self._since_step_bounces} "
-                             "times without a concrete step")
+            raise RunFailure(BOUNCING, f"control passed between policies "
+                             f"{self._since_step_bounces} times without a concrete step")
 
     def _execute(self, pol: Policy) -> Generator[int, int, str]:
         """Algorithm 4: run one policy until it chooses terminate (or help)."""
@@ -426,7 +432,6 @@ class PolicyRun:
 
     def _loop(self, pol: Policy, local: LocalPOMDP, term: int, helper: int | None,
               depth: int) -> Generator[int, int, str]:
-        last, repeats = None, 0
         # Local actions (abstract actions) that returned without a concrete step since the
         # belief last changed: running one again at the same belief cannot do anything else,
         # so the policy takes its best other action (docs/run.md, "Executing a policy").
@@ -453,26 +458,17 @@ class PolicyRun:
             level_action = int(local.actions[a])
             if pol.level == depth:
                 if self.steps >= self.max_steps:
-                    raise RunFailure(f"no goal after {self.steps} steps (the step bound)")
+                    raise RunFailure(STEP_BOUND, f"no goal after {self.steps} steps (the step "
+                                     "bound)")
                 name = self.h.bottom.model.actions[level_action]
                 obs = yield level_action
                 self.trace.append(Event(self.steps, "action", pol.level, pol.name, name,
                                         self.h.bottom.model.observations[obs]))
-                last, repeats = None, 0
                 idle.clear()
                 continue
             steps_before = self.steps
-            if level_action == last:
-                repeats += 1
-                if repeats >= self.limits.stuck:
-                    raise RunFailure(f"stuck: {pol.name} chose "
-                                     f"{self._by_level[pol.level][level_action].name} "
-                                     f"{repeats + 1} times in a row")
-            else:
-                last, repeats = level_action, 0
             yield from self._execute(self._aa_policy(pol.level, level_action))
             if self.steps > steps_before:
-                repeats = 0
                 idle.clear()
             else:
                 idle.add(a)

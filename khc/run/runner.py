@@ -6,6 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from khc.run import ARRIVED_ELSEWHERE
 from khc.run.env import Environment, Simulator
 from khc.run.episodes import Episode, ShortestPaths
 from khc.run.policy import HierarchicalPolicy, PolicyRun, RunLimits
@@ -53,5 +54,23 @@ def run_episode(h, goal: int, start: int, *, belief="known", env: Environment | 
     final = model.states.index(final_name) if final_name is not None \
         else int(np.argmax(policy.bottom_belief))
     sp_initial, sp_final = paths(start, goal), paths(final, goal)
-    return Episode(start, goal, final, policy.steps, final == goal and policy.failure is None,
-                   sp_initial, sp_final, policy.planning_time, policy.failure), policy
+    failure, detail = outcome(policy, final)
+    return Episode(start, goal, final, policy.steps, failure is None, sp_initial, sp_final,
+                   policy.planning_time, failure, detail), policy
+
+
+def outcome(policy: PolicyRun, final: int) -> tuple[str | None, str | None]:
+    """Why the run that ended in bottom state ``final`` is unsuccessful (one of
+    :data:`khc.run.FAILURES`) and that in words, or ``(None, None)`` for a success.
+
+    A guard's failure is the policy's; a run that ended without one declared arrival at the
+    goal, so it failed when the robot is elsewhere (only the environment's state, or without
+    one the belief's most likely state, can say so: the policy believes it arrived)."""
+    if policy.failure is not None:
+        return policy.failure, policy.failure_detail
+    if final == policy.goal:
+        return None, None
+    states = policy.h.bottom.model.states
+    return ARRIVED_ELSEWHERE, (
+        f"declared arrival at {states[policy.goal]} (belief "
+        f"{policy.bottom_belief[policy.goal]:.2f}) but is in {states[final]}")
