@@ -235,6 +235,17 @@ DISCONNECTED_STATES = _register(
     "`khc run` refuses a request whose start cannot reach its goal (exit 1, docs/run.md). "
     "docs/semantics.md, \"Connectivity\", has the reasons.")
 
+SPLIT_NODE = _register(
+    "KH805", "split-node", W,
+    "an abstract value whose states cannot all reach each other without leaving it",
+    "Checked, on the weighed bottom POMDP, for every abstract value of a world whose states are "
+    "all mutually reachable (else KH804 says more): the states under the value, with only the "
+    "transitions that stay among them, fall into parts. HP plans inside a node over its "
+    "children and their neighbours (docs/hierarchy.md), so a node whose cells are joined only "
+    "through another node makes its requests longer and less sure. A warning: the world still "
+    "compiles and runs. The message names the parts; regroup the cells, or add the pair that "
+    "joins them.")
+
 # -- weighing (KH9xx): the bottom POMDP's probabilities ------------------------------------------
 TRANSITION_ROW_SUM = _register("KH901", "transition-row-sum", E,
                                "the probabilities of an action's outcomes in a state do not sum "

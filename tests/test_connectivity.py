@@ -108,6 +108,39 @@ def test_a_generated_world_is_connected(tmp_path) -> None:
     assert _kh804(world) == []
 
 
+SPLIT = CORPUS / "split_section.kh"
+DIAGONAL = (ROOT / "examples" / "paper12.kh").read_text(encoding="utf-8").replace(
+    "(C1, S1), (C2, S1), (C3, S2), (C4, S2)", "(C1, S1), (C4, S1), (C3, S2), (C2, S2)")
+
+
+def _kh805(path: Path, text: str | None = None) -> list[D.Diagnostic]:
+    return [d for d in lint_file(path, text=text) if d.code == D.SPLIT_NODE]
+
+
+def test_a_section_joined_only_through_another_gets_kh805_at_its_pair() -> None:
+    (d,) = _kh805(SPLIT)
+    assert "under S2" in d.message and "(C4)" in d.message and "(C5)" in d.message
+    assert (d.span.line, d.span.column) == (19, 5) and not d.is_error
+
+
+def test_kh805_names_every_split_node_and_none_in_whole_ones(tmp_path) -> None:
+    """paper12 with its first room's sections drawn diagonally: S1 = {C1, C4} and S2 =
+    {C3, C2} are split, the room R1 over them is whole; the other sections are untouched."""
+    world = tmp_path / "diagonal.kh"
+    world.write_text(DIAGONAL, encoding="utf-8")
+    assert sorted(d.message.split()[3] for d in _kh805(world)) == ["S1", "S2"]
+    assert _kh804(world) == []
+
+
+@pytest.mark.parametrize("world", [ROOT / "examples" / "paper12.kh",
+                                   ROOT / "examples" / "carry.kh", CUT])
+def test_no_kh805_for_whole_nodes_two_variables_or_a_world_already_cut(world) -> None:
+    """carry's West holds a box state its cells reach only through East, but its cells join
+    inside it (the graph is over the hierarchy's variable); a world cut in two has KH804,
+    which already says more."""
+    assert _kh805(world) == []
+
+
 def test_parts_by_hand() -> None:
     # 0 <-> 1 -> 2 <-> 3, and 4 alone: parts {0,1}, {2,3}, {4}; groups {0..3}, {4}
     T = np.zeros((1, 5, 5))

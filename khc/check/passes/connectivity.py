@@ -42,18 +42,26 @@ if TYPE_CHECKING:  # numpy, scipy and clingo are imported when a grounded world 
 PARTS_SHOWN = 4
 MEMBERS_SHOWN = 3
 PAIRS_SHOWN = 3
+#: Abstract values reported split (KH805) at most, one diagnostic each.
+NODES_SHOWN = 10
 #: Breadth-first searches spent at most on telling whether a pair inside one group of parts
 #: joins anything new (the pairs between groups always do).
 SEARCHES = 8
 
 
 def connectivity(g: Grounded) -> None:
-    """Add KH804 to ``g.diags`` when the world's states are not all mutually reachable.
+    """Add KH804 to ``g.diags`` when the world's states are not all mutually reachable, else
+    KH805 for each abstract value whose states are not (without leaving it).
 
     Example: paper12 without its two corridor pairs ``(C5, C2)`` and ``(C7, C4)`` gets one
-    KH804 naming parts of 8 and 4 cells."""
-    if g.bottom is not None:
-        g.diags.extend(disconnected(g.kb, g.diagram, g.bottom, g.files))
+    KH804 naming parts of 8 and 4 cells; paper12 with sections ``{C1, C4}`` and ``{C2, C3}``
+    (diagonal cells) gets KH805 at S1 and at S2."""
+    if g.bottom is None:
+        return
+    whole = disconnected(g.kb, g.diagram, g.bottom, g.files)
+    g.diags.extend(whole)
+    if not whole and g.kb.hierarchy is not None and g.parent:
+        g.diags.extend(split_nodes(g.kb, g.bottom, g.parent, g.files))
 
 
 def disconnected(kb: K.KB, diagram: Diagram, bottom: Bottom,
@@ -90,6 +98,86 @@ def disconnected(kb: K.KB, diagram: Diagram, bottom: Bottom,
                             _anchor(kb, bottom, root), notes=tuple(notes), hint=hint),)
 
 
+def split_nodes(kb: K.KB, bottom: Bottom, parent: dict[str, str],
+                files: Sequence[A.File] = ()) -> list[Diagnostic]:
+    """KH805 for each abstract value (of a connected world) whose values cannot all reach each
+    other through moves that stay under it; at most :data:`NODES_SHOWN`, the last one saying
+    how many more there are.
+
+    The graph is over the hierarchy variable's values (``v -> w`` when some state holding
+    ``v`` may lead to one holding ``w``, whatever the other variables do: a box carried or
+    not). One pass per level of the hierarchy: each value labelled by its node at that level,
+    the moves between two nodes dropped, and the strongly connected components of what is
+    left counted per node (a node is whole when it holds one)."""
+    import numpy as np
+    import scipy.sparse as sp
+    from scipy.sparse import csgraph
+
+    from khc.pomdp.reach import parts, transition_graph
+
+    h = kb.hierarchy
+    moves = transition_graph(bottom.model.T).tocoo()
+    value_of = bottom.state_values[:, bottom.variables.index(h.variable)]
+    values = [str(v) for v in bottom.values[h.variable]]
+    n = len(values)
+    src, dst = value_of[moves.row], value_of[moves.col]
+    off = src != dst
+    graph = sp.coo_matrix((np.ones(int(off.sum())), (src[off], dst[off])), shape=(n, n))
+    graph.sum_duplicates()
+    split: list[tuple[str, np.ndarray]] = []
+    nodes: list[str | None] = list(values)
+    while True:
+        nodes = [parent.get(v) if v is not None else None for v in nodes]
+        if all(v is None for v in nodes):
+            break
+        names = sorted({v for v in nodes if v is not None})
+        code = {v: i for i, v in enumerate(names)}
+        label = np.array([code.get(v, -1) for v in nodes], dtype=np.int64)
+        inside = (label[graph.row] == label[graph.col]) & (label[graph.row] >= 0)
+        kept = sp.csr_matrix((graph.data[inside], (graph.row[inside], graph.col[inside])),
+                             shape=(n, n))
+        _, comp = csgraph.connected_components(kept, directed=True, connection="strong")
+        held = label >= 0
+        seen = np.unique(np.stack([label[held], comp[held]], axis=1), axis=0)
+        counts = np.bincount(seen[:, 0], minlength=len(names))
+        split.extend((names[i], np.flatnonzero(label == i)) for i in np.flatnonzero(counts > 1))
+    out = []
+    root = files[0] if files else None
+    anchors = _node_anchors(kb, root)
+    shown = split[:NODES_SHOWN]
+    whole = graph.tocsr()
+    for i, (node, members) in enumerate(shown):
+        found = parts(sp.csr_matrix(whole[members][:, members]))
+        names = [values[v] for v in members]
+        listed = "; ".join(f"part {p + 1}, {_part(found, p, names, 'value')}"
+                           for p in range(min(found.count, PARTS_SHOWN)))
+        more = found.count - min(found.count, PARTS_SHOWN)
+        notes = (Note(f"and {len(split) - len(shown)} more abstract values are split the "
+                      "same way"),) if i == len(shown) - 1 and len(split) > len(shown) else ()
+        out.append(Diagnostic.make(
+            D.SPLIT_NODE,
+            f"the values under {node} cannot all reach each other without leaving it: they "
+            f"fall into {found.count} parts: {listed}" + (f"; and {more} more" if more else ""),
+            anchors.get(node, _anchor(kb, bottom, root)), notes=notes,
+            hint=f"group under {node} values that are joined inside it, or add the pair that "
+                 "joins its parts (HP plans inside a node: docs/hierarchy.md)"))
+    return out
+
+
+def _node_anchors(kb: K.KB, root: A.File | None) -> dict[str, Span]:
+    """Each abstract value's first hierarchy pair in the world's text, ``(child, node)``."""
+    out: dict[str, Span] = {}
+    if root is None:
+        return out
+    for stmt in root.statements:
+        if isinstance(stmt, A.PairsStmt) and stmt.relation.text == kb.hierarchy.relation:
+            values, spans = stmt.rows()
+            for row, span in zip(values, spans):
+                if len(row) == 2:
+                    out.setdefault(str(row[1]), span)
+    return out
+
+
 def _message(found: Parts, names: Sequence[str]) -> str:
     if found.n_groups == found.count:
         how = "with no transition between them"
@@ -105,11 +193,11 @@ def _message(found: Parts, names: Sequence[str]) -> str:
             f"{how}: " + "; ".join(shown) + (f"; and {more} more" if more else ""))
 
 
-def _part(found: Parts, p: int, names: Sequence[str]) -> str:
+def _part(found: Parts, p: int, names: Sequence[str], noun: str = "state") -> str:
     members = found.members(p)
     listed = ", ".join(names[s] for s in members[:MEMBERS_SHOWN])
     n = int(found.sizes[p])
-    return f"{n} state{'s' if n != 1 else ''} ({listed}{', ...' if n > MEMBERS_SHOWN else ''})"
+    return f"{n} {noun}{'s' if n != 1 else ''} ({listed}{', ...' if n > MEMBERS_SHOWN else ''})"
 
 
 def _one_way_notes(graph: sp.csr_matrix, found: Parts) -> list[Note]:
