@@ -241,10 +241,11 @@ SPLIT_NODE = _register(
     "Checked, on the weighed bottom POMDP, for every abstract value of a world whose states are "
     "all mutually reachable (else KH804 says more): the states under the value, with only the "
     "transitions that stay among them, fall into parts. HP plans inside a node over its "
-    "children and their neighbours (docs/hierarchy.md), so a node whose cells are joined only "
-    "through another node makes its requests longer and less sure. A warning: the world still "
-    "compiles and runs. The message names the parts; regroup the cells, or add the pair that "
-    "joins them.")
+    "children and their neighbours, so khc plans the parts as separate nodes with the value's "
+    "parent, named NODE#1, NODE#2, ... in the order of their first value (the names a run's "
+    "trace and `khc inspect --format json` show; docs/hierarchy.md, \"Split nodes\"). A "
+    "warning: the world compiles and runs. The message names the parts; if they belong "
+    "together, regroup the values or add the pair that joins them inside the node.")
 
 # -- weighing (KH9xx): the bottom POMDP's probabilities ------------------------------------------
 TRANSITION_ROW_SUM = _register("KH901", "transition-row-sum", E,

@@ -119,7 +119,7 @@ def _kh805(path: Path, text: str | None = None) -> list[D.Diagnostic]:
 
 def test_a_section_joined_only_through_another_gets_kh805_at_its_pair() -> None:
     (d,) = _kh805(SPLIT)
-    assert "under S2" in d.message and "(C4)" in d.message and "(C5)" in d.message
+    assert "under S2" in d.message and "S2#1, 1 value (C4); S2#2, 1 value (C5)" in d.message
     assert (d.span.line, d.span.column) == (19, 5) and not d.is_error
 
 

@@ -18,6 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from khc.errors import KhcError
+from khc.hierarchy.split import split_hierarchy
 from khc.weigh import Bottom, value_name
 
 ROOT = "root"
@@ -81,7 +82,11 @@ class HierarchyError(KhcError):
 
 
 def build_sst(bottom: Bottom, variable: str, parent_of: dict) -> SST:
-    """Build the SST of ``bottom`` from the hierarchy pairs (child value → parent value)."""
+    """Build the SST of ``bottom`` from the hierarchy pairs (child value → parent value).
+
+    A node whose values cannot all reach each other without leaving it is first replaced by
+    its parts, ``S2#1``, ``S2#2``, … (:mod:`khc.hierarchy.split`; docs/hierarchy.md, "Split
+    nodes"); a hierarchy without such a node gives the SST of its pairs as they are."""
     j = bottom.variables.index(variable)
     values = bottom.values[variable]
     # depth of the tree: ancestors of the first value (the checker made it balanced)
@@ -90,6 +95,7 @@ def build_sst(bottom: Bottom, variable: str, parent_of: dict) -> SST:
         chain.append(parent_of[chain[-1]])
         if len(chain) > 64:
             raise HierarchyError("the hierarchy has a cycle or is deeper than 64 levels")
+    parent_of = split_hierarchy(bottom, variable, parent_of).parent
     height = len(chain) - 1  # levels of abstract values above the variable's values
     if height == 0:
         raise HierarchyError(f"no value of '{variable}' has a parent: the hierarchy is flat")

@@ -15,7 +15,11 @@ A warning, not an error (docs/semantics.md, "Connectivity"): a world cut in two 
 well-defined POMDP whose requests inside one part plan and run as in any other; a request
 whose start cannot reach its goal is refused by ``khc run`` (:mod:`khc.run.reachable`).
 
-Reads: ``kb``, ``diagram``, ``bottom``, ``files``. Writes: diagnostics (KH804). Skipped where
+In a connected world, KH805 names each abstract value whose values cannot all reach each other
+without leaving it, and the parts the compile plans as separate nodes instead
+(:mod:`khc.hierarchy.split`, the one computation of both).
+
+Reads: ``kb``, ``diagram``, ``bottom``, ``files``. Writes: diagnostics (KH804, KH805). Skipped where
 weighing found errors (``bottom`` is ``None``).
 """
 
@@ -104,63 +108,33 @@ def split_nodes(kb: K.KB, bottom: Bottom, parent: dict[str, str],
     other through moves that stay under it; at most :data:`NODES_SHOWN`, the last one saying
     how many more there are.
 
-    The graph is over the hierarchy variable's values (``v -> w`` when some state holding
-    ``v`` may lead to one holding ``w``, whatever the other variables do: a box carried or
-    not). One pass per level of the hierarchy: each value labelled by its node at that level,
-    the moves between two nodes dropped, and the strongly connected components of what is
-    left counted per node (a node is whole when it holds one)."""
-    import numpy as np
-    import scipy.sparse as sp
-    from scipy.sparse import csgraph
-
-    from khc.pomdp.reach import parts, transition_graph
+    The splits are those the compile plans as separate nodes (:mod:`khc.hierarchy.split`, one
+    computation for both): the message names the parts by the names khc gives them."""
+    from khc.hierarchy.split import split_hierarchy
+    from khc.weigh import value_name
 
     h = kb.hierarchy
-    moves = transition_graph(bottom.model.T).tocoo()
-    value_of = bottom.state_values[:, bottom.variables.index(h.variable)]
-    values = [str(v) for v in bottom.values[h.variable]]
-    n = len(values)
-    src, dst = value_of[moves.row], value_of[moves.col]
-    off = src != dst
-    graph = sp.coo_matrix((np.ones(int(off.sum())), (src[off], dst[off])), shape=(n, n))
-    graph.sum_duplicates()
-    split: list[tuple[str, np.ndarray]] = []
-    nodes: list[str | None] = list(values)
-    while True:
-        nodes = [parent.get(v) if v is not None else None for v in nodes]
-        if all(v is None for v in nodes):
-            break
-        names = sorted({v for v in nodes if v is not None})
-        code = {v: i for i, v in enumerate(names)}
-        label = np.array([code.get(v, -1) for v in nodes], dtype=np.int64)
-        inside = (label[graph.row] == label[graph.col]) & (label[graph.row] >= 0)
-        kept = sp.csr_matrix((graph.data[inside], (graph.row[inside], graph.col[inside])),
-                             shape=(n, n))
-        _, comp = csgraph.connected_components(kept, directed=True, connection="strong")
-        held = label >= 0
-        seen = np.unique(np.stack([label[held], comp[held]], axis=1), axis=0)
-        counts = np.bincount(seen[:, 0], minlength=len(names))
-        split.extend((names[i], np.flatnonzero(label == i)) for i in np.flatnonzero(counts > 1))
+    split = split_hierarchy(bottom, h.variable, parent).splits
+    values = [value_name(v) for v in bottom.values[h.variable]]
     out = []
     root = files[0] if files else None
     anchors = _node_anchors(kb, root)
     shown = split[:NODES_SHOWN]
-    whole = graph.tocsr()
-    for i, (node, members) in enumerate(shown):
-        found = parts(sp.csr_matrix(whole[members][:, members]))
-        names = [values[v] for v in members]
-        listed = "; ".join(f"part {p + 1}, {_part(found, p, names, 'value')}"
-                           for p in range(min(found.count, PARTS_SHOWN)))
-        more = found.count - min(found.count, PARTS_SHOWN)
+    for i, s in enumerate(shown):
+        listed = "; ".join(f"{s.name(p)}, {_listed([values[v] for v in s.parts[p]], 'value')}"
+                           for p in range(min(len(s.parts), PARTS_SHOWN)))
+        more = len(s.parts) - min(len(s.parts), PARTS_SHOWN)
         notes = (Note(f"and {len(split) - len(shown)} more abstract values are split the "
                       "same way"),) if i == len(shown) - 1 and len(split) > len(shown) else ()
         out.append(Diagnostic.make(
             D.SPLIT_NODE,
-            f"the values under {node} cannot all reach each other without leaving it: they "
-            f"fall into {found.count} parts: {listed}" + (f"; and {more} more" if more else ""),
-            anchors.get(node, _anchor(kb, bottom, root)), notes=notes,
-            hint=f"group under {node} values that are joined inside it, or add the pair that "
-                 "joins its parts (HP plans inside a node: docs/hierarchy.md)"))
+            f"the values under {s.node} cannot all reach each other without leaving it; khc "
+            f"plans its {len(s.parts)} parts as separate nodes: {listed}" +
+            (f"; and {more} more" if more else ""),
+            anchors.get(s.node, _anchor(kb, bottom, root)), notes=notes,
+            hint=f"if the parts belong together, regroup the values under {s.node} or add the "
+                 "pair that joins them inside it; if they are meant apart, nothing needs "
+                 "changing (docs/hierarchy.md, \"Split nodes\")"))
     return out
 
 
@@ -193,10 +167,14 @@ def _message(found: Parts, names: Sequence[str]) -> str:
             f"{how}: " + "; ".join(shown) + (f"; and {more} more" if more else ""))
 
 
-def _part(found: Parts, p: int, names: Sequence[str], noun: str = "state") -> str:
-    members = found.members(p)
-    listed = ", ".join(names[s] for s in members[:MEMBERS_SHOWN])
-    n = int(found.sizes[p])
+def _part(found: Parts, p: int, names: Sequence[str]) -> str:
+    return _listed([names[s] for s in found.members(p)], "state")
+
+
+def _listed(members: Sequence[str], noun: str) -> str:
+    """``2 values (C4, C5)``: how many, and the first :data:`MEMBERS_SHOWN` of them."""
+    listed = ", ".join(members[:MEMBERS_SHOWN])
+    n = len(members)
     return f"{n} {noun}{'s' if n != 1 else ''} ({listed}{', ...' if n > MEMBERS_SHOWN else ''})"
 
 
