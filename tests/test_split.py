@@ -121,21 +121,12 @@ def test_a_connected_hierarchy_is_its_own_map_and_a_cycle_is_refused() -> None:
         split_nodes(values, {"a": "N", "b": "N", "N": "M", "M": "N"}, _graph(values, "a-b"))
 
 
-def _loaded(path: Path, tmp: Path, text: str | None = None):
-    """Compile, write and load, as ``khc compile`` and ``khc run`` do."""
-    if text is not None:
-        path = tmp / "diagonal.kh"
-        path.write_text(text, encoding="utf-8")
-    h = khc.compile_file(path, **FAST)
-    out = tmp / f"{path.stem}.hpomdp"
-    artefact.write(h, out, [str(path)])
-    return khc.load(out)
-
-
 @pytest.fixture(scope="module")
-def split_worlds(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("split")
-    return {"split_section": _loaded(SPLIT, tmp), "diagonal": _loaded(PAPER12, tmp, DIAGONAL)}
+def split_worlds(tmp_path_factory, compiled_artefact):
+    diagonal = tmp_path_factory.mktemp("split") / "diagonal.kh"
+    diagonal.write_text(DIAGONAL, encoding="utf-8")
+    return {"split_section": compiled_artefact(SPLIT)[0],
+            "diagonal": compiled_artefact(diagonal)[0]}
 
 
 def test_split_nodes_are_nodes_of_the_sst(split_worlds) -> None:
