@@ -19,8 +19,8 @@ In a connected world, KH805 names each abstract value whose values cannot all re
 without leaving it, and the parts the compile plans as separate nodes instead
 (:mod:`khc.hierarchy.split`, the one computation of both).
 
-Reads: ``kb``, ``diagram``, ``bottom``, ``files``. Writes: diagnostics (KH804, KH805). Skipped where
-weighing found errors (``bottom`` is ``None``).
+Reads: ``kb``, ``diagram``, ``bottom``, ``files``. Writes: diagnostics (KH804, KH805). Skipped
+where weighing found errors (``bottom`` is ``None``).
 """
 
 from __future__ import annotations
