@@ -1,0 +1,129 @@
+"""Benchmark: drawn worlds (issue 18, item 3): lint, compile and run requests on worlds nobody
+wrote by hand, counting internal errors and success.
+
+    python bench/bench_worlds.py --seconds 600 [--seed 0] [--requests 4] [--episodes 3]
+    python bench/bench_worlds.py --worlds 50 [--keep bench/out/worlds]
+
+World k of seed s is drawn by ``tests/worlds_strategy.py`` from ``random.Random("s-k")``, so
+``--seed s --first k --worlds 1`` redraws it. Each world is compiled with the default options
+(as ``khc compile`` does, without the cache); each of its requests (goal, start, belief) runs
+``--episodes`` times. Printed: one line per world, then worlds and requests tried, internal
+errors and problems (lint errors, failed compiles, a model unlike the drawing; both must be 0)
+and the success ratio over the episodes of connected worlds with sigma <= 0.5 (must be at
+least 0.95), also split by one and two variables. ``--keep DIR`` writes every failing world's
+``.kh`` file (and its traceback) there, to be minimised into ``tests/data/drawn/``. Exit status
+1 when a figure misses its bar.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+#: the success ratio the connected worlds at sigma <= SIGMA_BAR must reach
+SUCCESS_BAR = 0.95
+SIGMA_BAR = 0.5
+
+
+def main(argv: list[str] | None = None) -> int:
+    sys.path.insert(0, str(ROOT))
+    from tests.worlds_strategy import RandomDraw, draw_world, render, try_world
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    stop = ap.add_mutually_exclusive_group()
+    stop.add_argument("--worlds", type=int, help="how many worlds (default 20)")
+    stop.add_argument("--seconds", type=float, help="draw worlds until this much time is spent")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--first", type=int, default=0, help="index of the first world (default 0)")
+    ap.add_argument("--requests", type=int, default=4, help="requests per world (default 4)")
+    ap.add_argument("--episodes", type=int, default=3, help="episodes per request (default 3)")
+    ap.add_argument("--keep", metavar="DIR", help="write failing worlds here")
+    ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    args = ap.parse_args(argv)
+    if args.worlds is None and args.seconds is None:
+        args.worlds = 20
+    keep = Path(args.keep) if args.keep else None
+    if keep:
+        keep.mkdir(parents=True, exist_ok=True)
+
+    totals = {"worlds": 0, "requests": 0, "episodes": 0, "internal_errors": 0, "problems": 0,
+              "disconnected": 0}
+    # (successes, episodes) over connected worlds with sigma <= SIGMA_BAR, by variables
+    tally = {"one variable": [0, 0], "two variables": [0, 0]}
+    everywhere = [0, 0]
+    failures: dict[str, int] = {}
+    t0 = time.perf_counter()
+    k = args.first
+    with tempfile.TemporaryDirectory() as tmp:
+        while (args.worlds is not None and k < args.first + args.worlds) or \
+                (args.seconds is not None and time.perf_counter() - t0 < args.seconds):
+            world = draw_world(RandomDraw(f"{args.seed}-{k}"), f"drawn_s{args.seed}_w{k}",
+                               requests=args.requests)
+            t1 = time.perf_counter()
+            out = try_world(world, episodes=args.episodes, seed=k, folder=Path(tmp))
+            totals["worlds"] += 1
+            totals["requests"] += out.requests
+            totals["episodes"] += out.episodes
+            totals["internal_errors"] += len(out.errors)
+            totals["problems"] += len(out.problems)
+            totals["disconnected"] += out.ok and not out.connected
+            everywhere[0] += out.successes
+            everywhere[1] += out.episodes
+            if out.connected and world.sigma <= SIGMA_BAR:
+                cell = tally["two variables" if world.load else "one variable"]
+                cell[0] += out.successes
+                cell[1] += out.episodes
+            for why, n in out.failures.items():
+                failures[why] = failures.get(why, 0) + n
+            verdict = ("INTERNAL ERROR" if out.errors else "PROBLEM" if out.problems
+                       else f"success {out.successes}/{out.episodes}")
+            print(f"{k:>5} {world.describe()}: {verdict} ({time.perf_counter() - t1:.1f} s)"
+                  + (f" {out.failures}" if out.failures else ""), flush=True)
+            for line in out.problems + out.errors:
+                print("      " + line.strip().replace("\n", "\n      "), flush=True)
+            if keep and (not out.ok or out.successes < out.episodes):
+                (keep / f"{world.name}.kh").write_text(
+                    render(world) + "".join(f"% request: {g} {s} {b}\n"
+                                            for g, s, b in world.requests), encoding="utf-8")
+                if not out.ok:
+                    (keep / f"{world.name}.txt").write_text("\n".join(out.problems + out.errors),
+                                                            encoding="utf-8")
+            k += 1
+    wall = time.perf_counter() - t0
+    succ = sum(c[0] for c in tally.values())
+    eps = sum(c[1] for c in tally.values())
+    ratio = succ / eps if eps else None
+    figures = {**totals, "seconds": round(wall, 1), "seed": args.seed,
+               "success_connected_sigma_le_0.5": ratio,
+               "episodes_connected_sigma_le_0.5": eps,
+               **{f"success_{name.replace(' ', '_')}": (c[0] / c[1] if c[1] else None)
+                  for name, c in tally.items()},
+               "success_all": everywhere[0] / everywhere[1] if everywhere[1] else None,
+               "failures": failures}
+    print()
+    print(f"worlds tried        {totals['worlds']} ({wall:.0f} s, seed {args.seed})")
+    print(f"requests tried      {totals['requests']} ({totals['episodes']} episodes)")
+    print(f"internal errors     {totals['internal_errors']}")
+    print(f"problems            {totals['problems']}")
+    print(f"disconnected        {totals['disconnected']}")
+    print(f"success (connected, sigma <= {SIGMA_BAR})  "
+          + (f"{ratio:.3f} of {eps} episodes" if ratio is not None else "-"))
+    for name, (s, n) in tally.items():
+        print(f"  {name:<17} " + (f"{s / n:.3f} of {n}" if n else "-"))
+    print("success (all)       " + (f"{figures['success_all']:.3f}" if everywhere[1] else "-"))
+    if failures:
+        print(f"failures            {failures}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(figures, indent=1) + "\n", encoding="utf-8")
+    bad = totals["internal_errors"] or totals["problems"] or totals["disconnected"] or (
+        ratio is not None and ratio < SUCCESS_BAR)
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
