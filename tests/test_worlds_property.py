@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 DRAWN = ROOT / "tests" / "data" / "drawn"
 
 #: the default run's slice: fixed examples, no database, no deadline (a compile is ~1 s)
-SLICE = settings(max_examples=14, derandomize=True, deadline=None, database=None,
+SLICE = settings(max_examples=60, derandomize=True, deadline=None, database=None,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
                  print_blob=True)
 

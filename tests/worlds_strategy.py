@@ -11,8 +11,8 @@ failure to a small world) or a seeded ``random.Random`` in ``bench/bench_worlds.
   numbered in a shuffled order, written as a range or as a shuffled value list;
 - **walls and doorways**: of the grid-adjacent pairs, a random spanning tree is always open
   (so the world stays connected) and each other pair is open with a drawn probability;
-- **hierarchy**: 1..5 abstract levels above the cells (so 2..6 levels below the virtual
-  root), every level a partition of the one below into clusters of 1..6 nodes that are
+- **hierarchy**: 1..6 abstract levels above the cells (depth 1: the cells straight under
+  one or several top values), every level a partition of the one below into clusters of 1..6 nodes that are
   connected through open pairs: one building, a room of one section, a section of one cell and
   chains of single children all occur; all cells sit at the same depth (KH607);
 - **numbers**: ``sigma`` in [0.1, 1.0] and ``p_move`` in [0.6, 1.0], in steps of 0.01;
@@ -41,7 +41,7 @@ MAX_CELLS = 12
 #: the grid the cells are drawn on is at most this wide and high
 MAX_SIDE = 5
 #: at most this many abstract levels above the cells
-MAX_ABSTRACT_LEVELS = 5
+MAX_ABSTRACT_LEVELS = 6
 #: at most this many children of one node
 MAX_FAN_OUT = 6
 
@@ -173,12 +173,23 @@ class DrawnWorld:
                     out.add((f"{c}-nothing", f"{c}-box"))
         return out
 
+    @property
+    def well_observed(self) -> bool:
+        """Whether a run can become sure of every state: sigma <= 0.5 and, with the box, an
+        accuracy of at least 0.95. Only ``pick`` and ``drop`` observe ``holding`` (an action
+        observes only the variable it modifies), and with the box held ``pick`` is not
+        executable: below 0.95 one observation after a ``pick`` with success 0.6 leaves the
+        belief in the box under 0.95, the arrival confidence (docs/run.md), and nothing
+        affordable raises it, so a request to a box state can only end at the step bound."""
+        return self.sigma <= 0.5 and (self.load is None or self.load.accuracy >= 0.95)
+
     def describe(self) -> str:
         parts = [f"{self.name}: {self.style}, {len(self.cells)} cells, {self.levels} abstract "
                  f"level{'s' if self.levels != 1 else ''}, sigma {self.sigma}, p_move "
                  f"{self.p_move}"]
         if self.load:
-            parts.append(f"box (pick at {', '.join(self.load.pick_cells)})")
+            parts.append(f"box (pick at {', '.join(self.load.pick_cells)}, p_pick "
+                         f"{self.load.p_pick}, accuracy {self.load.accuracy})")
         return ", ".join(parts)
 
 
@@ -203,9 +214,7 @@ def _connected(cells: set[Coord]) -> bool:
 
 def _draw_cells(d: Draw) -> tuple[str, set[Coord]]:
     """A connected set of grid cells, 2..MAX_CELLS of them, of a drawn style."""
-    w, h = d.integer(1, MAX_SIDE), d.integer(1, MAX_SIDE)
-    if w * h < 2:
-        w = 2
+    w, h = d.integer(2, MAX_SIDE), d.integer(1, MAX_SIDE)
     limit = min(w * h, MAX_CELLS)
     style = _choice(d, ("blob", "corridor", "L", "ring", "holes"))
     if style == "blob":  # grow from a cell by random frontier cells
@@ -277,14 +286,18 @@ def _spanning_tree(d: Draw, nodes: list, edges: list[tuple]) -> set[tuple]:
     return tree
 
 
-def _partition(d: Draw, nodes: list[int], adjacent: dict[int, set[int]]) -> list[list[int]]:
-    """The nodes split into clusters of 1..MAX_FAN_OUT, each connected through ``adjacent``;
-    with one chance in four (when few enough) all of them in one cluster."""
-    if len(nodes) <= MAX_FAN_OUT and _chance(d, 25):
+def _partition(d: Draw, nodes: list[int], adjacent: dict[int, set[int]], top: bool
+               ) -> list[list[int]]:
+    """The nodes split into clusters of 1..MAX_FAN_OUT, each connected through ``adjacent``
+    (a single child often, so that chains occur and a few cells still make several levels;
+    the largest fan-outs now and then); at the ``top`` level, with one chance
+    in three (when few enough), all of them in one cluster: one building."""
+    if top and len(nodes) <= MAX_FAN_OUT and _chance(d, 33):
         return [list(nodes)]
     left, clusters = list(nodes), []
     while left:
-        size = d.integer(1, MAX_FAN_OUT)
+        size = (1 if _chance(d, 40) else d.integer(2, 3) if _chance(d, 67)
+                else d.integer(4, MAX_FAN_OUT))
         cluster = [left.pop(d.integer(0, len(left) - 1))]
         while len(cluster) < size:
             options = sorted({m for c in cluster for m in adjacent[c] if m in left})
@@ -315,11 +328,12 @@ def _draw_load(d: Draw, cells: tuple[str, ...], step: Callable[[str, str], str |
     no_box = set(cells) - reach
     blocked = tuple((c, m) for c in cells if c in reach for m in MOVES
                     if step(c, m) and ((c, m) in narrow or step(c, m) not in reach))
+    accuracy = d.integer(95, 100) if _chance(d, 50) else d.integer(60, 100)
     return Load(tuple(pick), blocked, tuple(c for c in cells if c in no_box),
-                d.integer(60, 100) / 100, d.integer(85, 100) / 100)
+                d.integer(60, 100) / 100, accuracy / 100)
 
 
-def draw_world(d: Draw, name: str = "drawn", *, requests: int = 3, two_variables: int = 25
+def draw_world(d: Draw, name: str = "drawn", *, requests: int = 3, two_variables: int = 35
                ) -> DrawnWorld:
     """One valid world and ``requests`` task requests on it; ``two_variables`` is the chance
     in percent of a ``holding`` variable."""
@@ -346,8 +360,8 @@ def draw_world(d: Draw, name: str = "drawn", *, requests: int = 3, two_variables
     abstract: list[str] = []
     is_in: list[tuple[str, str]] = []
     nodes = list(range(len(cells)))
-    for _ in range(levels):
-        clusters = _partition(d, nodes, near)
+    for level in range(levels):
+        clusters = _partition(d, nodes, near, level == levels - 1)
         for cluster in clusters:
             abstract.append(f"A{len(abstract) + 1}")
             is_in.extend((names[n], abstract[-1]) for n in sorted(cluster))
@@ -379,7 +393,7 @@ def _with(world: DrawnWorld, **changes) -> DrawnWorld:
     return replace(world, **changes)
 
 
-def worlds(*, requests: int = 3, two_variables: int = 25):
+def worlds(*, requests: int = 3, two_variables: int = 35):
     """The hypothesis strategy: a :class:`DrawnWorld` with ``requests`` requests."""
     from hypothesis import strategies as st
 
@@ -526,7 +540,5 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int, 
                                       cache=cache, paths=paths)
             out.episodes += 1
             out.successes += ep.success
-            if not ep.success:
-                why = ep.failure or "ended elsewhere"
-                key = why.split(":")[0].split(" after ")[0]
-                out.failures[key] = out.failures.get(key, 0) + 1
+            if not ep.success:  # one of khc.run.FAILURES
+                out.failures[ep.failure] = out.failures.get(ep.failure, 0) + 1
