@@ -202,3 +202,30 @@ def test_drawn_regressions(path: Path) -> None:
     for goal, start, belief in requests:
         ep, _ = run_episode(h, states.index(goal), states.index(start), belief=belief, rng=rng)
         assert ep.final in range(len(states))
+
+
+#: Requests on kept worlds that fail without an internal error, for reasons outside this
+#: test's scope (the run's arrival rule): each is expected to succeed in at least 90 % of 20
+#: episodes, and is marked xfail (strict) until it does. The file's header says why it fails.
+OPEN = [
+    ("box_corridor_arrival", "C2-nothing", "C1-nothing", "known",
+     "the arrival lookahead has no action that looks at the robot's cell without leaving it"),
+]
+
+
+@pytest.mark.parametrize("name, goal, start, belief", [
+    pytest.param(n, g, s, b, marks=pytest.mark.xfail(strict=True, reason=why), id=f"{n}-{g}")
+    for n, g, s, b, why in OPEN])
+def test_open_drawn_failures(name: str, goal: str, start: str, belief: str) -> None:
+    import numpy as np
+
+    import khc
+    from khc.run.runner import run_episode
+
+    h = khc.compile_file(DRAWN / f"{name}.kh", cache_dir=False)
+    states = h.bottom.model.states
+    rng = np.random.default_rng(0)
+    cache: dict = {}
+    wins = sum(run_episode(h, states.index(goal), states.index(start), belief=belief, rng=rng,
+                           cache=cache)[0].success for _ in range(20))
+    assert wins >= 18
