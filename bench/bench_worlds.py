@@ -8,8 +8,9 @@ World k of seed s is drawn by ``tests/worlds_strategy.py`` from ``random.Random(
 ``--seed s --first k --worlds 1`` redraws it. Each world is compiled with the default options
 (as ``khc compile`` does, without the cache); each of its requests (goal, start, belief) runs
 ``--episodes`` times. Printed: one line per world, then worlds and requests tried, internal
-errors and problems (lint errors, failed compiles, a model unlike the drawing; both must be 0)
-and the success ratio over the episodes of connected worlds with sigma <= 0.5 (must be at
+errors and problems (lint errors, failed compiles, a model unlike the drawing, KH804 missing on
+a cut world or present on a connected one, a request across a cut not refused; both must be
+0) and the success ratio over the episodes of connected worlds with sigma <= 0.5 (must be at
 least 0.95), also split by one and two variables. Box worlds whose box is observed with less
 than 0.95 accuracy are left out of that figure and counted on their own: there no affordable
 action can make the belief in the box reach the arrival confidence
@@ -55,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         keep.mkdir(parents=True, exist_ok=True)
 
     totals = {"worlds": 0, "requests": 0, "episodes": 0, "internal_errors": 0, "problems": 0,
-              "disconnected": 0}
+              "cut_worlds": 0, "refused": 0}
     # (successes, episodes) over connected, well-observed worlds, by variables; and over the
     # box worlds at sigma <= SIGMA_BAR left out of the bar for their accuracy
     tally = {"one variable": [0, 0], "two variables": [0, 0]}
@@ -76,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
             totals["episodes"] += out.episodes
             totals["internal_errors"] += len(out.errors)
             totals["problems"] += len(out.problems)
-            totals["disconnected"] += out.ok and not out.connected
+            totals["cut_worlds"] += world.cut
+            totals["refused"] += out.refused
             everywhere[0] += out.successes
             everywhere[1] += out.episodes
             if out.connected and world.well_observed:
@@ -120,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"requests tried      {totals['requests']} ({totals['episodes']} episodes)")
     print(f"internal errors     {totals['internal_errors']}")
     print(f"problems            {totals['problems']}")
-    print(f"disconnected        {totals['disconnected']}")
+    print(f"cut worlds          {totals['cut_worlds']} (KH804; {totals['refused']} requests "
+          "across the cut refused before acting)")
     print(f"success (connected, sigma <= {SIGMA_BAR}, box accuracy >= 0.95)  "
           + (f"{ratio:.3f} of {eps} episodes" if ratio is not None else "-"))
     for name, (s, n) in tally.items():
@@ -132,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"failures            {failures}")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=1) + "\n", encoding="utf-8")
-    bad = totals["internal_errors"] or totals["problems"] or totals["disconnected"] or (
+    bad = totals["internal_errors"] or totals["problems"] or (
         ratio is not None and ratio < SUCCESS_BAR)
     return 1 if bad else 0
 

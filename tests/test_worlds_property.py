@@ -39,8 +39,9 @@ def _report(out) -> str:
 def test_every_drawn_world_lints_compiles_and_runs(world: DrawnWorld) -> None:
     out = try_world(world, episodes=1, simulations=30)
     assert out.ok, _report(out)
-    assert out.connected, _report(out)
-    assert out.episodes == len(world.requests)
+    assert out.connected != world.cut, _report(out)
+    assert out.refused >= world.cut  # a cut world's first request crosses the cut
+    assert out.episodes + out.refused == len(world.requests)
 
 
 # ---- the strategy draws what it says ---------------------------------------------------------
@@ -77,7 +78,7 @@ def _check_shape(world: DrawnWorld) -> None:
             if n and n not in seen:
                 seen.add(n)
                 todo.append(n)
-    assert seen == set(world.cells)
+    assert (seen == set(world.cells)) != world.cut
     # a tree over every cell, the cells at one depth, 1..MAX_FAN_OUT children per node
     parent, children = _tree(world)
     tops = {a for a in world.abstract if a not in parent}
@@ -95,8 +96,8 @@ def _check_shape(world: DrawnWorld) -> None:
 def test_the_strategy_covers_the_shapes_it_promises() -> None:
     """Over 300 seeds every cell style, every number of abstract levels, one top node, a node
     of one child (a room of one section, a section of one cell), fan-out 6, chains of single
-    children, walls, shuffled value lists and two-variable worlds all occur, and every world
-    keeps the invariants."""
+    children, walls, shuffled value lists, two-variable worlds and worlds cut in two all occur,
+    and every world keeps the invariants."""
     seen: dict[str, set] = {k: set() for k in ("style", "levels", "flags")}
     for k in range(300):
         w = draw_world(RandomDraw(k), f"w{k}")
@@ -131,12 +132,14 @@ def test_the_strategy_covers_the_shapes_it_promises() -> None:
                 flags.add("narrow doorways")
         if any(b == "uniform" for _, _, b in w.requests):
             flags.add("uniform belief")
+        if w.cut:
+            flags.add("cut in two")
     assert seen["style"] == {"blob", "corridor", "L", "ring", "holes"}
     assert seen["levels"] == set(range(1, MAX_ABSTRACT_LEVELS + 1))
     assert seen["flags"] == {
         "one top node", "a section of one cell", "a node of one abstract child", "fan-out 6",
         "a chain of single children", "walls", "shuffled values", "two variables", "never",
-        "narrow doorways", "uniform belief"}
+        "narrow doorways", "uniform belief", "cut in two"}
 
 
 def _ancestors(parent: dict[str, str], node: str) -> list[str]:
@@ -210,6 +213,8 @@ def test_drawn_regressions(path: Path) -> None:
 OPEN = [
     ("box_corridor_arrival", "C2-nothing", "C1-nothing", "known",
      "the arrival lookahead has no action that looks at the robot's cell without leaving it"),
+    ("box_split_siblings", "C3-box", "C1-nothing", "known",
+     "the way to the goal leaves its sibling group and their neighbours: control bounces"),
 ]
 
 

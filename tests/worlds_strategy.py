@@ -131,6 +131,8 @@ class DrawnWorld:
     declared: tuple[str, ...]
     load: Load | None = None
     requests: tuple[tuple[str, str, str], ...] = field(default=())  # (goal, start, belief)
+    #: the open pairs between a connected region and the rest were removed (KH804 expected)
+    cut: bool = False
 
     def neighbour(self, cell: str, move: str) -> str | None:
         """The cell ``move`` leads to from ``cell`` through an open pair, if any."""
@@ -173,6 +175,19 @@ class DrawnWorld:
                     out.add((f"{c}-nothing", f"{c}-box"))
         return out
 
+    def reachable(self, start: str) -> set[str]:
+        """The states some sequence of the drawing's moves leads to from ``start``."""
+        step: dict[str, list[str]] = {}
+        for a, b in self.moves():
+            step.setdefault(a, []).append(b)
+        seen, todo = {start}, [start]
+        while todo:
+            for n in step.get(todo.pop(), ()):
+                if n not in seen:
+                    seen.add(n)
+                    todo.append(n)
+        return seen
+
     @property
     def well_observed(self) -> bool:
         """Whether a run can become sure of every state: sigma <= 0.5 and, with the box, an
@@ -187,6 +202,8 @@ class DrawnWorld:
         parts = [f"{self.name}: {self.style}, {len(self.cells)} cells, {self.levels} abstract "
                  f"level{'s' if self.levels != 1 else ''}, sigma {self.sigma}, p_move "
                  f"{self.p_move}"]
+        if self.cut:
+            parts.append("cut in two")
         if self.load:
             parts.append(f"box (pick at {', '.join(self.load.pick_cells)}, p_pick "
                          f"{self.load.p_pick}, accuracy {self.load.accuracy})")
@@ -333,10 +350,11 @@ def _draw_load(d: Draw, cells: tuple[str, ...], step: Callable[[str, str], str |
                 d.integer(60, 100) / 100, accuracy / 100)
 
 
-def draw_world(d: Draw, name: str = "drawn", *, requests: int = 3, two_variables: int = 35
-               ) -> DrawnWorld:
+def draw_world(d: Draw, name: str = "drawn", *, requests: int = 3, two_variables: int = 35,
+               cut: int = 10) -> DrawnWorld:
     """One valid world and ``requests`` task requests on it; ``two_variables`` is the chance
-    in percent of a ``holding`` variable."""
+    in percent of a ``holding`` variable, ``cut`` the chance that the world is then cut in two
+    (a connected region loses every open pair to the rest: still valid, but KH804)."""
     style, grid = _draw_cells(d)
     order = _shuffled(d, sorted(grid, key=lambda c: (c[1], c[0])))
     cells = tuple(f"C{i}" for i in range(1, len(order) + 1))
@@ -381,10 +399,33 @@ def draw_world(d: Draw, name: str = "drawn", *, requests: int = 3, two_variables
                        tuple(is_in), levels, sigma, p_move, declared)
     if _chance(d, two_variables):
         world = _with(world, load=_draw_load(d, cells, world.neighbour))
+    region = None
+    if _chance(d, cut):
+        world, region = _cut(d, world)
     states = world.states
-    reqs = tuple((_choice(d, states), _choice(d, states),
-                  "uniform" if _chance(d, 20) else "known") for _ in range(requests))
-    return _with(world, requests=reqs)
+    reqs = [(_choice(d, states), _choice(d, states), "uniform" if _chance(d, 20) else "known")
+            for _ in range(requests)]
+    if region is not None and reqs:  # one request across the cut, from the region
+        inside = [s for s in states if s.split("-")[0] in region]
+        outside = [s for s in states if s.split("-")[0] not in region]
+        reqs[0] = (_choice(d, outside), _choice(d, inside), "known")
+    return _with(world, requests=tuple(reqs))
+
+
+def _cut(d: Draw, world: DrawnWorld) -> tuple[DrawnWorld, set[str]]:
+    """``world`` with a connected region of 1..n-1 cells cut off from the rest."""
+    size = d.integer(1, len(world.cells) - 1)
+    region = {_choice(d, world.cells)}
+    while len(region) < size:
+        grow = sorted({n for c in region for m in MOVES if (n := world.neighbour(c, m))
+                       and n not in region}, key=world.cells.index)
+        region.add(_choice(d, grow))
+
+    def kept(pairs):
+        return tuple((a, b) for a, b in pairs if (a in region) == (b in region))
+
+    return _with(world, is_above=kept(world.is_above), is_at_right=kept(world.is_at_right),
+                 cut=True), region
 
 
 def _with(world: DrawnWorld, **changes) -> DrawnWorld:
@@ -393,13 +434,14 @@ def _with(world: DrawnWorld, **changes) -> DrawnWorld:
     return replace(world, **changes)
 
 
-def worlds(*, requests: int = 3, two_variables: int = 35):
+def worlds(*, requests: int = 3, two_variables: int = 35, cut: int = 10):
     """The hypothesis strategy: a :class:`DrawnWorld` with ``requests`` requests."""
     from hypothesis import strategies as st
 
     @st.composite
     def strategy(draw) -> DrawnWorld:
-        return draw_world(HypothesisDraw(draw), requests=requests, two_variables=two_variables)
+        return draw_world(HypothesisDraw(draw), requests=requests, two_variables=two_variables,
+                          cut=cut)
 
     return strategy()
 
@@ -470,6 +512,8 @@ class Outcome:
     successes: int = 0
     failures: dict[str, int] = field(default_factory=dict)
     connected: bool = False
+    #: requests across a cut, refused before acting (as they must be)
+    refused: int = 0
 
     @property
     def ok(self) -> bool:
@@ -503,13 +547,20 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int, 
     from khc.hierarchy.compile import CompileError
     from khc.pipeline import lint_file
     from khc.run.episodes import ShortestPaths
+    from khc.diagnostics import DISCONNECTED_STATES
+    from khc.errors import UnreachableGoal
     from khc.run.policy import RunLimits, goal_index
+    from khc.run.reachable import request_reach
     from khc.run.runner import run_episode
 
-    errors = [d for d in lint_file(path) if d.is_error]
+    diagnostics = lint_file(path)
+    errors = [d for d in diagnostics if d.is_error]
     if errors:
         out.problems.append("lint: " + "; ".join(f"{d.code} {d.message}" for d in errors))
         return
+    if any(d.code == DISCONNECTED_STATES for d in diagnostics) != world.cut:
+        out.problems.append(f"lint: {'no ' if world.cut else ''}{DISCONNECTED_STATES} "
+                            f"on a {'cut' if world.cut else 'connected'} world")
     try:
         h = khc.compile_file(path, cache_dir=False, **options)
     except CompileError as exc:
@@ -529,12 +580,24 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int, 
                             f"{sorted(world.moves() - moves)}")
     support = sum(sp.csr_array(t) for t in model.T)
     out.connected = connected_components(support, directed=True, connection="strong")[0] == 1
+    if out.connected == world.cut:
+        out.problems.append(f"the bottom POMDP is {'' if out.connected else 'not '}strongly "
+                            f"connected, the drawing {'is cut' if world.cut else 'is not'}")
     paths = ShortestPaths(model)
     cache: dict = {}
     rng = np.random.default_rng(seed)
     for goal, start, belief in world.requests:
         out.requests += 1
         g, s = goal_index(h, goal), goal_index(h, start)
+        if goal not in world.reachable(start):  # refused before acting, for every belief
+            try:
+                request_reach(model, g, start=s)
+            except UnreachableGoal:
+                out.refused += 1
+            else:
+                out.problems.append(f"request {goal} from {start} is not refused, but the "
+                                    "drawing has no path")
+            continue
         for _ in range(episodes):
             ep, _policy = run_episode(h, g, s, belief=belief, rng=rng, limits=RunLimits(),
                                       cache=cache, paths=paths)
