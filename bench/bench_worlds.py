@@ -2,12 +2,14 @@
 wrote by hand, counting internal errors and success.
 
     python bench/bench_worlds.py --seconds 600 [--seed 0] [--requests 4] [--episodes 3]
+                                 [--planners hp,fp,tlp]
     python bench/bench_worlds.py --worlds 50 [--keep bench/out/worlds]
 
 World k of seed s is drawn by ``tests/worlds_strategy.py`` from ``random.Random("s-k")``, so
 ``--seed s --first k --worlds 1`` redraws it. Each world is compiled with the default options
 (as ``khc compile`` does, without the cache); each of its requests (goal, start, belief) runs
-``--episodes`` times. Printed: one line per world, then worlds and requests tried, internal
+``--episodes`` times with each planner of ``--planners`` (HP, FP and TLP by default; the bar
+is HP's, the others are checked for internal errors and their success printed). Printed: one line per world, then worlds and requests tried, internal
 errors and problems (lint errors, failed compiles, a model unlike the drawing, KH804 missing on
 a cut world or present on a connected one, a request across a cut not refused; both must be
 0) and the success ratio over the episodes of connected worlds with sigma <= 0.5 (must be at
@@ -46,9 +48,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first", type=int, default=0, help="index of the first world (default 0)")
     ap.add_argument("--requests", type=int, default=4, help="requests per world (default 4)")
     ap.add_argument("--episodes", type=int, default=3, help="episodes per request (default 3)")
+    ap.add_argument("--planners", default="hp,fp,tlp",
+                    help="planners to run every request with (default hp,fp,tlp; the bar is "
+                    "HP's)")
     ap.add_argument("--keep", metavar="DIR", help="write failing worlds here")
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = ap.parse_args(argv)
+    planners = tuple(args.planners.split(","))
+    if "hp" not in planners or not set(planners) <= {"hp", "fp", "tlp"}:
+        ap.error("--planners is a comma-separated subset of hp,fp,tlp that includes hp")
     if args.worlds is None and args.seconds is None:
         args.worlds = 20
     keep = Path(args.keep) if args.keep else None
@@ -63,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     noisy_box = [0, 0]
     everywhere = [0, 0]
     failures: dict[str, int] = {}
+    by_planner = {kind: [0, 0] for kind in planners}  # connected, well-observed worlds
     t0 = time.perf_counter()
     k = args.first
     with tempfile.TemporaryDirectory() as tmp:
@@ -71,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
             world = draw_world(RandomDraw(f"{args.seed}-{k}"), f"drawn_s{args.seed}_w{k}",
                                requests=args.requests)
             t1 = time.perf_counter()
-            out = try_world(world, episodes=args.episodes, seed=k, folder=Path(tmp))
+            out = try_world(world, episodes=args.episodes, seed=k, folder=Path(tmp),
+                            planners=planners)
             totals["worlds"] += 1
             totals["requests"] += out.requests
             totals["episodes"] += out.episodes
@@ -85,13 +95,17 @@ def main(argv: list[str] | None = None) -> int:
                 cell = tally["two variables" if world.load else "one variable"]
                 cell[0] += out.successes
                 cell[1] += out.episodes
+                for kind, (won, ran) in out.planners.items():
+                    by_planner[kind][0] += won
+                    by_planner[kind][1] += ran
             elif out.connected and world.sigma <= SIGMA_BAR:
                 noisy_box[0] += out.successes
                 noisy_box[1] += out.episodes
             for why, n in out.failures.items():
                 failures[why] = failures.get(why, 0) + n
             verdict = ("INTERNAL ERROR" if out.errors else "PROBLEM" if out.problems
-                       else f"success {out.successes}/{out.episodes}")
+                       else ", ".join(f"{kind} {won}/{ran}"
+                                      for kind, (won, ran) in out.planners.items()))
             print(f"{k:>5} {world.describe()}: {verdict} ({time.perf_counter() - t1:.1f} s)"
                   + (f" {out.failures}" if out.failures else ""), flush=True)
             for line in out.problems + out.errors:
@@ -113,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
                "episodes_connected_sigma_le_0.5": eps,
                **{f"success_{name.replace(' ', '_')}": (c[0] / c[1] if c[1] else None)
                   for name, c in tally.items()},
+               "success_by_planner": {kind: (won / ran if ran else None)
+                                      for kind, (won, ran) in by_planner.items()},
                "success_box_accuracy_below_0.95": (noisy_box[0] / noisy_box[1]
                                                    if noisy_box[1] else None),
                "success_all": everywhere[0] / everywhere[1] if everywhere[1] else None,
@@ -128,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
           + (f"{ratio:.3f} of {eps} episodes" if ratio is not None else "-"))
     for name, (s, n) in tally.items():
         print(f"  {name:<17} " + (f"{s / n:.3f} of {n}" if n else "-"))
+    print("  by planner        " + ", ".join(
+        f"{kind} {won / ran:.3f}" if ran else f"{kind} -" for kind, (won, ran) in by_planner.items()))
     print(f"  box accuracy < 0.95 (not in the bar) "
           + (f"{noisy_box[0] / noisy_box[1]:.3f} of {noisy_box[1]}" if noisy_box[1] else "-"))
     print("success (all)       " + (f"{figures['success_all']:.3f}" if everywhere[1] else "-"))

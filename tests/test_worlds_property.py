@@ -3,8 +3,8 @@
 ``tests/worlds_strategy.py`` draws valid navigation worlds unlike ``khc gen``'s (irregular cell
 sets, random walls, hierarchies of any shape, two-variable worlds with a box). Every drawn world
 must lint with no error, compile, give the bottom POMDP the drawing meant, and run every
-sampled request with no internal error. The slice here is seeded (``derandomize``): the same
-worlds on every run, ~1 s each; ``bench/bench_worlds.py`` runs the long version and measures
+sampled request with no internal error, with HP, FP and TLP. The slice here is seeded
+(``derandomize``): the same 80 worlds on every run, ~0.2 s each; ``bench/bench_worlds.py`` runs the long version and measures
 success. Worlds it found failing are kept in ``tests/data/drawn/`` and run by
 :func:`test_drawn_regressions`.
 """
@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 DRAWN = ROOT / "tests" / "data" / "drawn"
 
 #: the default run's slice: fixed examples, no database, no deadline (a compile is ~1 s)
-SLICE = settings(max_examples=60, derandomize=True, deadline=None, database=None,
+SLICE = settings(max_examples=80, derandomize=True, deadline=None, database=None,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
                  print_blob=True)
 
@@ -37,11 +37,13 @@ def _report(out) -> str:
 @SLICE
 @given(worlds(requests=2))
 def test_every_drawn_world_lints_compiles_and_runs(world: DrawnWorld) -> None:
-    out = try_world(world, episodes=1, simulations=30)
+    out = try_world(world, episodes=1, planners=("hp", "fp", "tlp"), simulations=30)
     assert out.ok, _report(out)
     assert out.connected != world.cut, _report(out)
     assert out.refused >= world.cut  # a cut world's first request crosses the cut
     assert out.episodes + out.refused == len(world.requests)
+    assert {kind: ran for kind, (_, ran) in out.planners.items()} == (
+        {kind: out.episodes for kind in ("hp", "fp", "tlp")} if out.episodes else {})
 
 
 # ---- the strategy draws what it says ---------------------------------------------------------

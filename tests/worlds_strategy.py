@@ -508,9 +508,12 @@ class Outcome:
     problems: list[str] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     requests: int = 0
+    #: HP's episodes and successes (the figures the bench's bar is about)
     episodes: int = 0
     successes: int = 0
     failures: dict[str, int] = field(default_factory=dict)
+    #: every planner's (successes, episodes), HP's included
+    planners: dict[str, list[int]] = field(default_factory=dict)
     connected: bool = False
     #: requests across a cut, refused before acting (as they must be)
     refused: int = 0
@@ -521,24 +524,26 @@ class Outcome:
 
 
 def try_world(world: DrawnWorld, *, episodes: int = 1, seed: int = 0, folder: Path | None = None,
-              **options) -> Outcome:
-    """Lint, compile and run ``world``'s requests (``episodes`` each); ``options`` go to
-    :func:`khc.compile_file`. The ``.kh`` file is written to ``folder`` (default: a temporary
-    one)."""
+              planners: tuple[str, ...] = ("hp",), **options) -> Outcome:
+    """Lint, compile and run ``world``'s requests (``episodes`` each, with each of
+    ``planners``: ``hp``, ``fp``, ``tlp``); ``options`` go to :func:`khc.compile_file`. The
+    ``.kh`` file is written to ``folder`` (default: a temporary one)."""
     if folder is None:
         with tempfile.TemporaryDirectory() as tmp:
-            return try_world(world, episodes=episodes, seed=seed, folder=Path(tmp), **options)
+            return try_world(world, episodes=episodes, seed=seed, folder=Path(tmp),
+                             planners=planners, **options)
     path = Path(folder) / f"{world.name}.kh"
     path.write_text(render(world), encoding="utf-8")
     out = Outcome(world)
     try:
-        _try(world, path, out, episodes, seed, options)
+        _try(world, path, out, episodes, seed, planners, options)
     except Exception:  # anything escaping khc is an internal error: keep it, with its world
         out.errors.append(traceback.format_exc())
     return out
 
 
-def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int, options) -> None:
+def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int,
+         planners: tuple[str, ...], options) -> None:
     import numpy as np
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
@@ -549,6 +554,7 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int, 
     from khc.run.episodes import ShortestPaths
     from khc.diagnostics import DISCONNECTED_STATES
     from khc.errors import UnreachableGoal
+    from khc.run.planners import planner
     from khc.run.policy import RunLimits, goal_index
     from khc.run.reachable import request_reach
     from khc.run.runner import run_episode
@@ -586,6 +592,7 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int, 
     paths = ShortestPaths(model)
     cache: dict = {}
     rng = np.random.default_rng(seed)
+    chosen = {kind: planner(kind, h, cache) for kind in planners}
     for goal, start, belief in world.requests:
         out.requests += 1
         g, s = goal_index(h, goal), goal_index(h, start)
@@ -598,10 +605,16 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int, 
                 out.problems.append(f"request {goal} from {start} is not refused, but the "
                                     "drawing has no path")
             continue
-        for _ in range(episodes):
-            ep, _policy = run_episode(h, g, s, belief=belief, rng=rng, limits=RunLimits(),
-                                      cache=cache, paths=paths)
-            out.episodes += 1
-            out.successes += ep.success
-            if not ep.success:  # one of khc.run.FAILURES
-                out.failures[ep.failure] = out.failures.get(ep.failure, 0) + 1
+        for kind, run_with in chosen.items():
+            tally = out.planners.setdefault(kind, [0, 0])
+            for _ in range(episodes):
+                ep, _policy = run_episode(h, g, s, belief=belief, rng=rng, limits=RunLimits(),
+                                          cache=cache, paths=paths, planner=run_with)
+                tally[0] += ep.success
+                tally[1] += 1
+                if kind != "hp":
+                    continue
+                out.episodes += 1
+                out.successes += ep.success
+                if not ep.success:  # one of khc.run.FAILURES
+                    out.failures[ep.failure] = out.failures.get(ep.failure, 0) + 1
