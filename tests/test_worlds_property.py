@@ -1,12 +1,12 @@
 """Property-based tests over worlds nobody wrote by hand (issue 18, item 3).
 
 ``tests/worlds_strategy.py`` draws valid navigation worlds unlike ``khc gen``'s (irregular cell
-sets, random walls, hierarchies of any shape, two-variable worlds with a box). Every drawn world
-must lint with no error, compile, give the bottom POMDP the drawing meant, and run every
-sampled request with no internal error, with HP, FP and TLP. The slice here is seeded
-(``derandomize``): the same 80 worlds on every run, ~0.2 s each; ``bench/bench_worlds.py`` runs the long version and measures
-success. Worlds it found failing are kept in ``tests/data/drawn/`` and run by
-:func:`test_drawn_regressions`.
+sets, random walls, hierarchies of any shape, two-variable worlds with a box, worlds cut in
+two). Every drawn world must lint with no error, compile, give the bottom POMDP the drawing
+meant, and run every sampled request with no internal error, with HP, FP and TLP. The slice
+here is seeded (``derandomize``): the same 80 worlds on every run, ~0.2 s each;
+``bench/bench_worlds.py`` runs the long version and measures success. Worlds it found failing
+are kept in ``tests/data/drawn/`` and run by :func:`test_drawn_regressions`.
 """
 
 from __future__ import annotations
