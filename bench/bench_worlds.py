@@ -13,7 +13,8 @@ is HP's, the others are checked for internal errors and their success printed). 
 errors and problems (lint errors, failed compiles, a model unlike the drawing, KH804 missing on
 a cut world or present on a connected one, a request across a cut not refused; both must be
 0) and the success ratio over the episodes of connected worlds with sigma <= 0.5 (must be at
-least 0.95), also split by one and two variables. Box worlds whose box is observed with less
+least 0.95; for a world with its own basic module, a weight of 0.87 or more for the cell
+reached, ``DrawnWorld.sharp``), also split by one and two variables. Box worlds whose box is observed with less
 than 0.95 accuracy are left out of that figure and counted on their own: there no affordable
 action can make the belief in the box reach the arrival confidence
 (``DrawnWorld.well_observed``). ``--keep DIR`` writes every failing world's
@@ -31,9 +32,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-#: the success ratio the connected worlds at sigma <= SIGMA_BAR must reach
+#: the success ratio the connected, well-observed worlds must reach
 SUCCESS_BAR = 0.95
-SIGMA_BAR = 0.5
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     totals = {"worlds": 0, "requests": 0, "episodes": 0, "internal_errors": 0, "problems": 0,
               "cut_worlds": 0, "refused": 0}
     # (successes, episodes) over connected, well-observed worlds, by variables; and over the
-    # box worlds at sigma <= SIGMA_BAR left out of the bar for their accuracy
+    # box worlds whose cell is observed well, left out of the bar for their box accuracy
     tally = {"one variable": [0, 0], "two variables": [0, 0]}
     noisy_box = [0, 0]
     everywhere = [0, 0]
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
                 for kind, (won, ran) in out.planners.items():
                     by_planner[kind][0] += won
                     by_planner[kind][1] += ran
-            elif out.connected and world.sigma <= SIGMA_BAR:
+            elif out.connected and world.sharp:
                 noisy_box[0] += out.successes
                 noisy_box[1] += out.episodes
             for why, n in out.failures.items():
@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"problems            {totals['problems']}")
     print(f"cut worlds          {totals['cut_worlds']} (KH804; {totals['refused']} requests "
           "across the cut refused before acting)")
-    print(f"success (connected, sigma <= {SIGMA_BAR}, box accuracy >= 0.95)  "
+    print("success (connected, sigma <= 0.5 or seen >= 0.87, box accuracy >= 0.95)  "
           + (f"{ratio:.3f} of {eps} episodes" if ratio is not None else "-"))
     for name, (s, n) in tally.items():
         print(f"  {name:<17} " + (f"{s / n:.3f} of {n}" if n else "-"))

@@ -98,8 +98,8 @@ def _check_shape(world: DrawnWorld) -> None:
 def test_the_strategy_covers_the_shapes_it_promises() -> None:
     """Over 300 seeds every cell style, every number of abstract levels, one top node, a node
     of one child (a room of one section, a section of one cell), fan-out 6, chains of single
-    children, walls, shuffled value lists, two-variable worlds and worlds cut in two all occur,
-    and every world keeps the invariants."""
+    children, walls, shuffled value lists, two-variable worlds, worlds cut in two and worlds
+    with their own basic module all occur, and every world keeps the invariants."""
     seen: dict[str, set] = {k: set() for k in ("style", "levels", "flags")}
     for k in range(300):
         w = draw_world(RandomDraw(k), f"w{k}")
@@ -136,12 +136,15 @@ def test_the_strategy_covers_the_shapes_it_promises() -> None:
             flags.add("uniform belief")
         if w.cut:
             flags.add("cut in two")
+        if w.seen is not None:
+            flags.add("own module")
     assert seen["style"] == {"blob", "corridor", "L", "ring", "holes"}
     assert seen["levels"] == set(range(1, MAX_ABSTRACT_LEVELS + 1))
     assert seen["flags"] == {
         "one top node", "a section of one cell", "a node of one abstract child", "fan-out 6",
         "a chain of single children", "walls", "shuffled values", "two variables", "never",
-        "narrow doorways", "uniform belief", "cut in two"}
+        "narrow doorways", "uniform belief", "cut in two",
+        "own module"}
 
 
 def _ancestors(parent: dict[str, str], node: str) -> list[str]:

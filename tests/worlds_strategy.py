@@ -133,6 +133,10 @@ class DrawnWorld:
     requests: tuple[tuple[str, str, str], ...] = field(default=())  # (goal, start, belief)
     #: the open pairs between a connected region and the rest were removed (KH804 expected)
     cut: bool = False
+    #: ``None``: the world imports navigation (sigma, p_move); a number: it writes its own
+    #: basic module, in the style of examples/carry.kh, where a move observes the cell reached
+    #: with this weight and each open neighbour of it with 1 - seen (renormalised)
+    seen: float | None = None
 
     def neighbour(self, cell: str, move: str) -> str | None:
         """The cell ``move`` leads to from ``cell`` through an open pair, if any."""
@@ -189,19 +193,26 @@ class DrawnWorld:
         return seen
 
     @property
+    def sharp(self) -> bool:
+        """Whether the cell is observed well: sigma <= 0.5, or with its own module a weight of
+        at least 0.87 for the cell reached (in the open, against four neighbours, it is then
+        seen with 0.62 or more, as the navigation kernel's centre at sigma 0.5)."""
+        return self.sigma <= 0.5 if self.seen is None else self.seen >= 0.87
+
+    @property
     def well_observed(self) -> bool:
-        """Whether a run can become sure of every state: sigma <= 0.5 and, with the box, an
+        """Whether a run can become sure of every state: :attr:`sharp` and, with the box, an
         accuracy of at least 0.95. Only ``pick`` and ``drop`` observe ``holding`` (an action
         observes only the variable it modifies), and with the box held ``pick`` is not
         executable: below 0.95 one observation after a ``pick`` with success 0.6 leaves the
         belief in the box under 0.95, the arrival confidence (docs/run.md), and nothing
         affordable raises it, so a request to a box state can only end at the step bound."""
-        return self.sigma <= 0.5 and (self.load is None or self.load.accuracy >= 0.95)
+        return self.sharp and (self.load is None or self.load.accuracy >= 0.95)
 
     def describe(self) -> str:
+        seen = f"sigma {self.sigma}" if self.seen is None else f"own module, seen {self.seen}"
         parts = [f"{self.name}: {self.style}, {len(self.cells)} cells, {self.levels} abstract "
-                 f"level{'s' if self.levels != 1 else ''}, sigma {self.sigma}, p_move "
-                 f"{self.p_move}"]
+                 f"level{'s' if self.levels != 1 else ''}, {seen}, p_move {self.p_move}"]
         if self.cut:
             parts.append("cut in two")
         if self.load:
@@ -351,10 +362,11 @@ def _draw_load(d: Draw, cells: tuple[str, ...], step: Callable[[str, str], str |
 
 
 def draw_world(d: Draw, name: str = "drawn", *, requests: int = 3, two_variables: int = 35,
-               cut: int = 10) -> DrawnWorld:
+               cut: int = 10, own: int = 25) -> DrawnWorld:
     """One valid world and ``requests`` task requests on it; ``two_variables`` is the chance
     in percent of a ``holding`` variable, ``cut`` the chance that the world is then cut in two
-    (a connected region loses every open pair to the rest: still valid, but KH804)."""
+    (a connected region loses every open pair to the rest: still valid, but KH804), ``own``
+    the chance that it writes its own basic module instead of importing navigation."""
     style, grid = _draw_cells(d)
     order = _shuffled(d, sorted(grid, key=lambda c: (c[1], c[0])))
     cells = tuple(f"C{i}" for i in range(1, len(order) + 1))
@@ -395,8 +407,9 @@ def draw_world(d: Draw, name: str = "drawn", *, requests: int = 3, two_variables
         near, nodes = near_up, sorted(near_up)
     sigma, p_move = d.integer(10, 100) / 100, d.integer(60, 100) / 100
     declared = cells if _chance(d, 50) else tuple(_shuffled(d, cells))
+    seen = d.integer(70, 100) / 100 if _chance(d, own) else None
     world = DrawnWorld(name, style, cells, tuple(order), is_above, is_at_right, tuple(abstract),
-                       tuple(is_in), levels, sigma, p_move, declared)
+                       tuple(is_in), levels, sigma, p_move, declared, seen=seen)
     if _chance(d, two_variables):
         world = _with(world, load=_draw_load(d, cells, world.neighbour))
     region = None
@@ -434,14 +447,14 @@ def _with(world: DrawnWorld, **changes) -> DrawnWorld:
     return replace(world, **changes)
 
 
-def worlds(*, requests: int = 3, two_variables: int = 35, cut: int = 10):
+def worlds(*, requests: int = 3, two_variables: int = 35, cut: int = 10, own: int = 25):
     """The hypothesis strategy: a :class:`DrawnWorld` with ``requests`` requests."""
     from hypothesis import strategies as st
 
     @st.composite
     def strategy(draw) -> DrawnWorld:
         return draw_world(HypothesisDraw(draw), requests=requests, two_variables=two_variables,
-                          cut=cut)
+                          cut=cut, own=own)
 
     return strategy()
 
@@ -453,7 +466,7 @@ def _pairs(name: str, pairs: Iterable[tuple]) -> str:
 
 
 def render(world: DrawnWorld) -> str:
-    """The world as ``.kh`` text importing the navigation module."""
+    """The world as ``.kh`` text: importing the navigation module, or with its own."""
     from khc.gen import ascii_map
 
     head = [f"% {world.describe()}.", "% Drawn by tests/worlds_strategy.py (issue 18).",
@@ -462,14 +475,44 @@ def render(world: DrawnWorld) -> str:
     cells = (f"C1..C{len(world.cells)}" if world.declared == world.cells
              else "{" + ", ".join(world.declared) + "}")
     abstract = (f"A1..A{len(world.abstract)}" if len(world.abstract) > 1 else world.abstract[0])
-    out = ["\n".join(head), "\n", f"world {world.name};\n\n",
-           f"import navigation(sigma = {world.sigma!r}, p_move = {world.p_move!r});\n\n",
-           f"values cell = {cells};\n", f"abstract {abstract};\n\n",
-           _pairs("is_above", world.is_above), _pairs("is_at_right", world.is_at_right),
-           _pairs("is_in", world.is_in)]
+    out = ["\n".join(head), "\n", f"world {world.name};\n\n"]
+    if world.seen is None:
+        out += [f"import navigation(sigma = {world.sigma!r}, p_move = {world.p_move!r});\n\n",
+                f"values cell = {cells};\n", f"abstract {abstract};\n\n",
+                _pairs("is_above", world.is_above), _pairs("is_at_right", world.is_at_right),
+                _pairs("is_in", world.is_in)]
+    else:
+        out += [f"sort cell = {cells};\n", f"abstract {abstract};\n",
+                _render_own(world), _pairs("part_of", world.is_in)]
     if world.load:
         out.append(_render_load(world.load))
     return "".join(out)
+
+
+def _render_own(world: DrawnWorld) -> str:
+    """The world's own basic module (examples/carry.kh's way): ``step_M(X, Y)``, the move M
+    leads from X to Y."""
+    lines = ["var robot_loc : cell;\nobs robot_loc : cell;\n",
+             "action up, down, left, right modifies robot_loc;\n",
+             "hierarchy robot_loc by part_of;\n",
+             f"let p_move = {world.p_move!r};\nlet seen = {world.seen!r};\n",
+             "relation same_cell(cell, cell);\nrelation near(cell, cell);\n"]
+    lines += [f"relation step_{m}(cell, cell);\nrelation has_{m}(cell);\n" for m in MOVES]
+    lines += [_pairs("step_up", ((low, up) for up, low in world.is_above)),
+              "step_down(X, Y) :- step_up(Y, X).\n",
+              _pairs("step_right", ((left, right) for right, left in world.is_at_right)),
+              "step_left(X, Y) :- step_right(Y, X).\n", "same_cell(X, X) :- cell(X).\n"]
+    for m in MOVES:
+        lines += [f"has_{m}(X) :- step_{m}(X, Y).\nnear(X, Y) :- step_{m}(X, Y).\n",
+                  f"{m} may cause robot_loc = Y if robot_loc = X, step_{m}(X, Y).\n",
+                  f"{m} may cause robot_loc = X if robot_loc = X.\n",
+                  f"impossible {m} if robot_loc = X, not has_{m}(X).\n",
+                  f"transition {m}: step_{m} = p_move"
+                  + (", same_cell = 1 - p_move;\n" if world.p_move < 1 else ";\n")]
+    lines.append("observation up, down, left, right: same_cell = seen"
+                 + (", near = 1 - seen;\nrenormalize observations;\n" if world.seen < 1
+                    else ";\n"))
+    return "".join(lines)
 
 
 def _render_load(load: Load) -> str:
