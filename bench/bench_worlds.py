@@ -105,7 +105,10 @@ def main(argv: list[str] | None = None) -> int:
                 failures[why] = failures.get(why, 0) + n
             verdict = ("INTERNAL ERROR" if out.errors else "PROBLEM" if out.problems
                        else ", ".join(f"{kind} {won}/{ran}"
-                                      for kind, (won, ran) in out.planners.items()))
+                                      for kind, (won, ran) in out.planners.items())
+                       or "every request refused")
+            if out.refused:
+                verdict += f" ({out.refused} refused)"
             print(f"{k:>5} {world.describe()}: {verdict} ({time.perf_counter() - t1:.1f} s)"
                   + (f" {out.failures}" if out.failures else ""), flush=True)
             for line in out.problems + out.errors:
