@@ -172,7 +172,7 @@ def test_a_broken_world_is_reported_not_passed(tmp_path, monkeypatch) -> None:
     are each reported, never passed."""
     from dataclasses import replace
 
-    w = draw_world(RandomDraw(6), "w")
+    w = draw_world(RandomDraw(6), "w", cut=0, own=0)
     out = try_world(replace(w, sigma=0.0), folder=tmp_path, simulations=5)
     assert out.problems and out.problems[0].startswith("lint: KH123")
     out = try_world(replace(w, requests=(("C99", w.cells[0], "known"),)), folder=tmp_path,

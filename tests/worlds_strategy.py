@@ -12,18 +12,24 @@ failure to a small world) or a seeded ``random.Random`` in ``bench/bench_worlds.
 - **walls and doorways**: of the grid-adjacent pairs, a random spanning tree is always open
   (so the world stays connected) and each other pair is open with a drawn probability;
 - **hierarchy**: 1..6 abstract levels above the cells (depth 1: the cells straight under
-  one or several top values), every level a partition of the one below into clusters of 1..6 nodes that are
-  connected through open pairs: one building, a room of one section, a section of one cell and
-  chains of single children all occur; all cells sit at the same depth (KH607);
+  one or several top values), every level a partition of the one below into clusters of 1..6
+  nodes that are connected through open pairs: one building, a room of one section, a section
+  of one cell and chains of single children all occur; all cells sit at the same depth
+  (KH607);
 - **numbers**: ``sigma`` in [0.1, 1.0] and ``p_move`` in [0.6, 1.0], in steps of 0.01;
 - **two variables** (in the style of ``examples/carry.kh``): a ``holding`` variable with
   ``pick`` (at some cells, with a drawn success) and ``drop``, narrow doorways the box cannot
   pass (in one direction or both), and cells the box never is in (``never``). Cells the box
-  could not reach are excluded too, so every state can reach every other.
+  could not reach are excluded too, so every state can reach every other;
+- **its own basic module** instead of ``import navigation`` (closed sort, step pairs, an
+  observation that weighs the cell reached with ``seen``);
+- **cut in two**: a connected region loses every open pair to the rest (KH804 expected).
 
-:func:`try_world` is the property: the world lints with no error, compiles, its bottom POMDP
-is the one the drawing meant (the same states, the same one-step moves), and every sampled
-request (goal, start, belief) runs to its end with no internal error.
+:func:`try_world` is the property: the world lints with no error (and KH804 exactly when it is
+cut), compiles, its bottom POMDP is the one the drawing meant (the same states, the same
+one-step moves), every request across a cut is refused before acting, and every other sampled
+request (goal, start, belief) runs to its end with no internal error, with each planner asked
+for. docs/worlds.md, "Drawn worlds", says what is drawn and why.
 """
 
 from __future__ import annotations
@@ -85,8 +91,9 @@ def _choice(d: Draw, items):
 
 
 def _chance(d: Draw, percent: int) -> bool:
-    """True with ``percent`` % (shrinks towards True when percent > 0)."""
-    return d.integer(0, 99) < percent
+    """True with ``percent`` %. Hypothesis shrinks integers towards their lower end, so this
+    shrinks towards False: a shrunk world has the fewest optional features."""
+    return d.integer(0, 99) >= 100 - percent
 
 
 def _shuffled(d: Draw, items) -> list:
