@@ -1,7 +1,7 @@
 """Which states of a POMDP can reach which: the graph of its possible transitions.
 
 A state ``s2`` is one step from ``s`` when some action ``a`` has ``T[a][s, s2] > 0``
-(:mod:`khc.pomdp.model`'s axes). The lint pass :mod:`khc.check.connectivity` splits that graph
+(:mod:`khc.pomdp.model`'s axes). The lint pass :mod:`khc.check.passes.connectivity` splits that graph
 into its strongly connected components (the *parts* of a world: the sets of states that can all
 reach each other), and ``khc run`` asks of a request whether its start can reach its goal
 (:mod:`khc.run.reachable`, searching the reversed graph from the goal). Both are one pass over the graph with ``scipy.sparse.csgraph``:

@@ -1,4 +1,5 @@
-"""Connectivity pass: are all the states of a world mutually reachable under its actions?
+"""Post-grounding pass, connectivity: are all the states of a world mutually reachable under
+its actions?
 
 It runs on the weighed bottom POMDP (:mod:`khc.weigh`), so executability conditions and state
 constraints count exactly as they do for planning: a move an ``impossible`` condition forbids
@@ -14,39 +15,63 @@ A warning, not an error (docs/semantics.md, "Connectivity"): a world cut in two 
 well-defined POMDP whose requests inside one part plan and run as in any other; a request
 whose start cannot reach its goal is refused by ``khc run`` (:mod:`khc.run.reachable`).
 
->>> # diags = connectivity(kb, diagram, bottom, loaded.files)
+Reads: ``kb``, ``diagram``, ``bottom``, ``files``. Writes: diagnostics (KH804). Skipped where
+weighing found errors (``bottom`` is ``None``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-
-import numpy as np
-import scipy.sparse as sp
+from typing import TYPE_CHECKING
 
 from khc import diagnostics as D
 from khc import kb as K
+from khc.check.context import Grounded
 from khc.diagnostics import Diagnostic, Note, Span
-from khc.ground import Diagram
-from khc.pomdp.reach import Parts, parts, reaches, transition_graph
 from khc.syntax import ast as A
-from khc.weigh import Bottom, value_name
+
+if TYPE_CHECKING:  # numpy, scipy and clingo are imported when a grounded world is checked:
+    # the checker's module loads this one, and `khc lint --check-only` never needs them
+    import scipy.sparse as sp
+
+    from khc.ground import Diagram
+    from khc.pomdp.reach import Parts
+    from khc.weigh import Bottom
 
 #: Parts named in the message, members named per part, joining pairs named in notes.
 PARTS_SHOWN = 4
 MEMBERS_SHOWN = 3
 PAIRS_SHOWN = 3
+#: Abstract values reported split (KH805) at most, one diagnostic each.
+NODES_SHOWN = 10
 #: Breadth-first searches spent at most on telling whether a pair inside one group of parts
 #: joins anything new (the pairs between groups always do).
 SEARCHES = 8
 
 
-def connectivity(kb: K.KB, diagram: Diagram, bottom: Bottom,
+def connectivity(g: Grounded) -> None:
+    """Add KH804 to ``g.diags`` when the world's states are not all mutually reachable, else
+    KH805 for each abstract value whose states are not (without leaving it).
+
+    Example: paper12 without its two corridor pairs ``(C5, C2)`` and ``(C7, C4)`` gets one
+    KH804 naming parts of 8 and 4 cells; paper12 with sections ``{C1, C4}`` and ``{C2, C3}``
+    (diagonal cells) gets KH805 at S1 and at S2."""
+    if g.bottom is None:
+        return
+    whole = disconnected(g.kb, g.diagram, g.bottom, g.files)
+    g.diags.extend(whole)
+    if not whole and g.kb.hierarchy is not None and g.parent:
+        g.diags.extend(split_nodes(g.kb, g.bottom, g.parent, g.files))
+
+
+def disconnected(kb: K.KB, diagram: Diagram, bottom: Bottom,
                  files: Sequence[A.File] = ()) -> tuple[Diagnostic, ...]:
     """KH804 when the world's states are not all mutually reachable (else nothing).
 
     ``files`` are the parsed sources, the world's first (:class:`khc.check.loader.Loaded`):
     the diagnostic points at the world's values declaration and its pairs where they are."""
+    from khc.pomdp.reach import parts, transition_graph
+
     model = bottom.model
     graph = transition_graph(model.T)
     found = parts(graph)
@@ -73,6 +98,86 @@ def connectivity(kb: K.KB, diagram: Diagram, bottom: Bottom,
                             _anchor(kb, bottom, root), notes=tuple(notes), hint=hint),)
 
 
+def split_nodes(kb: K.KB, bottom: Bottom, parent: dict[str, str],
+                files: Sequence[A.File] = ()) -> list[Diagnostic]:
+    """KH805 for each abstract value (of a connected world) whose values cannot all reach each
+    other through moves that stay under it; at most :data:`NODES_SHOWN`, the last one saying
+    how many more there are.
+
+    The graph is over the hierarchy variable's values (``v -> w`` when some state holding
+    ``v`` may lead to one holding ``w``, whatever the other variables do: a box carried or
+    not). One pass per level of the hierarchy: each value labelled by its node at that level,
+    the moves between two nodes dropped, and the strongly connected components of what is
+    left counted per node (a node is whole when it holds one)."""
+    import numpy as np
+    import scipy.sparse as sp
+    from scipy.sparse import csgraph
+
+    from khc.pomdp.reach import parts, transition_graph
+
+    h = kb.hierarchy
+    moves = transition_graph(bottom.model.T).tocoo()
+    value_of = bottom.state_values[:, bottom.variables.index(h.variable)]
+    values = [str(v) for v in bottom.values[h.variable]]
+    n = len(values)
+    src, dst = value_of[moves.row], value_of[moves.col]
+    off = src != dst
+    graph = sp.coo_matrix((np.ones(int(off.sum())), (src[off], dst[off])), shape=(n, n))
+    graph.sum_duplicates()
+    split: list[tuple[str, np.ndarray]] = []
+    nodes: list[str | None] = list(values)
+    while True:
+        nodes = [parent.get(v) if v is not None else None for v in nodes]
+        if all(v is None for v in nodes):
+            break
+        names = sorted({v for v in nodes if v is not None})
+        code = {v: i for i, v in enumerate(names)}
+        label = np.array([code.get(v, -1) for v in nodes], dtype=np.int64)
+        inside = (label[graph.row] == label[graph.col]) & (label[graph.row] >= 0)
+        kept = sp.csr_matrix((graph.data[inside], (graph.row[inside], graph.col[inside])),
+                             shape=(n, n))
+        _, comp = csgraph.connected_components(kept, directed=True, connection="strong")
+        held = label >= 0
+        seen = np.unique(np.stack([label[held], comp[held]], axis=1), axis=0)
+        counts = np.bincount(seen[:, 0], minlength=len(names))
+        split.extend((names[i], np.flatnonzero(label == i)) for i in np.flatnonzero(counts > 1))
+    out = []
+    root = files[0] if files else None
+    anchors = _node_anchors(kb, root)
+    shown = split[:NODES_SHOWN]
+    whole = graph.tocsr()
+    for i, (node, members) in enumerate(shown):
+        found = parts(sp.csr_matrix(whole[members][:, members]))
+        names = [values[v] for v in members]
+        listed = "; ".join(f"part {p + 1}, {_part(found, p, names, 'value')}"
+                           for p in range(min(found.count, PARTS_SHOWN)))
+        more = found.count - min(found.count, PARTS_SHOWN)
+        notes = (Note(f"and {len(split) - len(shown)} more abstract values are split the "
+                      "same way"),) if i == len(shown) - 1 and len(split) > len(shown) else ()
+        out.append(Diagnostic.make(
+            D.SPLIT_NODE,
+            f"the values under {node} cannot all reach each other without leaving it: they "
+            f"fall into {found.count} parts: {listed}" + (f"; and {more} more" if more else ""),
+            anchors.get(node, _anchor(kb, bottom, root)), notes=notes,
+            hint=f"group under {node} values that are joined inside it, or add the pair that "
+                 "joins its parts (HP plans inside a node: docs/hierarchy.md)"))
+    return out
+
+
+def _node_anchors(kb: K.KB, root: A.File | None) -> dict[str, Span]:
+    """Each abstract value's first hierarchy pair in the world's text, ``(child, node)``."""
+    out: dict[str, Span] = {}
+    if root is None:
+        return out
+    for stmt in root.statements:
+        if isinstance(stmt, A.PairsStmt) and stmt.relation.text == kb.hierarchy.relation:
+            values, spans = stmt.rows()
+            for row, span in zip(values, spans):
+                if len(row) == 2:
+                    out.setdefault(str(row[1]), span)
+    return out
+
+
 def _message(found: Parts, names: Sequence[str]) -> str:
     if found.n_groups == found.count:
         how = "with no transition between them"
@@ -88,15 +193,17 @@ def _message(found: Parts, names: Sequence[str]) -> str:
             f"{how}: " + "; ".join(shown) + (f"; and {more} more" if more else ""))
 
 
-def _part(found: Parts, p: int, names: Sequence[str]) -> str:
+def _part(found: Parts, p: int, names: Sequence[str], noun: str = "state") -> str:
     members = found.members(p)
     listed = ", ".join(names[s] for s in members[:MEMBERS_SHOWN])
     n = int(found.sizes[p])
-    return f"{n} state{'s' if n != 1 else ''} ({listed}{', ...' if n > MEMBERS_SHOWN else ''})"
+    return f"{n} {noun}{'s' if n != 1 else ''} ({listed}{', ...' if n > MEMBERS_SHOWN else ''})"
 
 
 def _one_way_notes(graph: sp.csr_matrix, found: Parts) -> list[Note]:
     """Where actions lead from one part to another but never back (a few, in part order)."""
+    import numpy as np
+
     if found.n_groups == found.count:
         return []
     coo = graph.tocoo()
@@ -112,6 +219,11 @@ def _joining_pairs(kb: K.KB, diagram: Diagram, bottom: Bottom, graph: sp.csr_mat
     """Tuples of the relations (and explicit entries) of the transition tables that would lead
     from a state of one part to a state of another that it cannot reach yet, but that no
     transition uses: each as a note's text and the span of what forbids it."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    from khc.pomdp.reach import reaches
+
     model = bottom.model
     sv = bottom.state_values
     sizes = [len(bottom.values[v]) for v in bottom.variables]
@@ -176,6 +288,8 @@ def _joining_pairs(kb: K.KB, diagram: Diagram, bottom: Bottom, graph: sp.csr_mat
 
 def _join_note(kb: K.KB, bottom: Bottom, action: str, relation: str | None, v, w, state: int,
                src: int, dst: int, entry_span: Span) -> tuple[str, Span]:
+    from khc.weigh import value_name
+
     pair = f"{relation}({value_name(v)}, {value_name(w)})" if relation else \
         f"the entry '{value_name(v)} -> {value_name(w)}'"
     where = bottom.model.states[state]
