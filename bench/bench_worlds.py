@@ -17,7 +17,8 @@ least 0.95; for a world with its own basic module, a weight of 0.87 or more for 
 reached, ``DrawnWorld.sharp``), also split by one and two variables. Box worlds whose box is observed with less
 than 0.95 accuracy are left out of that figure and counted on their own: there no affordable
 action can make the belief in the box reach the arrival confidence
-(``DrawnWorld.well_observed``). ``--keep DIR`` writes every failing world's
+(``DrawnWorld.well_observed``), and so are worlds with a group the open pairs inside it do not
+join (KH805, which docs/hierarchy.md says HP does not handle). ``--keep DIR`` writes every failing world's
 ``.kh`` file (and its traceback) there, to be minimised into ``tests/data/drawn/``. Exit status
 1 when a figure misses its bar.
 """
@@ -38,7 +39,7 @@ SUCCESS_BAR = 0.95
 
 def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(ROOT))
-    from tests.worlds_strategy import RandomDraw, draw_world, render, try_world
+    from tests.worlds_strategy import RandomDraw, draw_world, render, split_nodes, try_world
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     stop = ap.add_mutually_exclusive_group()
@@ -69,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     # box worlds whose cell is observed well, left out of the bar for their box accuracy
     tally = {"one variable": [0, 0], "two variables": [0, 0]}
     noisy_box = [0, 0]
+    split = [0, 0]  # connected worlds with a group split (KH805): not handled by HP
     everywhere = [0, 0]
     failures: dict[str, int] = {}
     by_planner = {kind: [0, 0] for kind in planners}  # connected, well-observed worlds
@@ -91,7 +93,10 @@ def main(argv: list[str] | None = None) -> int:
             totals["refused"] += out.refused
             everywhere[0] += out.successes
             everywhere[1] += out.episodes
-            if out.connected and world.well_observed:
+            if out.connected and split_nodes(world):
+                split[0] += out.successes
+                split[1] += out.episodes
+            elif out.connected and world.well_observed:
                 cell = tally["two variables" if world.load else "one variable"]
                 cell[0] += out.successes
                 cell[1] += out.episodes
@@ -134,6 +139,7 @@ def main(argv: list[str] | None = None) -> int:
                                       for kind, (won, ran) in by_planner.items()},
                "success_box_accuracy_below_0.95": (noisy_box[0] / noisy_box[1]
                                                    if noisy_box[1] else None),
+               "success_split_groups": split[0] / split[1] if split[1] else None,
                "success_all": everywhere[0] / everywhere[1] if everywhere[1] else None,
                "failures": failures}
     print()
@@ -149,8 +155,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:<17} " + (f"{s / n:.3f} of {n}" if n else "-"))
     print("  by planner        " + ", ".join(
         f"{kind} {won / ran:.3f}" if ran else f"{kind} -" for kind, (won, ran) in by_planner.items()))
-    print(f"  box accuracy < 0.95 (not in the bar) "
+    print("  box accuracy < 0.95 (not in the bar) "
           + (f"{noisy_box[0] / noisy_box[1]:.3f} of {noisy_box[1]}" if noisy_box[1] else "-"))
+    print("  split groups, KH805 (not in the bar) "
+          + (f"{split[0] / split[1]:.3f} of {split[1]}" if split[1] else "-"))
     print("success (all)       " + (f"{figures['success_all']:.3f}" if everywhere[1] else "-"))
     if failures:
         print(f"failures            {failures}")

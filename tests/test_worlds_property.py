@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 
 from tests.worlds_strategy import MAX_ABSTRACT_LEVELS, MAX_CELLS, MAX_FAN_OUT, MOVES, \
-    DrawnWorld, RandomDraw, draw_world, render, try_world, worlds
+    DrawnWorld, RandomDraw, draw_world, render, split_nodes, try_world, worlds
 
 ROOT = Path(__file__).resolve().parent.parent
 DRAWN = ROOT / "tests" / "data" / "drawn"
@@ -98,8 +98,9 @@ def _check_shape(world: DrawnWorld) -> None:
 def test_the_strategy_covers_the_shapes_it_promises() -> None:
     """Over 300 seeds every cell style, every number of abstract levels, one top node, a node
     of one child (a room of one section, a section of one cell), fan-out 6, chains of single
-    children, walls, shuffled value lists, two-variable worlds, worlds cut in two and worlds
-    with their own basic module all occur, and every world keeps the invariants."""
+    children, walls, shuffled value lists, two-variable worlds, worlds cut in two, worlds with
+    their own basic module and split groups all occur, and every world keeps the
+    invariants."""
     seen: dict[str, set] = {k: set() for k in ("style", "levels", "flags")}
     for k in range(300):
         w = draw_world(RandomDraw(k), f"w{k}")
@@ -138,13 +139,15 @@ def test_the_strategy_covers_the_shapes_it_promises() -> None:
             flags.add("cut in two")
         if w.seen is not None:
             flags.add("own module")
+        if split_nodes(w) and not w.cut:
+            flags.add("split group")
     assert seen["style"] == {"blob", "corridor", "L", "ring", "holes"}
     assert seen["levels"] == set(range(1, MAX_ABSTRACT_LEVELS + 1))
     assert seen["flags"] == {
         "one top node", "a section of one cell", "a node of one abstract child", "fan-out 6",
         "a chain of single children", "walls", "shuffled values", "two variables", "never",
         "narrow doorways", "uniform belief", "cut in two",
-        "own module"}
+        "own module", "split group"}
 
 
 def _ancestors(parent: dict[str, str], node: str) -> list[str]:

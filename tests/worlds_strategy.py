@@ -23,10 +23,12 @@ failure to a small world) or a seeded ``random.Random`` in ``bench/bench_worlds.
   could not reach are excluded too, so every state can reach every other;
 - **its own basic module** instead of ``import navigation`` (closed sort, step pairs, an
   observation that weighs the cell reached with ``seen``);
-- **cut in two**: a connected region loses every open pair to the rest (KH804 expected).
+- **cut in two**: a connected region loses every open pair to the rest (KH804 expected);
+- **a split group**: one cell moved into a group of cells it has no open pair to (KH805
+  expected, :func:`split_nodes`: HP does not handle it, docs/hierarchy.md).
 
-:func:`try_world` is the property: the world lints with no error (and KH804 exactly when it is
-cut), compiles, its bottom POMDP is the one the drawing meant (the same states, the same
+:func:`try_world` is the property: the world lints with no error (KH804 exactly when it is
+cut, else KH805 exactly at the abstract values the drawing splits), compiles, its bottom POMDP is the one the drawing meant (the same states, the same
 one-step moves), every request across a cut is refused before acting, and every other sampled
 request (goal, start, belief) runs to its end with no internal error, with each planner asked
 for. docs/worlds.md, "Drawn worlds", says what is drawn and why.
@@ -35,6 +37,7 @@ for. docs/worlds.md, "Drawn worlds", says what is drawn and why.
 from __future__ import annotations
 
 import random
+import re
 import tempfile
 import traceback
 from collections.abc import Callable, Iterable
@@ -222,6 +225,8 @@ class DrawnWorld:
                  f"level{'s' if self.levels != 1 else ''}, {seen}, p_move {self.p_move}"]
         if self.cut:
             parts.append("cut in two")
+        if split_nodes(self):
+            parts.append(f"split {', '.join(sorted(split_nodes(self)))}")
         if self.load:
             parts.append(f"box (pick at {', '.join(self.load.pick_cells)}, p_pick "
                          f"{self.load.p_pick}, accuracy {self.load.accuracy})")
@@ -369,11 +374,12 @@ def _draw_load(d: Draw, cells: tuple[str, ...], step: Callable[[str, str], str |
 
 
 def draw_world(d: Draw, name: str = "drawn", *, requests: int = 3, two_variables: int = 35,
-               cut: int = 10, own: int = 25) -> DrawnWorld:
+               cut: int = 10, own: int = 25, split: int = 10) -> DrawnWorld:
     """One valid world and ``requests`` task requests on it; ``two_variables`` is the chance
     in percent of a ``holding`` variable, ``cut`` the chance that the world is then cut in two
     (a connected region loses every open pair to the rest: still valid, but KH804), ``own``
-    the chance that it writes its own basic module instead of importing navigation."""
+    the chance that it writes its own basic module instead of importing navigation, ``split``
+    the chance that one cell is moved into a group it has no open pair to (KH805 expected)."""
     style, grid = _draw_cells(d)
     order = _shuffled(d, sorted(grid, key=lambda c: (c[1], c[0])))
     cells = tuple(f"C{i}" for i in range(1, len(order) + 1))
@@ -417,6 +423,8 @@ def draw_world(d: Draw, name: str = "drawn", *, requests: int = 3, two_variables
     seen = d.integer(70, 100) / 100 if _chance(d, own) else None
     world = DrawnWorld(name, style, cells, tuple(order), is_above, is_at_right, tuple(abstract),
                        tuple(is_in), levels, sigma, p_move, declared, seen=seen)
+    if _chance(d, split):
+        world = _split(d, world)
     if _chance(d, two_variables):
         world = _with(world, load=_draw_load(d, cells, world.neighbour))
     region = None
@@ -430,6 +438,47 @@ def draw_world(d: Draw, name: str = "drawn", *, requests: int = 3, two_variables
         outside = [s for s in states if s.split("-")[0] not in region]
         reqs[0] = (_choice(d, outside), _choice(d, inside), "known")
     return _with(world, requests=tuple(reqs))
+
+
+def _split(d: Draw, world: DrawnWorld) -> DrawnWorld:
+    """``world`` with one cell moved from its group (of two or more cells) into another group
+    of cells it has no open pair to: that group can no longer be crossed inside itself."""
+    parent = dict(world.is_in)
+    groups: dict[str, list[str]] = {}
+    for c in world.cells:
+        groups.setdefault(parent[c], []).append(c)
+    moves = [(c, g) for c in world.cells if len(groups[parent[c]]) > 1 for g in groups
+             if g != parent[c] and not any(world.neighbour(c, m) in groups[g] for m in MOVES)]
+    if not moves:
+        return world
+    cell, group = _choice(d, moves)
+    return _with(world, is_in=tuple((c, group if c == cell else p) for c, p in world.is_in))
+
+
+def split_nodes(world: DrawnWorld) -> set[str]:
+    """The abstract values whose cells the open pairs among them do not join (KH805's
+    business, computed from the drawing alone)."""
+    parent = dict(world.is_in)
+    under: dict[str, set[str]] = {}
+    for c in world.cells:
+        node = c
+        while node in parent:
+            node = parent[node]
+            under.setdefault(node, set()).add(c)
+    out = set()
+    for node, cells in under.items():
+        start = min(cells)
+        seen, todo = {start}, [start]
+        while todo:
+            here = todo.pop()
+            for m in MOVES:
+                n = world.neighbour(here, m)
+                if n in cells and n not in seen:
+                    seen.add(n)
+                    todo.append(n)
+        if seen != cells:
+            out.add(node)
+    return out
 
 
 def _cut(d: Draw, world: DrawnWorld) -> tuple[DrawnWorld, set[str]]:
@@ -454,14 +503,15 @@ def _with(world: DrawnWorld, **changes) -> DrawnWorld:
     return replace(world, **changes)
 
 
-def worlds(*, requests: int = 3, two_variables: int = 35, cut: int = 10, own: int = 25):
+def worlds(*, requests: int = 3, two_variables: int = 35, cut: int = 10, own: int = 25,
+           split: int = 10):
     """The hypothesis strategy: a :class:`DrawnWorld` with ``requests`` requests."""
     from hypothesis import strategies as st
 
     @st.composite
     def strategy(draw) -> DrawnWorld:
         return draw_world(HypothesisDraw(draw), requests=requests, two_variables=two_variables,
-                          cut=cut, own=own)
+                          cut=cut, own=own, split=split)
 
     return strategy()
 
@@ -602,7 +652,7 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int,
     from khc.hierarchy.compile import CompileError
     from khc.pipeline import lint_file
     from khc.run.episodes import ShortestPaths
-    from khc.diagnostics import DISCONNECTED_STATES
+    from khc.diagnostics import DISCONNECTED_STATES, SPLIT_NODE
     from khc.errors import UnreachableGoal
     from khc.run.planners import planner
     from khc.run.policy import RunLimits, goal_index
@@ -617,6 +667,13 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int,
     if any(d.code == DISCONNECTED_STATES for d in diagnostics) != world.cut:
         out.problems.append(f"lint: {'no ' if world.cut else ''}{DISCONNECTED_STATES} "
                             f"on a {'cut' if world.cut else 'connected'} world")
+    # KH805 is said of a connected world only, for each abstract value the drawing splits
+    split = {m.group(1) for d in diagnostics if d.code == SPLIT_NODE
+             and (m := re.match(r"the values under (\S+) cannot", d.message))}
+    expected = set() if world.cut else split_nodes(world)
+    if split != expected:
+        out.problems.append(f"lint: {SPLIT_NODE} at {sorted(split)}, but the drawing splits "
+                            f"{sorted(expected)}")
     try:
         h = khc.compile_file(path, cache_dir=False, **options)
     except CompileError as exc:
