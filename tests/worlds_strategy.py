@@ -649,11 +649,11 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int,
     from scipy.sparse.csgraph import connected_components
 
     import khc
+    from khc.diagnostics import DISCONNECTED_STATES, SPLIT_NODE
+    from khc.errors import UnreachableGoal
     from khc.hierarchy.compile import CompileError
     from khc.pipeline import lint_file
     from khc.run.episodes import ShortestPaths
-    from khc.diagnostics import DISCONNECTED_STATES, SPLIT_NODE
-    from khc.errors import UnreachableGoal
     from khc.run.planners import planner
     from khc.run.policy import RunLimits, goal_index
     from khc.run.reachable import request_reach
@@ -703,7 +703,7 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int,
     for goal, start, belief in world.requests:
         out.requests += 1
         g, s = goal_index(h, goal), goal_index(h, start)
-        if goal not in world.reachable(start):  # refused before acting, for every belief
+        if goal not in world.reachable(start):  # a known start: refused before acting
             try:
                 request_reach(model, g, start=s)
             except UnreachableGoal:
@@ -712,6 +712,13 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int,
                 out.problems.append(f"request {goal} from {start} is not refused, but the "
                                     "drawing has no path")
             continue
+        if belief == "uniform":  # warned about exactly when some state cannot reach the goal
+            unable = any(goal not in world.reachable(t) for t in world.states)
+            warned = request_reach(model, g, belief=np.full(model.n_states, 1.0)).warning
+            if unable != (warned is not None):
+                out.problems.append(f"a uniform belief towards {goal} is "
+                                    f"{'not ' if warned is None else ''}warned about, but "
+                                    f"{'some' if unable else 'no'} state cannot reach it")
         for kind, run_with in chosen.items():
             tally = out.planners.setdefault(kind, [0, 0])
             for _ in range(episodes):
