@@ -237,15 +237,19 @@ DISCONNECTED_STATES = _register(
 
 SPLIT_NODE = _register(
     "KH805", "split-node", W,
-    "an abstract value whose states cannot all reach each other without leaving it",
-    "Checked, on the weighed bottom POMDP, for every abstract value of a world whose states are "
-    "all mutually reachable (else KH804 says more): the states under the value, with only the "
-    "transitions that stay among them, fall into parts. HP plans inside a node over its "
-    "children and their neighbours, so khc plans the parts as separate nodes with the value's "
-    "parent, named NODE#1, NODE#2, ... in the order of their first value (the names a run's "
-    "trace and `khc inspect --format json` show; docs/hierarchy.md, \"Split nodes\"). A "
-    "warning: the world compiles and runs. The message names the parts; if they belong "
-    "together, regroup the values or add the pair that joins them inside the node.")
+    "a node of the state space tree whose states cannot all reach each other without leaving it",
+    "Checked, on the weighed bottom POMDP, for every node of a world whose states are all "
+    "mutually reachable (else KH804 says more): an abstract value, with the other variables' "
+    "values in a world of several (`A4-box`: the states under A4 where the box is held). The "
+    "states under the node, with only the transitions that stay among them, fall into parts: "
+    "values joined only through another node, or, with several variables, only while another "
+    "variable holds another value (the cells joined only by putting the box down). HP plans "
+    "inside a node over its children and their neighbours, so khc plans the parts as separate "
+    "nodes with the node's parent, named NODE#1, NODE#2, ... in the order of their first state "
+    "(`S2#1`, `A4-box#1`: the names a run's trace and `khc inspect --format json` show; "
+    "docs/hierarchy.md, \"Split nodes\"). A warning: the world compiles and runs. The message "
+    "names the parts; if they belong together, regroup the values under the abstract value, or "
+    "add the pair (or lift the condition) that joins them inside the node.")
 
 # -- weighing (KH9xx): the bottom POMDP's probabilities ------------------------------------------
 TRANSITION_ROW_SUM = _register("KH901", "transition-row-sum", E,

@@ -132,11 +132,20 @@ def test_kh805_names_every_split_node_and_none_in_whole_ones(tmp_path) -> None:
     assert _kh804(world) == []
 
 
+def test_a_node_of_two_variables_joined_only_through_the_other_value_gets_kh805() -> None:
+    """The cells under A are joined, but with the box C1 and C3 only through A-nothing (put it
+    down, walk, pick it up): KH805 names the SST's node A-box and its parts, at the pair of A."""
+    (d,) = _kh805(ROOT / "tests" / "data" / "worlds" / "box_apart.kh")
+    assert d.message.startswith("the states under A-box cannot all reach each other")
+    assert "A-box#1, 1 state (C1-box); A-box#2, 1 state (C3-box)" in d.message
+    assert (d.span.line, d.span.column) == (27, 16) and "under A or" in d.hint
+
+
 @pytest.mark.parametrize("world", [ROOT / "examples" / "paper12.kh",
                                    ROOT / "examples" / "carry.kh", CUT])
 def test_no_kh805_for_whole_nodes_two_variables_or_a_world_already_cut(world) -> None:
-    """carry's West holds a box state its cells reach only through East, but its cells join
-    inside it (the graph is over the hierarchy's variable); a world cut in two has KH804,
+    """carry's West-box is one state (C2-box), reached only through East, but a node of one
+    state is whole, and West-nothing's cells join inside it; a world cut in two has KH804,
     which already says more."""
     assert _kh805(world) == []
 

@@ -19,7 +19,7 @@ import scipy.sparse as sp
 
 from khc.errors import KhcError
 from khc.hierarchy.split import split_hierarchy
-from khc.weigh import Bottom, value_name
+from khc.weigh import Bottom
 
 ROOT = "root"
 
@@ -84,10 +84,10 @@ class HierarchyError(KhcError):
 def build_sst(bottom: Bottom, variable: str, parent_of: dict) -> SST:
     """Build the SST of ``bottom`` from the hierarchy pairs (child value → parent value).
 
-    A node whose values cannot all reach each other without leaving it is first replaced by
-    its parts, ``S2#1``, ``S2#2``, … (:mod:`khc.hierarchy.split`; docs/hierarchy.md, "Split
-    nodes"); a hierarchy without such a node gives the SST of its pairs as they are."""
-    j = bottom.variables.index(variable)
+    A node whose states cannot all reach each other without leaving it is first replaced by
+    its parts, ``S2#1``, ``S2#2``, ``A4-box#1`` … (:mod:`khc.hierarchy.split`;
+    docs/hierarchy.md, "Split nodes"); a hierarchy without such a node gives the SST of its
+    pairs as they are."""
     values = bottom.values[variable]
     # depth of the tree: ancestors of the first value (the checker made it balanced)
     chain = [values[0]]
@@ -95,44 +95,25 @@ def build_sst(bottom: Bottom, variable: str, parent_of: dict) -> SST:
         chain.append(parent_of[chain[-1]])
         if len(chain) > 64:
             raise HierarchyError("the hierarchy has a cycle or is deeper than 64 levels")
-    parent_of = split_hierarchy(bottom, variable, parent_of).parent
-    height = len(chain) - 1  # levels of abstract values above the variable's values
-    if height == 0:
+    if len(chain) == 1:
         raise HierarchyError(f"no value of '{variable}' has a parent: the hierarchy is flat")
-    sv = bottom.state_values
-    n_vars = sv.shape[1]
-    # ancestor value at each height, per state, as names
-    current = [values[i] for i in sv[:, j]]
-    per_height: list[list] = [current]
-    for _ in range(height):
-        try:
-            current = [parent_of[v] for v in current]
-        except KeyError as exc:
-            raise HierarchyError(f"value '{exc.args[0]}' has no parent") from None
-        per_height.append(current)
-    # nodes per level, top (height) first
-    other = [[value_name(bottom.values[bottom.variables[c]][i]) for i in sv[:, c]]
-             for c in range(n_vars)]
-    keys_per_level = []
-    for h in range(height, -1, -1):
-        col = [value_name(v) for v in per_height[h]]
-        if n_vars == 1:
-            keys = col
-        else:
-            keys = ["-".join(col[s] if c == j else other[c][s] for c in range(n_vars))
-                    for s in range(len(col))]
-        keys_per_level.append(keys)
+    try:
+        keys = split_hierarchy(bottom, variable, parent_of).keys
+    except KeyError as exc:
+        raise HierarchyError(f"value '{exc.args[0]}' has no parent") from None
+    # nodes per level, top first; the bottom level is the states
+    keys_per_level = [*keys[::-1], None]
     levels: list[Level] = []
     # level index per state, for each level (bottom: identity)
     index_per_level = []
-    for d, keys in enumerate(keys_per_level):
-        if d == len(keys_per_level) - 1:
+    for d, level_keys in enumerate(keys_per_level):
+        if level_keys is None:
             names = tuple(bottom.model.states)
             idx = np.arange(len(names))
         else:
             uniq: dict[str, int] = {}
-            idx = np.empty(len(keys), dtype=np.int64)
-            for s, k in enumerate(keys):
+            idx = np.empty(len(level_keys), dtype=np.int64)
+            for s, k in enumerate(level_keys):
                 idx[s] = uniq.setdefault(k, len(uniq))
             names = tuple(uniq)
         index_per_level.append((names, idx))

@@ -15,8 +15,9 @@ A warning, not an error (docs/semantics.md, "Connectivity"): a world cut in two 
 well-defined POMDP whose requests inside one part plan and run as in any other; a request
 whose start cannot reach its goal is refused by ``khc run`` (:mod:`khc.run.reachable`).
 
-In a connected world, KH805 names each abstract value whose values cannot all reach each other
-without leaving it, and the parts the compile plans as separate nodes instead
+In a connected world, KH805 names each node of the state space tree whose states cannot all
+reach each other without leaving it (an abstract value, with the other variables' values in a
+world of several: ``A4-box``), and the parts the compile plans as separate nodes instead
 (:mod:`khc.hierarchy.split`, the one computation of both).
 
 Reads: ``kb``, ``diagram``, ``bottom``, ``files``. Writes: diagnostics (KH804, KH805). Skipped
@@ -46,7 +47,7 @@ if TYPE_CHECKING:  # numpy, scipy and clingo are imported when a grounded world 
 PARTS_SHOWN = 4
 MEMBERS_SHOWN = 3
 PAIRS_SHOWN = 3
-#: Abstract values reported split (KH805) at most, one diagnostic each.
+#: Nodes reported split (KH805) at most, one diagnostic each.
 NODES_SHOWN = 10
 #: Breadth-first searches spent at most on telling whether a pair inside one group of parts
 #: joins anything new (the pairs between groups always do).
@@ -55,7 +56,7 @@ SEARCHES = 8
 
 def connectivity(g: Grounded) -> None:
     """Add KH804 to ``g.diags`` when the world's states are not all mutually reachable, else
-    KH805 for each abstract value whose states are not (without leaving it).
+    KH805 for each node of the state space tree whose states are not (without leaving it).
 
     Example: paper12 without its two corridor pairs ``(C5, C2)`` and ``(C7, C4)`` gets one
     KH804 naming parts of 8 and 4 cells; paper12 with sections ``{C1, C4}`` and ``{C2, C3}``
@@ -104,37 +105,47 @@ def disconnected(kb: K.KB, diagram: Diagram, bottom: Bottom,
 
 def split_nodes(kb: K.KB, bottom: Bottom, parent: dict[str, str],
                 files: Sequence[A.File] = ()) -> list[Diagnostic]:
-    """KH805 for each abstract value (of a connected world) whose values cannot all reach each
+    """KH805 for each node of the SST (of a connected world) whose states cannot all reach each
     other through moves that stay under it; at most :data:`NODES_SHOWN`, the last one saying
     how many more there are.
 
     The splits are those the compile plans as separate nodes (:mod:`khc.hierarchy.split`, one
-    computation for both): the message names the parts by the names khc gives them."""
+    computation for both): the message names the node and its parts by the names khc gives
+    them (``S2#1``; ``A4-box#1`` in a world of several variables, where the node is the
+    abstract value with the other variables' values), each diagnostic at the abstract value's
+    first hierarchy pair."""
     from khc.hierarchy.split import split_hierarchy
     from khc.weigh import value_name
 
     h = kb.hierarchy
     split = split_hierarchy(bottom, h.variable, parent).splits
-    values = [value_name(v) for v in bottom.values[h.variable]]
+    # a world of one variable: a state is a value, and its name the value's
+    noun = "value" if len(bottom.variables) == 1 else "state"
+    states = bottom.model.states
+    column = bottom.state_values[:, bottom.variables.index(h.variable)]
     out = []
     root = files[0] if files else None
     anchors = _node_anchors(kb, root)
     shown = split[:NODES_SHOWN]
     for i, s in enumerate(shown):
-        listed = "; ".join(f"{s.name(p)}, {_listed([values[v] for v in s.parts[p]], 'value')}"
+        value = bottom.values[h.variable][column[s.parts[0][0]]]
+        for _ in range(s.height):
+            value = parent[value]
+        value = value_name(value)
+        listed = "; ".join(f"{s.name(p)}, {_listed([states[v] for v in s.parts[p]], noun)}"
                            for p in range(min(len(s.parts), PARTS_SHOWN)))
         more = len(s.parts) - min(len(s.parts), PARTS_SHOWN)
-        notes = (Note(f"and {len(split) - len(shown)} more abstract values are split the "
-                      "same way"),) if i == len(shown) - 1 and len(split) > len(shown) else ()
+        notes = (Note(f"and {len(split) - len(shown)} more nodes are split the same "
+                      "way"),) if i == len(shown) - 1 and len(split) > len(shown) else ()
         out.append(Diagnostic.make(
             D.SPLIT_NODE,
-            f"the values under {s.node} cannot all reach each other without leaving it; khc "
+            f"the {noun}s under {s.node} cannot all reach each other without leaving it; khc "
             f"plans its {len(s.parts)} parts as separate nodes: {listed}" +
             (f"; and {more} more" if more else ""),
-            anchors.get(s.node, _anchor(kb, bottom, root)), notes=notes,
-            hint=f"if the parts belong together, regroup the values under {s.node} or add the "
-                 "pair that joins them inside it; if they are meant apart, nothing needs "
-                 "changing (docs/hierarchy.md, \"Split nodes\")"))
+            anchors.get(value, _anchor(kb, bottom, root)), notes=notes,
+            hint=f"if the parts belong together, regroup the values under {value} or add the "
+                 "pair (or lift the condition) that joins them inside it; if they are meant "
+                 "apart, nothing needs changing (docs/hierarchy.md, \"Split nodes\")"))
     return out
 
 
