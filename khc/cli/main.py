@@ -3,7 +3,8 @@
 Each subcommand lives in its own module under ``khc.cli`` and exposes
 ``register(subparsers) -> None``; the parser it adds sets ``run=callable(args) -> int``.
 The order of :data:`SUBCOMMANDS` is the order ``khc --help`` lists them in. Subcommand modules
-are imported only when the command line names them, so ``khc lint`` never pays for scipy.
+are imported only when the command line names them, so ``khc lint`` never pays for scipy, and
+``khc --help`` and ``khc --version`` import none of them (they list each by its name and help).
 
 Exit codes (DESIGN.md): 0 done; 1 the input has errors or the job failed on its own terms;
 2 usage errors, unreadable or foreign files, unknown names. An unexpected exception is an
@@ -63,9 +64,11 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     parser = _Parser(prog="khc", description="Knowledge-based hierarchical POMDP compiler.")
     parser.add_argument("--version", action="version", version=f"khc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    # only the named subcommand's module is imported; the others (and all of them for
+    # ``khc --help`` or ``khc --version``) are listed by name and help alone
     wanted = next((a for a in argv if not a.startswith("-")), None)
     for name, module, help_text in SUBCOMMANDS:
-        if wanted is None or wanted == name:
+        if wanted == name:
             importlib.import_module(module).register(sub)
         else:
             sub.add_parser(name, help=help_text)
