@@ -75,3 +75,15 @@ def run_khc(monkeypatch, capsys):
 
 
 sys.path.insert(0, str(ROOT))
+
+
+def pytest_sessionstart(session) -> None:
+    """Build the solver's compiled loops before the first test, with their progress shown
+    (khc.cli._loops.build: about a minute once after installing, ~0.3 s to load them later),
+    so that every test, and every ``khc`` the tests start, finds them built: a cold cache
+    would otherwise make ``khc run`` plan with numpy in this process (docs/run.md)."""
+    from khc.cli import _loops
+
+    capture = session.config.pluginmanager.getplugin("capturemanager")
+    with capture.global_and_fixture_disabled():
+        _loops.build(sys.stderr)

@@ -206,6 +206,11 @@ def run(args: argparse.Namespace) -> int:
                              "those, or start over with --force")
     done = {row_key(r) for r in rows}
     todo = units(configs, done)
+    if todo and args.solver == "dense":
+        from khc.cli import _loops
+
+        # the timings are the compiled loops' (their first build, announced, before any clock)
+        _loops.build()
     command = "khc " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
         if Path(sys.argv[0]).name in ("khc", "__main__.py") else "khc bench …"
     meta = {"khc_version": __version__, "machine": _machine(), "compiled": _compiled(),

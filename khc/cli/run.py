@@ -64,7 +64,10 @@ def run(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     paths = ShortestPaths(model)
     cache: dict = {}
+    from khc.cli._loops import for_run
     from khc.run.planners import planner as make_planner
+
+    for_run(h.options)                      # never waits for the compiled loops' first build
 
     chosen = make_planner(args.planner, h, cache)
     out = sys.stderr if args.env == "stdio" else sys.stdout

@@ -138,12 +138,13 @@ def backend_for(model, options: Options):
     return solver if solver.fits(model) is True else get(FALLBACK_SOLVER, compiled=True)
 
 
-def load_compiled(options: Options) -> float:
+def load_compiled(options: Options, *, build: bool = True) -> float | None:
     """Load the compiled loops that :func:`backend_for`'s solver may run (once per process;
-    the seconds it took)."""
+    the seconds it took). ``build=False``: only where they are already built (``None``: they
+    were not, and this process plans without them; :meth:`khc.solvers.base.Solver.load_compiled`)."""
     from khc.solvers import get
 
-    return get(options.solver, compiled=True).load_compiled()
+    return get(options.solver, compiled=True).load_compiled(build=build)
 
 
 def solve_local(local: LocalPOMDP, options: Options, steps: np.ndarray, cache=None,

@@ -53,9 +53,11 @@ class Solver:
         #: numpy's, so a compile never asks, and its artefacts do not depend on the extra
         self.compiled = compiled
 
-    def load_compiled(self) -> float:
+    def load_compiled(self, *, build: bool = True) -> float | None:
         """Compile (or load from their cache) the loops a solve may run, so that the first
-        solve does not pay for them; the seconds it took (0: none, or already loaded)."""
+        solve does not pay for them; the seconds it took (0: none, or already loaded).
+        ``build=False``: load them only where they are already built; ``None``: they were not,
+        and this process solves without them (``dense``: :func:`khc.solvers.dense.load_compiled`)."""
         return 0.0
 
     def fits(self, model: POMDP) -> bool | str:

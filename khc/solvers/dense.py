@@ -124,8 +124,8 @@ class DenseSolver(Solver):
     #: a product's round-off may depend on its rows)
     revision = 3
 
-    def load_compiled(self) -> float:
-        return load_compiled() if self.compiled else 0.0
+    def load_compiled(self, *, build: bool = True) -> float | None:
+        return load_compiled(build=build) if self.compiled else 0.0
 
     def supports(self, model, settings=None, *, validate=True):
         ok = super().supports(model, settings, validate=validate)
@@ -156,7 +156,7 @@ class DenseSolver(Solver):
         history: list[Progress] = []
         start = d.start
 
-        compiled = self.compiled and _kernels().COMPILED
+        compiled = self.compiled and loops_loaded()
         loops = _kernels() if compiled else None
         thresh = EXPAND_SHARE * prec
         P = None
@@ -300,17 +300,46 @@ def compiled_loops() -> str | None:
     return f"numba {loops.numba.__version__}" if loops.COMPILED else None
 
 
-_loaded = False
+#: The loops the solver calls from Python (the others are called inside them); numba's cache
+#: holding these is what :func:`load_compiled` needs not to compile (khc.solvers.warmup).
+ENTRY_LOOPS = ("solve_small", "bounds", "prepare", "backup", "reevaluate")
+
+#: This process's choice, made once by :func:`load_compiled`: ``None`` not yet made,
+#: ``"compiled"`` the loops are loaded (solvers made with ``compiled=True`` run them),
+#: ``"numpy"`` every solve takes the numpy path (numba is not installed, or the loops were
+#: not built yet and the caller would not wait for them).
+_loops: str | None = None
 
 
-def load_compiled() -> float:
+def loops_loaded() -> bool:
+    """Whether this process runs the compiled loops (:func:`load_compiled` loaded them)."""
+    return _loops == "compiled"
+
+
+def load_compiled(*, build: bool = True, progress=None) -> float | None:
     """Compile the loops of :mod:`._sweeps` (or load them from numba's cache) for the argument
     types the solver passes, so that the first solve does not pay for it; once per process
-    (later calls return 0). Returns the seconds it took (0 without numba)."""
-    global _loaded
-    if _loaded or not _kernels().COMPILED:
+    (later calls return 0). Returns the seconds it took (0 without numba).
+
+    ``build=False``: only where numba's cache already holds them (checked in ~2 ms,
+    :func:`khc.solvers.warmup.cached`); otherwise nothing is compiled, this process keeps to
+    the numpy path, and the result is ``None`` (``khc run``'s first run after installing:
+    numba takes ~45 s to build them). ``progress(name, seconds)`` is called before each entry
+    loop is loaded (``seconds`` None) and after (the seconds it took)."""
+    global _loops
+    if _loops is not None:
         return 0.0
     _sweeps = _kernels()
+    if not _sweeps.COMPILED:
+        _loops = "numpy"
+        return 0.0
+    if not build:
+        from khc.solvers.warmup import cached
+
+        if not cached():
+            _loops = "numpy"
+            return None
+    report = progress or (lambda name, seconds: None)
     t0 = time.perf_counter()
     # a two-state model: its solve by solve_small, then each loop of the large sets once
     nS, nA = 2, 2
@@ -320,18 +349,30 @@ def load_compiled() -> float:
     R = np.array([[1.0, 0.0], [0.0, 0.5]])
     start = np.full(nS, 1.0 / nS)
     weights = _key_weights(nS)
-    now = time.perf_counter()
-    _sweeps.solve_small(T, Z, Zt, R, start, 0.9, 1e-3, MAX_BELIEFS, 10**9, COMPILED_SMALL,
-                        now + 60.0, now + 60.0, now, weights, EXPAND_SHARE, ROUND_TOL,
-                        MAX_ROUNDS, PRUNE_MIN, FIB_ITERATIONS, FIB_TOL, PROB_EPS,
-                        10.0**DECIMALS, SWEEPS_PER_CALL)
-    G, _ = _sweeps.bounds(T, R, 0.9)
     B = np.ascontiguousarray(np.vstack([start, np.eye(nS)]))
-    arrays = _sweeps.prepare(B, np.ones((len(B), nA), dtype=bool), T, Z, R, PROB_EPS,
-                             10.0**DECIMALS, weights)
-    V, act, _, k = _sweeps.backup(G, *arrays, Zt, T, R, 0.9)
-    _sweeps.reevaluate(V, np.zeros(len(G), dtype=np.int64), act, k, Zt, T, R, 0.9)
-    _loaded = True
+    now = time.perf_counter()
+    out: dict = {}
+
+    def each(name, call):
+        report(name, None)
+        t = time.perf_counter()
+        out[name] = call()
+        report(name, time.perf_counter() - t)
+
+    each("solve_small", lambda: _sweeps.solve_small(
+        T, Z, Zt, R, start, 0.9, 1e-3, MAX_BELIEFS, 10**9, COMPILED_SMALL, now + 60.0,
+        now + 60.0, now, weights, EXPAND_SHARE, ROUND_TOL, MAX_ROUNDS, PRUNE_MIN,
+        FIB_ITERATIONS, FIB_TOL, PROB_EPS, 10.0**DECIMALS, SWEEPS_PER_CALL))
+    each("bounds", lambda: _sweeps.bounds(T, R, 0.9))
+    each("prepare", lambda: _sweeps.prepare(B, np.ones((len(B), nA), dtype=bool), T, Z, R,
+                                            PROB_EPS, 10.0**DECIMALS, weights))
+    each("backup", lambda: _sweeps.backup(out["bounds"][0], *out["prepare"], Zt, T, R, 0.9))
+    V, act, _, k = out["backup"]
+    each("reevaluate", lambda: _sweeps.reevaluate(V, np.zeros(len(out["bounds"][0]),
+                                                              dtype=np.int64),
+                                                  act, k, Zt, T, R, 0.9))
+    assert tuple(out) == ENTRY_LOOPS                 # what warmup.cached() checks
+    _loops = "compiled"
     return time.perf_counter() - t0
 
 
