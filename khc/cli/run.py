@@ -67,27 +67,29 @@ def run(args: argparse.Namespace) -> int:
     from khc.cli._loops import for_run
     from khc.run.planners import planner as make_planner
 
-    for_run(h.options)                      # never waits for the compiled loops' first build
-
-    chosen = make_planner(args.planner, h, cache)
-    out = sys.stderr if args.env == "stdio" else sys.stdout
     try:
         trace = open(args.trace, "w", encoding="utf-8") if args.trace else None  # noqa: SIM115
     except OSError as exc:
         raise UsageError(f"cannot write the trace {args.trace}: {exc.strerror or exc}") from exc
-    episodes = []
+    out = sys.stderr if args.env == "stdio" else sys.stdout
     verbose = args.episodes == 1 and args.format == "text"
+    # the first episode's start, and its line, before the planner's initialisation and the
+    # loading of the solver's loops (~1 s): the run says what it does at once (docs/run.md)
+    first = start if start is not None else _sample_start(rng, model.n_states, goal, paths)
+    if verbose:
+        _announce(model, goal, first, belief, out)
+    for_run(h.options)                      # never waits for the compiled loops' first build
+    chosen = make_planner(args.planner, h, cache)
+    episodes = []
     try:
         for k in range(args.episodes):
-            s0 = start if start is not None else _sample_start(rng, model.n_states, goal, paths)
+            s0 = first if k == 0 else \
+                start if start is not None else _sample_start(rng, model.n_states, goal, paths)
             env = None
             if args.env == "stdio":
                 env = JsonLinesEnvironment.stdio(model)
             elif args.env != "sim":
                 env = JsonLinesEnvironment.spawn(args.env, model)
-            if verbose:
-                print(f"goal {model.states[goal]}, start {model.states[s0]}, belief "
-                      f"{belief if isinstance(belief, str) else 'from file'}", file=out)
             step_fn = _stepper(h, out, trace, k, verbose)
             ep, policy = run_episode(h, goal, s0, belief=belief, env=env, rng=rng,
                                      limits=limits, cache=cache, paths=paths, on_step=step_fn,
@@ -110,6 +112,11 @@ def run(args: argparse.Namespace) -> int:
     elif not verbose:
         _print_summary(summary, out)
     return 0 if all(e.success for e in episodes) or args.episodes > 1 else 1
+
+
+def _announce(model, goal: int, s0: int, belief, out) -> None:
+    print(f"goal {model.states[goal]}, start {model.states[s0]}, belief "
+          f"{belief if isinstance(belief, str) else 'from file'}", file=out, flush=True)
 
 
 def _stepper(h, out, trace, episode: int, verbose: bool):

@@ -192,3 +192,22 @@ def test_a_builds_report_prints_a_dot_while_numba_works(monkeypatch):
     assert set(first[len("  solve_small "):-len(" 31.2 s")]) == {"."}
     assert second in ("  bounds 0.0 s", "  bounds . 0.0 s", "  bounds .. 0.0 s") or \
         set(second[len("  bounds "):-len(" 0.0 s")]) == {"."}
+
+
+def test_khc_run_says_what_it_does_before_loading_the_loops(monkeypatch, capsys, p12):
+    """The run's first line comes before the loops are loaded and the planner initialised
+    (together ~1 s after the imports): what the user sees first does not wait for them."""
+    from khc.cli import _loops
+    from khc.cli.main import main
+
+    seen: list[str] = []
+    real = _loops.for_run
+
+    def spy(options, out=sys.stderr):
+        seen.append(capsys.readouterr().out)
+        return real(options, out)
+
+    monkeypatch.setattr(_loops, "for_run", spy)
+    assert main(["run", str(p12), "--goal", "C12", "--start", "C1"]) == 0
+    assert seen == ["goal C12, start C1, belief known\n"]
+    assert "reached the goal" in capsys.readouterr().out
