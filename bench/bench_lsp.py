@@ -12,7 +12,9 @@ For each file, measured from the moment the ``didChange`` is sent:
   diagnostics, published before grounding) and until the full diagnostics (a pull request,
   answered once grounding and weighing are done for that text);
 - burst: 50 keystrokes sent back to back (typo, fix, typo, ..., fix); the time from the last
-  one until the full diagnostics.
+  one until the full diagnostics;
+- hover after a burst: another such burst, then a hover request at once; the time until its
+  answer (the server answers requests while it catches up).
 
 For reference, ``lint_file`` itself on the same text, in this process ("lint_file alone"): the
 server cannot be faster than that for the full diagnostics. Targets (docs/editors.md): 10k world within 2 s of the last change, paper12 within 100 ms.
@@ -91,7 +93,7 @@ async def _bench(files: dict[str, Path], repeat: int) -> dict[str, dict[str, lis
             return time.perf_counter()
 
         r = results[label] = {"typo": [], "fix (first push)": [], "fix (full)": [],
-                              "burst of 50 (full)": []}
+                              "burst of 50 (full)": [], "hover after a burst": []}
         for _ in range(repeat):
             t0 = edit(True)
             r["typo"].append(await wait_push(uri, version, t0, lambda ds: len(ds) > 0))
@@ -106,6 +108,15 @@ async def _bench(files: dict[str, Path], repeat: int) -> dict[str, dict[str, lis
             report = await pull(uri)
             r["burst of 50 (full)"].append(time.perf_counter() - t0)
             assert not report.items
+            # another burst, and a hover at once: how soon the server answers a request while
+            # it catches up (tests/lsp/test_edits.py checks that it answers, not how soon)
+            for i in range(50):
+                edit(i % 2 == 0)
+            t0 = time.perf_counter()
+            await client.text_document_hover_async(T.HoverParams(
+                text_document=T.TextDocumentIdentifier(uri=uri), position=pos))
+            r["hover after a burst"].append(time.perf_counter() - t0)
+            assert not (await pull(uri)).items
         client.text_document_did_close(T.DidCloseTextDocumentParams(
             T.TextDocumentIdentifier(uri=uri)))
     await client.shutdown_async(None)

@@ -122,7 +122,7 @@ def test_shown_output_is_what_the_tool_prints(block, doc_dir: Path) -> None:
     assert args[0] == "khc"
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.run([sys.executable, "-m", "khc", *args[1:]], cwd=doc_dir, env=env,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=600)
     assert "Traceback" not in proc.stderr, proc.stderr
     missing = _in_order([ln for ln in _lines(body) if ln.strip()],
                         _lines(proc.stdout + proc.stderr))

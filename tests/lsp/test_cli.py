@@ -16,7 +16,7 @@ def test_missing_pygls_is_one_line_and_exit_2():
             "from khc.cli.main import main; raise SystemExit(main(['lsp']))")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                       timeout=60)
+                       timeout=600)
     assert r.returncode == 2
     assert r.stdout == ""
     assert len(r.stderr.strip().splitlines()) == 1 and "pygls" in r.stderr

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import os
+import time
 
 import numpy as np
 import pytest
@@ -28,6 +29,11 @@ REFERENCE = {
 }
 #: The precision the reference was computed to.
 PRECISION = 1e-3
+#: A time limit for solves whose test checks what they converge to: no solve here comes near
+#: it on any machine (they take seconds at most on an idle one), so a slow or busy machine
+#: cannot cut them short. What a limit itself guarantees is tested with a clock that moves
+#: only when read (:class:`Ticking`); wall times are bench/bench_time_limits.py's.
+NO_LIMIT = 600.0
 
 
 @functools.lru_cache(maxsize=None)
@@ -48,3 +54,33 @@ def tiger(discount: float = 0.95):
 @pytest.fixture
 def tiger_model():
     return tiger()
+
+
+class Ticking:
+    """A clock that moves only when read, by one second a read: a solve's time is the count
+    of its looks at the clock, the same on any machine however fast or busy. What a limit
+    guarantees is checked on it by what does not vary (the status, that the solve stopped, how
+    many looks it took after the limit); how far a solve overshoots in wall time depends on
+    the machine and is bench/bench_time_limits.py's."""
+
+    def __init__(self) -> None:
+        self.reads = 0
+
+    def __call__(self) -> float:
+        self.reads += 1
+        return float(self.reads)
+
+
+#: Looks at the clock a solve may take after its limit passed: the one that sees it, the
+#: ends of the loops it was in, and building the result.
+AFTER_LIMIT = 8
+
+
+@pytest.fixture
+def ticking(monkeypatch) -> Ticking:
+    """The solvers' clock replaced by a :class:`Ticking` one for the test."""
+    clock = Ticking()
+    # every solver reads time.perf_counter through the module (khc.solvers.base.Clock, the
+    # deadlines of _core and dense); the compiled loops are not run by these solvers
+    monkeypatch.setattr(time, "perf_counter", clock)
+    return clock

@@ -18,7 +18,7 @@ from khc.pomdp import cassandra
 from khc.solvers import dense, get
 from khc.solvers.result import Settings
 
-from .conftest import PRECISION, REFERENCE, load, tiger
+from .conftest import NO_LIMIT, PRECISION, REFERENCE, load, tiger
 from .test_dense import HARD, LOCAL, ROUNDING, SARSOP, _grid_like
 
 loops = dense._kernels()
@@ -39,7 +39,7 @@ def _both(model, settings):
 def test_compiled_solves_of_the_local_pomdps_match_sarsop_and_numpy(path):
     """As ``test_local_pomdps_match_sarsop``, and within the precision of the numpy path."""
     ref = SARSOP[os.path.basename(path)]
-    a, b = _both(cassandra.read(path), Settings(precision=5.0, time_limit=2.0))
+    a, b = _both(cassandra.read(path), Settings(precision=5.0, time_limit=NO_LIMIT))
     assert b.lower >= ref["lower"] - 0.01 * abs(ref["lower"])
     assert b.lower <= ref["upper"] + 1e-3
     assert b.lower <= b.upper + 1e-9
@@ -54,7 +54,8 @@ def test_compiled_solves_bracket_the_reference(name):
     """The public models (most of them grow their belief sets far past the small ones, so
     the small-set solve hands over to the loops of the large sets)."""
     lo, up = REFERENCE[name]
-    r = get("dense", compiled=True).solve(load(name), Settings(time_limit=6, precision=1e-4))
+    r = get("dense", compiled=True).solve(load(name), Settings(time_limit=NO_LIMIT,
+                                                              precision=1e-4))
     assert r.lower <= up + ROUNDING
     assert r.lower >= lo - PRECISION - ROUNDING
     assert r.upper is not None and r.upper >= lo - ROUNDING

@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
 
 from khc.errors import UsageError
 from khc.pomdp.model import from_dense
-from khc.solvers import available, get, solve
+from khc.solvers import available, base, get, solve
 from khc.solvers.result import Settings
 
-from .conftest import load, tiger
+from .conftest import AFTER_LIMIT, NO_LIMIT, load, tiger
 
 ALL = ("sarsop", "perseus", "pbvi", "fib", "qmdp", "dense")
 BOUNDED = ("sarsop", "perseus", "pbvi", "dense")
@@ -22,29 +21,35 @@ BOUNDED = ("sarsop", "perseus", "pbvi", "dense")
 def test_discount_zero_is_the_immediate_reward(solver):
     m = tiger(discount=0.0)
     best = float((m.expected_reward() @ m.start).max())  # listen: -1
-    r = solve(m, solver, Settings(time_limit=2))
+    r = solve(m, solver, Settings(time_limit=NO_LIMIT))
     assert r.lower == pytest.approx(best)
     if r.upper is not None:
         assert r.upper == pytest.approx(best)
 
 
 @pytest.mark.parametrize("solver", ALL)
-def test_discount_one_without_horizon_is_a_clear_error(solver):
+def test_discount_one_without_horizon_is_a_clear_error(solver, monkeypatch):
     m = tiger(discount=1.0)
     reason = get(solver).supports(m)
     assert isinstance(reason, str) and "horizon" in reason
-    t = time.perf_counter()
     with pytest.raises(UsageError, match="horizon"):
         solve(m, solver, Settings(time_limit=2))
-    assert time.perf_counter() - t < 1.0
+    # refused at once: before the solve's clock starts, so nothing of the budget is spent
+    monkeypatch.setattr(base, "Clock", _no_clock)
+    with pytest.raises(UsageError, match="horizon"):
+        solve(m, solver, Settings(time_limit=2))
+
+
+def _no_clock(*args, **kwargs):
+    raise AssertionError("the solve started its clock")
 
 
 @pytest.mark.parametrize("solver", ["pbvi", "qmdp", "fib"])
 def test_discount_one_with_a_horizon(solver):
     m = tiger(discount=1.0)
-    r = solve(m, solver, Settings(time_limit=2, horizon=1))
+    r = solve(m, solver, Settings(time_limit=NO_LIMIT, horizon=1))
     assert r.lower == pytest.approx(-1.0)  # one step: listen
-    r2 = solve(m, solver, Settings(time_limit=2, horizon=2))
+    r2 = solve(m, solver, Settings(time_limit=NO_LIMIT, horizon=2))
     if solver == "pbvi":  # two steps: listen, then open on the heard side: -1 + 0.85*10 - 0.15*100
         assert r2.lower == pytest.approx(-2.0)
     else:
@@ -64,7 +69,7 @@ def _single(reward: float, discount: float):
 
 @pytest.mark.parametrize("solver", ALL)
 def test_single_state(solver):
-    r = solve(_single(1.0, 0.9), solver, Settings(time_limit=2))
+    r = solve(_single(1.0, 0.9), solver, Settings(time_limit=NO_LIMIT))
     assert r.lower == pytest.approx(10.0, abs=1e-3)
     assert r.upper is None or r.upper == pytest.approx(10.0, abs=1e-3)
 
@@ -76,34 +81,33 @@ def test_absorbing_loop(solver):
     Z = np.ones((2, 2, 1))
     R = np.array([[5.0, 0.0], [-1.0, 0.0]])
     m = from_dense(["s0", "goal"], ["a", "b"], ["o"], T, Z, R, 0.95, start=np.array([1.0, 0.0]))
-    r = solve(m, solver, Settings(time_limit=2))
+    r = solve(m, solver, Settings(time_limit=NO_LIMIT))
     assert r.lower == pytest.approx(5.0, abs=1e-3)
 
 
+@pytest.mark.parametrize("looks", [10, 40])
 @pytest.mark.parametrize("solver", BOUNDED)
-def test_time_limit_is_honoured(solver):
+def test_time_limit_is_honoured(solver, looks, ticking):
     m = load("Hallway2.pomdp")
-    limit = 1.5
-    t = time.perf_counter()
-    r = solve(m, solver, Settings(time_limit=limit, precision=1e-9))
-    wall = time.perf_counter() - t
+    r = solve(m, solver, Settings(time_limit=float(looks), precision=1e-9))
     assert r.status == "time_limit"
-    assert wall <= limit * 1.1, wall
-    assert r.time_s <= limit * 1.1
+    assert r.iterations >= 1
+    assert looks <= ticking.reads <= looks + AFTER_LIMIT
+    assert r.time_s <= looks + AFTER_LIMIT
 
 
-def test_fib_time_limit_on_a_large_model():
-    m = load("TagAvoid.pomdp")
-    t = time.perf_counter()
-    r = solve(m, "fib", Settings(time_limit=0.5, precision=1e-12))
-    assert time.perf_counter() - t <= 0.55 + 0.5  # plus the one QMDP solve it starts from
+@pytest.mark.parametrize("looks", [10, 40])
+def test_fib_time_limit_on_a_large_model(looks, ticking):
+    r = solve(load("TagAvoid.pomdp"), "fib", Settings(time_limit=float(looks), precision=1e-12))
+    assert r.status == "time_limit"
+    assert looks <= ticking.reads <= looks + AFTER_LIMIT
     assert r.upper is not None
 
 
 @pytest.mark.parametrize("solver", BOUNDED)
 def test_same_seed_same_policy(solver):
     m = load("4x3.95.POMDP")
-    s = Settings(time_limit=30, max_iterations=4, seed=5, belief_points=200)
+    s = Settings(time_limit=NO_LIMIT, max_iterations=4, seed=5, belief_points=200)
     a, b = solve(m, solver, s), solve(m, solver, s)
     assert a.status == "iteration_limit" or a.status == b.status
     assert a.policy.alphas.tobytes() == b.policy.alphas.tobytes()
@@ -119,7 +123,7 @@ def test_registry():
 
 
 def test_result_records_its_settings():
-    s = Settings(time_limit=3, precision=0.01, seed=9)
+    s = Settings(time_limit=NO_LIMIT, precision=0.01, seed=9)
     r = solve(tiger(), "sarsop", s)
     assert r.settings == s and r.discount == 0.95
     assert r.status == "precision_reached" and r.gap <= 0.01

@@ -5,7 +5,6 @@ from __future__ import annotations
 import glob
 import json
 import os
-import time
 
 import numpy as np
 import pytest
@@ -14,7 +13,7 @@ from khc.pomdp import cassandra
 from khc.solvers import get, solve
 from khc.solvers.result import Settings
 
-from .conftest import PRECISION, REFERENCE, load, tiger
+from .conftest import AFTER_LIMIT, NO_LIMIT, PRECISION, REFERENCE, load, tiger
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(__file__)))
 LOCAL = sorted(glob.glob(os.path.join(ROOT, "bench", "data", "local", "*.pomdp")))
@@ -28,7 +27,7 @@ ROUNDING = 5e-4
 @pytest.mark.parametrize("name", sorted(REFERENCE))
 def test_bounds_bracket_the_reference(name):
     lo, up = REFERENCE[name]
-    r = solve(load(name), "dense", Settings(time_limit=6, precision=1e-4))
+    r = solve(load(name), "dense", Settings(time_limit=NO_LIMIT, precision=1e-4))
     assert r.lower <= up + ROUNDING, "a lower bound above the optimal value"
     assert r.lower >= lo - PRECISION - ROUNDING, f"{r.lower} is more than {PRECISION} below {lo}"
     assert r.upper is not None and r.upper >= lo - ROUNDING
@@ -49,7 +48,7 @@ def test_corpus_is_there():
 def test_local_pomdps_match_sarsop(path):
     """Within 1% of sarsop's 20 s lower bound, never above its upper bound."""
     ref = SARSOP[os.path.basename(path)]
-    r = solve(cassandra.read(path), "dense", Settings(precision=5.0, time_limit=2.0))
+    r = solve(cassandra.read(path), "dense", Settings(precision=5.0, time_limit=NO_LIMIT))
     assert r.lower >= ref["lower"] - 0.01 * abs(ref["lower"])
     assert r.lower <= ref["upper"] + 1e-3
     assert r.lower <= r.upper + 1e-9
@@ -76,13 +75,12 @@ def test_deterministic_whatever_the_seed():
     assert a.lower == b.lower and a.upper == b.upper
 
 
-def test_honours_a_tiny_time_limit():
+def test_honours_a_tiny_time_limit(ticking):
+    """A limit of two looks at the clock: the solve stops at once, with valid bounds."""
     m = cassandra.read(LOCAL[18])  # one of the hard (sigma 1.0, level 3) models
-    solve(m, "dense", Settings(time_limit=0.5))  # warm up imports
-    t = time.perf_counter()
-    r = solve(m, "dense", Settings(time_limit=0.002, precision=1e-6))
-    assert time.perf_counter() - t < 0.05
+    r = solve(m, "dense", Settings(time_limit=2.0, precision=1e-6))
     assert r.status == "time_limit"
+    assert ticking.reads <= 2 + AFTER_LIMIT
     assert r.lower <= r.upper
 
 
@@ -173,15 +171,17 @@ def _solves_with(monkeypatch, path, name, values):
     return out
 
 
+#: Sweeps within which the hard models of the next test settle (they take 21-25).
+SETTLED = 60
+
+
 @pytest.mark.parametrize("path", HARD[4:7], ids=os.path.basename)
-def test_hard_models_settle_well_below_the_limit_deterministically(path):
+def test_hard_models_settle_in_a_few_sweeps_deterministically(path):
     """σ = 1.0 models that used to run to the 2 s limit (sweeps that never settled)."""
     m = cassandra.read(path)
-    s = Settings(precision=5.0, time_limit=2.0)
-    solve(m, "dense", s)
-    t = time.perf_counter()
+    # settled: in a few tens of sweeps (25 or fewer now), whatever the machine's speed
+    s = Settings(precision=5.0, time_limit=NO_LIMIT, max_iterations=SETTLED)
     a = solve(m, "dense", s)
-    assert time.perf_counter() - t < 0.5
     assert a.status in ("converged", "precision_reached")
     assert a.lower <= a.upper + 1e-9
     b = solve(m, "dense", s)

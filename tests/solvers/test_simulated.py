@@ -8,7 +8,7 @@ from khc.solvers import solve
 from khc.solvers.belief import evaluate
 from khc.solvers.result import Settings
 
-from .conftest import load
+from .conftest import NO_LIMIT, load
 
 CASES = [  # (model, solver, seed, episodes, horizon)
     ("Tiger.pomdp", "sarsop", 0, 1500, 150),
@@ -23,6 +23,8 @@ CASES = [  # (model, solver, seed, episodes, horizon)
 @pytest.mark.parametrize("name, solver, seed, episodes, horizon", CASES)
 def test_lower_bound_agrees_with_simulation(name, solver, seed, episodes, horizon):
     m = load(name)
-    r = solve(m, solver, Settings(time_limit=3, seed=seed, belief_points=1000))
+    # NO_LIMIT: the policy, and so the simulation it is checked against, is the same on any
+    # machine (a limit that binds would stop it wherever the machine got to)
+    r = solve(m, solver, Settings(time_limit=NO_LIMIT, seed=seed, belief_points=1000))
     ev = evaluate(m, r.policy, episodes=episodes, horizon=horizon, seed=seed)
     assert ev.ci_low <= r.lower <= ev.ci_high, (r.lower, ev)
