@@ -499,8 +499,10 @@ def test_worker_processes_give_the_same_artefact(tmp_path, run_khc) -> None:
     outs = []
     for jobs in ("1", "2"):
         out = tmp_path / f"j{jobs}.hpomdp"
+        # a time limit no solve reaches: one that stopped where a slow machine got to would
+        # make the two artefacts differ for a reason that is not the workers'
         code, stdout, err = run_khc("compile", str(world), "-o", str(out), "--no-cache",
-                                    "--jobs", jobs, "--format", "json")
+                                    "--jobs", jobs, "--format", "json", "--time-limit", "600")
         assert code == 0, err
         summary = json.loads(stdout)
         assert summary["jobs"] == int(jobs)

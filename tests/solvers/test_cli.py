@@ -16,7 +16,8 @@ TIGER = os.path.join(DATA, "Tiger.pomdp")
 
 def test_solve_json_and_evaluate(tmp_path, capsys):
     pol = tmp_path / "tiger.npz"
-    assert main(["solve", TIGER, "--time-limit", "3", "--format", "json", "-o", str(pol)]) == 0
+    # a limit no machine reaches: the test checks where sarsop converges, not how fast
+    assert main(["solve", TIGER, "--time-limit", "600", "--format", "json", "-o", str(pol)]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("lower", "upper", "time_s", "alphas", "status", "solver"):
         assert key in out
@@ -29,7 +30,7 @@ def test_solve_json_and_evaluate(tmp_path, capsys):
 
 
 def test_solve_text_prints_progress_and_summary(capsys):
-    assert main(["solve", TIGER, "--solver", "pbvi", "--time-limit", "2"]) == 0
+    assert main(["solve", TIGER, "--solver", "pbvi", "--time-limit", "600"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].split() == ["time", "lower", "upper", "gap", "#alpha", "#beliefs"]
     assert len(lines) >= 3 and lines[-1].startswith("pbvi: ")
