@@ -339,7 +339,9 @@ def test_deduplicating_successors_or_not_changes_no_policy(path, monkeypatch):
 
 def test_the_best_vectors_in_blocks_of_rows_are_those_of_the_whole_product(monkeypatch):
     """Searched in blocks of rows (a product too large for the cache), every row's best vector
-    and value are those of the whole product, ties (repeated vectors) included."""
+    is that of the whole product, ties (repeated vectors) included, and its value the same to
+    the last bits: BLAS may sum a block's product in another order than the whole one's (a
+    7-row block differed from the 1000-row product in the last bit on this machine's CPU)."""
     from khc.solvers import dense
 
     rng = np.random.default_rng(3)
@@ -353,7 +355,7 @@ def test_the_best_vectors_in_blocks_of_rows_are_those_of_the_whole_product(monke
         monkeypatch.setattr(dense, "BLOCK_ENTRIES", entries)
         ku, best = dense._best_vectors(X, GT, rows)
         assert (ku == vals.argmax(axis=1)).all() and (ku < 45).all()
-        assert best.tobytes() == vals[rows, ku].tobytes()
+        np.testing.assert_allclose(best, vals[rows, ku], rtol=1e-14, atol=0)
 
 
 @pytest.mark.parametrize("path", [p for p in LOCAL if "s1.0-L3" in p], ids=os.path.basename)
