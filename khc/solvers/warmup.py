@@ -25,6 +25,7 @@ import os
 import pickle
 import subprocess
 import sys
+import time
 from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
@@ -145,8 +146,6 @@ def build(progress: Callable[[str, float | None], None] | None = None) -> float:
     waits first for a build running in another process (then it only loads). ``progress`` as
     :func:`khc.solvers.dense.load_compiled`'s, and ``progress("waiting", None)`` before a
     wait. Returns the seconds it took."""
-    import time
-
     from khc.solvers import dense
 
     report = progress or (lambda name, seconds: None)
@@ -167,8 +166,6 @@ def build(progress: Callable[[str, float | None], None] | None = None) -> float:
 
 def main() -> int:
     """The background build: at low priority, and nothing to do where another build runs."""
-    import time
-
     os.nice(NICENESS)
     # another process may hold the lock for a moment only, to see whether a build runs
     # (:func:`building`): a build holds it for longer than these tries
