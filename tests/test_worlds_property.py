@@ -215,21 +215,24 @@ def test_drawn_regressions(path: Path) -> None:
         assert ep.final in range(len(states))
 
 
-#: Requests on kept worlds that fail without an internal error, for reasons outside this
-#: test's scope (the run's arrival rule): each is expected to succeed in at least 90 % of 20
-#: episodes, and is marked xfail (strict) until it does. The file's header says why it fails.
-OPEN = [
+#: Requests on kept worlds that failed without an internal error: each must succeed in at
+#: least 90 % of 20 episodes. Those still open, for reasons outside this test's scope (the
+#: run's arrival rule), carry the reason and are marked xfail (strict) until they do. The
+#: file's header says why each failed.
+REQUESTS = [
     ("box_corridor_arrival", "C2-nothing", "C1-nothing", "known",
      "the arrival lookahead has no action that looks at the robot's cell without leaving it"),
-    ("box_split_siblings", "C3-box", "C1-nothing", "known",
-     "the way to the goal leaves its sibling group and their neighbours: control bounces"),
+    # fixed by planning a split node of the state space tree as its parts (docs/hierarchy.md)
+    ("box_split_siblings", "C3-box", "C1-nothing", "known", None),
+    ("box_split_siblings", "C3-box", "C1-nothing", "uniform", None),
 ]
 
 
 @pytest.mark.parametrize("name, goal, start, belief", [
-    pytest.param(n, g, s, b, marks=pytest.mark.xfail(strict=True, reason=why), id=f"{n}-{g}")
-    for n, g, s, b, why in OPEN])
-def test_open_drawn_failures(name: str, goal: str, start: str, belief: str) -> None:
+    pytest.param(n, g, s, b, id=f"{n}-{g}-{b}",
+                 marks=[pytest.mark.xfail(strict=True, reason=why)] if why else [])
+    for n, g, s, b, why in REQUESTS])
+def test_drawn_requests_succeed(name: str, goal: str, start: str, belief: str) -> None:
     import numpy as np
 
     import khc
