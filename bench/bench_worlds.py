@@ -17,8 +17,9 @@ least 0.95; for a world with its own basic module, a weight of 0.87 or more for 
 reached, ``DrawnWorld.sharp``), also split by one and two variables. Box worlds whose box is observed with less
 than 0.95 accuracy are left out of that figure and counted on their own: there no affordable
 action can make the belief in the box reach the arrival confidence
-(``DrawnWorld.well_observed``), and so are worlds with a group the open pairs inside it do not
-join (KH805, which docs/hierarchy.md says HP does not handle). ``--keep DIR`` writes every failing world's
+(``DrawnWorld.well_observed``). Worlds with a group the open pairs inside it do not join
+(KH805: khc plans it as its parts, docs/hierarchy.md) are in that figure, and their success
+is also printed on its own. ``--keep DIR`` writes every failing world's
 ``.kh`` file (and its traceback) there, to be minimised into ``tests/data/drawn/``. Exit status
 1 when a figure misses its bar.
 """
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     # box worlds whose cell is observed well, left out of the bar for their box accuracy
     tally = {"one variable": [0, 0], "two variables": [0, 0]}
     noisy_box = [0, 0]
-    split = [0, 0]  # connected worlds with a group split (KH805): not handled by HP
+    split = [0, 0]  # connected worlds with a group split (KH805), also in the bar
     everywhere = [0, 0]
     failures: dict[str, int] = {}
     by_planner = {kind: [0, 0] for kind in planners}  # connected, well-observed worlds
@@ -96,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             if out.connected and split_nodes(world):
                 split[0] += out.successes
                 split[1] += out.episodes
-            elif out.connected and world.well_observed:
+            if out.connected and world.well_observed:
                 cell = tally["two variables" if world.load else "one variable"]
                 cell[0] += out.successes
                 cell[1] += out.episodes
@@ -157,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{kind} {won / ran:.3f}" if ran else f"{kind} -" for kind, (won, ran) in by_planner.items()))
     print("  box accuracy < 0.95 (not in the bar) "
           + (f"{noisy_box[0] / noisy_box[1]:.3f} of {noisy_box[1]}" if noisy_box[1] else "-"))
-    print("  split groups, KH805 (not in the bar) "
+    print("  split groups (KH805), connected "
           + (f"{split[0] / split[1]:.3f} of {split[1]}" if split[1] else "-"))
     print("success (all)       " + (f"{figures['success_all']:.3f}" if everywhere[1] else "-"))
     if failures:

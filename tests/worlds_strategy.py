@@ -25,7 +25,7 @@ failure to a small world) or a seeded ``random.Random`` in ``bench/bench_worlds.
   observation that weighs the cell reached with ``seen``);
 - **cut in two**: a connected region loses every open pair to the rest (KH804 expected);
 - **a split group**: one cell moved into a group of cells it has no open pair to (KH805
-  expected, :func:`split_nodes`: HP does not handle it, docs/hierarchy.md).
+  expected, :func:`split_nodes`; khc plans the group as its parts, docs/hierarchy.md).
 
 :func:`try_world` is the property: the world lints with no error (KH804 exactly when it is
 cut, else KH805 exactly at the abstract values the drawing splits), compiles, its bottom POMDP is the one the drawing meant (the same states, the same
@@ -667,11 +667,14 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int,
     if any(d.code == DISCONNECTED_STATES for d in diagnostics) != world.cut:
         out.problems.append(f"lint: {'no ' if world.cut else ''}{DISCONNECTED_STATES} "
                             f"on a {'cut' if world.cut else 'connected'} world")
-    # KH805 is said of a connected world only, for each abstract value the drawing splits
+    # KH805 is said of a connected world only: with one variable, for each abstract value the
+    # drawing splits; with a box, of nodes of the state space tree (``A2-box``), which the
+    # box's own rules may split where the cells are whole (tests/test_split.py checks those),
+    # so there every node the drawing splits must be among them
     split = {m.group(1) for d in diagnostics if d.code == SPLIT_NODE
-             and (m := re.match(r"the values under (\S+) cannot", d.message))}
+             and (m := re.match(r"the (?:values|states) under ([^\s-]+)\S* cannot", d.message))}
     expected = set() if world.cut else split_nodes(world)
-    if split != expected:
+    if split != expected if world.load is None else not expected <= split:
         out.problems.append(f"lint: {SPLIT_NODE} at {sorted(split)}, but the drawing splits "
                             f"{sorted(expected)}")
     try:
