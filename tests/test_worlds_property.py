@@ -225,6 +225,9 @@ REQUESTS = [
     # fixed by planning a split node of the state space tree as its parts (docs/hierarchy.md)
     ("box_split_siblings", "C3-box", "C1-nothing", "known", None),
     ("box_split_siblings", "C3-box", "C1-nothing", "uniform", None),
+    ("box_uniform_bounce", "C1-box", "C4-box", "uniform",
+     "from a uniform belief a split node's policy terminates where the level below asks for "
+     "help: control bounces"),
 ]
 
 
