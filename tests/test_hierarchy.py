@@ -263,16 +263,81 @@ def test_changing_one_wall_resolves_only_what_changed(tmp_path, run_khc) -> None
     assert 0 < b["solved"] < a["abstract_actions"]
 
 
-def test_alpha_vectors_are_stored_and_the_rest_deflated(compiled_p12) -> None:
-    """Alpha vectors (float64 values that barely deflate) are stored as they are; every other
-    member is deflated, and loading reads both."""
-    _, good = compiled_p12
+def test_artefact_is_a_handful_of_stored_members(compiled_p12) -> None:
+    """Arrays packed per level: the members are the manifest, the bottom, each SST level and,
+    for a level with abstract actions, its index and its pack -- not one per abstract action
+    -- and every one is stored, so that a reader slices the file."""
+    h, good = compiled_p12
     with zipfile.ZipFile(good) as z:
-        kinds = {i.filename: i.compress_type for i in z.infolist()}
-    alphas = [n for n in kinds if n.endswith(".alphas.npy")]
-    assert alphas and all(kinds[n] == zipfile.ZIP_STORED for n in alphas)
-    assert all(t == zipfile.ZIP_DEFLATED for n, t in kinds.items() if n not in alphas)
-    assert len(khc.load(good).actions) == len(alphas)
+        infos = z.infolist()
+    names = [i.filename for i in infos]
+    assert names[0] == "manifest.json" and names[1:] == sorted(names[1:])
+    with_actions = sorted({a.level for a in h.actions})
+    assert set(names) == {"manifest.json", "bottom.json", "bottom.bin",
+                          *(f"levels/{d}.json" for d in range(h.sst.depth + 1)),
+                          *(f"levels/{d}.actions.json" for d in with_actions),
+                          *(f"levels/{d}.aa.bin" for d in with_actions)}
+    assert len(names) == 3 + h.sst.depth + 1 + 2 * len(with_actions) < len(h.actions)
+    assert all(i.compress_type == zipfile.ZIP_STORED for i in infos)
+
+
+def test_loading_reads_no_abstract_action_until_one_is_used(compiled_p12) -> None:
+    h, good = compiled_p12
+    loaded = khc.load(good)
+    assert loaded.actions.loaded == 0
+    assert [loaded.models[d].actions for d in range(1, h.sst.depth)] == \
+        [h.models[d].actions for d in range(1, h.sst.depth)]
+    policy = loaded.plan("C12", start="C1")
+    rng = np.random.default_rng(0)
+    bottom = loaded.bottom.model
+    state = bottom.states.index("C1")
+    for _ in range(3):
+        a = bottom.actions.index(policy.act())
+        state = int(rng.choice(bottom.n_states, p=np.asarray(bottom.T[a][[state]].todense()
+                                                             ).ravel()))
+        policy.observe(int(rng.choice(bottom.n_observations,
+                                      p=np.asarray(bottom.Z[a][[state]].todense()).ravel())))
+    # a request runs one abstract action per level above the bottom, not all of them
+    assert 0 < loaded.actions.loaded < len(h.actions)
+
+
+def test_load_round_trips(compiled_p12) -> None:
+    """compile -> write -> load gives the same hierarchy: bottom POMDP, levels, every abstract
+    action's local POMDP and policy, and the same plans."""
+    h, out = compiled_p12
+    loaded = khc.load(out)
+    assert [a.name for a in loaded.actions] == [a.name for a in h.actions]
+    for x, y in zip(loaded.actions, h.actions):
+        assert np.array_equal(x.alphas, y.alphas) and x.counts == y.counts
+        assert np.array_equal(x.alpha_actions, y.alpha_actions)
+        for which in ("T", "Z", "R"):
+            assert np.array_equal(x.local.model.stack(which), y.local.model.stack(which))
+        assert (x.local.model.states, x.local.model.actions, x.local.model.observations) == \
+            (y.local.model.states, y.local.model.actions, y.local.model.observations)
+        for f in ("states", "actions", "observations", "goal"):
+            assert np.array_equal(getattr(x.local, f), getattr(y.local, f))
+        assert (x.source, x.target, x.level, x.key, x.mean_steps, x.lower, x.upper,
+                x.status) == (y.source, y.target, y.level, y.key, y.mean_steps, y.lower,
+                              y.upper, y.status)
+    a, b = loaded.bottom, h.bottom
+    assert (a.model.states, a.model.actions, a.model.observations) == \
+        (b.model.states, b.model.actions, b.model.observations)
+    for which in ("T", "Z", "R"):
+        for m1, m2 in zip(getattr(a.model, which), getattr(b.model, which)):
+            assert type(m1) is type(m2) and (abs(m1 - m2)).max() == 0
+    assert np.array_equal(a.nonexec, b.nonexec) and np.array_equal(a.state_values,
+                                                                   b.state_values)
+    assert a.values == b.values and a.variables == b.variables
+    for x, y in zip(loaded.sst.levels, h.sst.levels):
+        assert x.names == y.names and np.array_equal(x.parent, y.parent)
+        assert all(np.array_equal(p, q) for p, q in zip(x.neighbours, y.neighbours))
+    for d in range(1, h.sst.depth):
+        assert (loaded.models[d].T[0] != h.models[d].T[0]).nnz == 0
+        assert np.array_equal(loaded.models[d].steps, h.models[d].steps)
+    p1, p2 = loaded.plan("C12", start="C1"), h.plan("C12", start="C1")
+    for x, y in zip(p1.policies, p2.policies):
+        assert x.name == y.name and np.array_equal(x.alphas, y.alphas)
+    assert p1.act() == p2.act()
 
 
 # ---- damaged artefacts ----------------------------------------------------------------------
@@ -297,57 +362,153 @@ def _manifest_edit(change):
     return edit
 
 
+def _repack(src: Path, dst: Path, edit) -> None:
+    """Rewrite an artefact with ``edit(members)`` applied and its checksums made consistent
+    again (what a careful forger would do: only the limits catch it)."""
+    with zipfile.ZipFile(src) as z:
+        members = {i.filename: z.read(i.filename) for i in z.infolist()}
+    manifest = json.loads(members.pop("manifest.json"))
+    del manifest["members"]
+    edit(members)
+    dst.write_bytes(artefact.to_bytes(members, manifest))
+
+
+def _member_start(path: Path, name: str) -> int:
+    with zipfile.ZipFile(path) as z:
+        info = z.getinfo(name)
+    raw = path.read_bytes()
+    n, m = int.from_bytes(raw[info.header_offset + 26:info.header_offset + 28], "little"), \
+        int.from_bytes(raw[info.header_offset + 28:info.header_offset + 30], "little")
+    return info.header_offset + 30 + n + m
+
+
+def _flip(path: Path, dst: Path, at: int) -> None:
+    data = bytearray(path.read_bytes())
+    data[at] ^= 0xFF
+    dst.write_bytes(bytes(data))
+
+
 @pytest.mark.parametrize("damage,reason", [
-    ("truncate", "damaged"), ("flip", "damaged"), ("remove", "missing"), ("newer", "newer"),
-    ("foreign", "not a khc"), ("bomb", "zip bomb"), ("text", "not a zip"),
-    ("extra", "unexpected member"),
+    ("truncate", "damaged"), ("flip-manifest", "damaged"), ("flip-bottom", "checksum"),
+    ("remove", "missing"), ("newer", "newer"), ("foreign", "not a khc"),
+    ("deflated", "zip bomb"), ("text", "not a zip"), ("extra", "unexpected member"),
+    ("odd-name", "unexpected member"), ("short", "wrong size"),
 ])
 def test_damaged_artefact_is_refused(compiled_p12, tmp_path, run_khc, damage, reason) -> None:
+    """Refused when opened (``khc inspect`` reads only the manifest) or, for a member's bytes,
+    before the member is used (``khc.load`` reads the bottom and the levels)."""
     _, good = compiled_p12
     bad = tmp_path / "bad.hpomdp"
     data = good.read_bytes()
     if damage == "truncate":
         bad.write_bytes(data[: len(data) // 2])
-    elif damage == "flip":
-        with zipfile.ZipFile(good) as z:
-            info = z.getinfo("aa/0.alphas.npy")
-        off = info.header_offset + 30 + len(info.filename) + 5
-        flipped = bytearray(data)
-        flipped[off] ^= 0xFF
-        bad.write_bytes(bytes(flipped))
+    elif damage == "flip-manifest":
+        _flip(good, bad, _member_start(good, "manifest.json") + 20)
+    elif damage == "flip-bottom":
+        _flip(good, bad, _member_start(good, "bottom.bin") + 5)
     elif damage == "remove":
-        _rezip(good, bad, lambda items: [x for x in items if x[0].filename != "aa/1.json"])
+        _rezip(good, bad, lambda items: [x for x in items if x[0].filename != "levels/2.json"])
     elif damage == "newer":
         _rezip(good, bad, _manifest_edit(lambda m: m.update(format_version=99)))
     elif damage == "foreign":
         _rezip(good, bad, _manifest_edit(lambda m: m.update(format="something-else")))
-    elif damage == "bomb":
-        def add_bomb(items):
-            info = zipfile.ZipInfo("aa/0.json")
-            info.compress_type = zipfile.ZIP_DEFLATED
-            return [(i, d) if i.filename != "aa/0.json" else (info, b"0" * (64 << 20))
-                    for i, d in items]
-        _rezip(good, bad, add_bomb)
+    elif damage == "deflated":
+        def deflate(items):
+            for info, d in items:
+                if info.filename == "levels/3.aa.bin":
+                    info.compress_type = zipfile.ZIP_DEFLATED
+                yield info, d
+        _rezip(good, bad, lambda items: list(deflate(items)))
     elif damage == "text":
         bad.write_text("states: 3\n")
     elif damage == "extra":
         _rezip(good, bad, lambda items: items + [(zipfile.ZipInfo("payload.py"), b"x")])
+    elif damage == "odd-name":
+        _repack(good, bad, lambda members: members.update({"../levels/9.json": b"{}"}))
+    elif damage == "short":
+        _rezip(good, bad, lambda items: [(i, d[:-1] if i.filename == "levels/1.json" else d)
+                                         for i, d in items])
     code, out, err = run_khc("inspect", str(bad))
+    if damage == "flip-bottom":
+        assert code == 0, err            # inspect reads the manifest, not the bottom
+        code, out, err = run_khc("run", str(bad), "--goal", "C12", "--start", "C1")
     assert code == 2, (code, out, err)
     assert reason in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
-    with pytest.raises(khc.errors.InputError):
+    with pytest.raises(khc.errors.InputError, match=reason):
         khc.load(bad)
 
 
-def test_load_round_trips(compiled_p12) -> None:
-    h, out = compiled_p12
-    loaded = khc.load(out)
-    assert [a.name for a in loaded.actions] == [a.name for a in h.actions]
-    for x, y in zip(loaded.actions, h.actions):
-        assert np.array_equal(x.alphas, y.alphas) and x.counts == y.counts
-        assert np.array_equal(np.stack(x.local.model.T), np.stack(y.local.model.T))
-    assert loaded.sst.levels[3].names == h.sst.levels[3].names
+def _damage_chunk(good: Path, bad: Path, name: str) -> None:
+    """Flip one byte inside abstract action ``name``'s chunk (its local POMDP's part)."""
+    with zipfile.ZipFile(good) as z:
+        for info in z.infolist():
+            if info.filename.endswith(".actions.json"):
+                for s in json.loads(z.read(info))["abstract_actions"]:
+                    if s["name"] == name:
+                        pack = info.filename.replace(".actions.json", ".aa.bin")
+                        at = s["chunk"]["offset"] + s["chunk"]["model"] // 2
+    _flip(good, bad, _member_start(good, pack) + at)
+
+
+def test_damaged_abstract_action_is_refused_when_used(compiled_p12, tmp_path, run_khc) -> None:
+    """A damaged byte in one abstract action's chunk: opening does not read it, a run that
+    uses it is refused in one line (exit 2) before the chunk is used, --verify finds it."""
+    _, good = compiled_p12
+    bad = tmp_path / "bad.hpomdp"
+    _damage_chunk(good, bad, "B1_to_B2")
+    assert run_khc("inspect", str(bad))[0] == 0
+    code, _, err = run_khc("inspect", "--verify", str(bad))
+    assert code == 2 and "B1_to_B2" in err and "checksum" in err
+    assert len(err.strip().splitlines()) == 1
+    code, _, err = run_khc("run", str(bad), "--goal", "C12", "--start", "C1")
+    assert code == 2, err
+    assert "B1_to_B2 fails its checksum" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    # a request that stays in building 1 never needs it
+    code, _, err = run_khc("run", str(bad), "--goal", "C2", "--start", "C1")
+    assert code == 0, err
+    loaded = khc.load(bad)
+    k = next(n for n, s in enumerate(loaded.actions.summaries) if s.name == "B1_to_B2")
+    with pytest.raises(khc.errors.InputError, match="checksum"):
+        loaded.actions[k]
+    assert run_khc("inspect", "--verify", str(good))[0] == 0
+
+
+@pytest.mark.parametrize("declared,reason", [(-1, "zip bomb"), (2 << 30, "would expand")])
+def test_abstract_action_that_expands_past_its_index_is_refused(
+        compiled_p12, tmp_path, declared, reason) -> None:
+    """A chunk consistent with every checksum whose model expands to more than the index
+    declares (or past the 1 GiB cap) is refused, and never decompressed past that."""
+    _, good = compiled_p12
+    bad = tmp_path / "bomb.hpomdp"
+
+    def edit(members):
+        doc = json.loads(members["levels/1.actions.json"])
+        at = doc["abstract_actions"][0]["chunk"]
+        at["model_raw"] = at["model_raw"] + declared if declared < 0 else declared
+        members["levels/1.actions.json"] = json.dumps(doc).encode()
+    _repack(good, bad, edit)
+    loaded = khc.load(bad)
+    n = loaded.level_actions(1)[0]
+    with pytest.raises(khc.errors.InputError, match=reason):
+        loaded.actions[n]
+
+
+def test_older_artefact_asks_for_a_recompile(tmp_path, run_khc) -> None:
+    """An artefact khc wrote in format 1 (one zip member per array: tests/data/artefact,
+    written by khc before the packed layout) is refused in one line, exit 2."""
+    old = ROOT / "tests" / "data" / "artefact" / "format1_paper12.hpomdp"
+    with zipfile.ZipFile(old) as z:
+        assert json.loads(z.read("manifest.json"))["format_version"] == 1
+        assert "aa/0.alphas.npy" in z.namelist()
+    for command in (["inspect", str(old)], ["run", str(old), "--goal", "C12", "--start", "C1"]):
+        code, _, err = run_khc(*command)
+        assert code == 2 and "Traceback" not in err
+        assert len(err.strip().splitlines()) == 1
+        assert "older khc (format 1" in err and "recompile" in err
+    with pytest.raises(khc.errors.InputError, match="recompile"):
+        khc.load(old)
 
 
 def test_compile_errors_exit_1_with_diagnostics(tmp_path, run_khc) -> None:

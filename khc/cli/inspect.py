@@ -10,45 +10,66 @@ from pathlib import Path
 
 def register(sub) -> None:
     p = sub.add_parser("inspect", help="summarise a compiled .hpomdp artefact",
-                       description="Verify an artefact and print its levels, abstract actions, "
-                       "solver statistics and where the compile time went.")
+                       description="Print an artefact's levels, abstract actions, solver "
+                       "statistics and where the compile time went. It reads the manifest (and "
+                       "with --format json the levels' summaries), whatever the world's size; "
+                       "--verify checks every byte.")
     p.add_argument("file", metavar="FILE", help="the .hpomdp artefact")
     p.add_argument("--format", choices=("text", "json"), default="text")
+    p.add_argument("--verify", action="store_true",
+                   help="check every member and every abstract action's chunk against its "
+                   "sha256 (reads the whole file)")
     p.set_defaults(run=run)
 
 
-def summary(path: str) -> dict:
+def summary(path: str, *, actions: bool = True, verify: bool = False) -> dict:
+    """What ``khc inspect`` shows: from the manifest, and with ``actions`` every abstract
+    action's summary and each level's first names (the levels' summaries); ``verify`` checks
+    the whole artefact first (:meth:`khc.hierarchy.artefact.Artefact.verify`)."""
+    from khc.errors import InputError
     from khc.hierarchy import artefact
 
     art = artefact.read(path)
+    if verify:
+        art.verify()
     m = art.manifest
-    aas = m["abstract_actions"]
-    bottom = art.pomdp("bottom.pomdp")
-    levels = []
-    depth = len(m["levels"]) - 1
-    for entry in m["levels"][1:]:
-        d = entry["depth"]
-        built_here = [a for a in aas if a["level"] == d]
-        if d == depth:
-            actions, observations = bottom.n_actions, bottom.n_observations
-        else:
-            actions, observations = len(built_here), entry["states"]
-        doc = art.json(f"levels/{d}.json")
-        levels.append({"depth": d, "states": entry["states"], "actions": actions,
-                       "observations": observations, "abstract_actions": len(built_here),
-                       "names": doc["names"][:8]})
-    statuses: dict[str, int] = {}
-    for a in aas:
-        statuses[a["status"]] = statuses.get(a["status"], 0) + 1
+    bottom = m.get("bottom")
+    try:
+        levels, aas, statuses = [], [], {}
+        depth = len(m["levels"]) - 1
+        for entry in m["levels"][1:]:
+            d, count = entry["depth"], entry["abstract_actions"]
+            if d == depth:
+                n_actions, observations = bottom["actions"], bottom["observations"]
+            else:
+                n_actions, observations = count, entry["states"]
+            for k, v in entry.get("solver_status", {}).items():
+                statuses[k] = statuses.get(k, 0) + v
+            level = {"depth": d, "states": entry["states"], "actions": n_actions,
+                     "observations": observations, "abstract_actions": count}
+            if actions:
+                level["names"] = art.json(f"levels/{d}.json")["names"][:8]
+            levels.append(level)
+        if actions:
+            # in the order the compile built them, as khc.load gives them: bottom up
+            for entry in reversed(m["levels"][1:]):
+                if entry["abstract_actions"]:
+                    doc = art.json(f"levels/{entry['depth']}.actions.json")
+                    aas += [{"level": entry["depth"], **{k: a[k] for k in (
+                        "name", "lower", "upper", "status", "mean_steps", "alphas")}}
+                        for a in doc["abstract_actions"]]
+        n_aas = sum(entry["abstract_actions"] for entry in m["levels"])
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise InputError(f"damaged artefact (inconsistent manifest: {exc})", path=path) \
+            from exc
     out = {"path": path, "format_version": m["format_version"], "khc_version": m["khc_version"],
            "sources": m["sources"], "options": m["options"],
            "hierarchy_variable": m["hierarchy_variable"], "levels": levels,
-           "abstract_actions": [{k: a[k] for k in ("name", "level", "lower", "upper", "status",
-                                                  "mean_steps", "alphas")} for a in aas],
-           "solver_status": statuses, "compile": None}
-    from khc.hierarchy.compile import report_path
-
-    report = Path(report_path(path))
+           "n_abstract_actions": n_aas, "solver_status": statuses, "compile": None,
+           "verified": verify}
+    if actions:
+        out["abstract_actions"] = aas
+    report = Path(artefact.report_path(path))
     if report.is_file():  # the last compile's report, when it is still beside the artefact
         try:
             out["compile"] = json.loads(report.read_text(encoding="utf-8"))
@@ -58,7 +79,7 @@ def summary(path: str) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    s = summary(args.file)
+    s = summary(args.file, actions=args.format == "json", verify=args.verify)
     if args.format == "json":
         print(json.dumps(s, indent=1, sort_keys=True))
         return 0
@@ -76,8 +97,10 @@ def run(args: argparse.Namespace) -> int:
     for lv in s["levels"]:
         w(f"  {lv['depth']:>5}  {lv['states']:>6}  {lv['actions']:>7}  {lv['observations']:>12}"
           f"  {lv['abstract_actions']:>16}\n")
-    w(f"\n  {len(s['abstract_actions'])} abstract actions; solver status "
+    w(f"\n  {s['n_abstract_actions']} abstract actions; solver status "
       f"{s['solver_status']}\n")
+    if s["verified"]:
+        w("  every member and abstract action verified (sha256)\n")
     c = s.get("compile")
     if c:
         shared = f", {c['shared']} the same problem as one of those" if c.get("shared") else ""

@@ -1,24 +1,39 @@
-"""The ``.hpomdp`` artefact: a versioned, self-describing zip of the whole hierarchy.
+"""The ``.hpomdp`` artefact: a versioned, self-describing zip of the whole hierarchy, packed per
+level so that a command reads only what it uses.
 
-Members::
+Members (every one stored, not deflated)::
 
-    manifest.json             format, versions, source hashes, options, SST, abstract actions,
-                              statistics, and the sha256 and size of every other member
-    bottom.pomdp              the bottom POMDP (Cassandra format, lossless)
-    bottom/nonexec.npy        (A, S) bool: the action is not executable in the state
-    bottom/state_values.npy   (S, n_vars) value indices of every state
-    levels/<d>.json           SST level d: node names, parents, neighbours; for an internal
-                              level its model (each abstract action's source and row)
-    aa/<n>.json               abstract action n's local POMDP: names and index tables
-    aa/<n>.T.npy, .Z.npy, .R.npy   its matrices (A, S, S), (A, S, O), (A, S, S)
-    aa/<n>.alphas.npy         its policy's alpha vectors; aa/<n>.actions.npy their actions
+    manifest.json              format, versions, sources, options, the levels (sizes, how many
+                               abstract actions, their solver statuses), the bottom's sizes, and
+                               the sha256 and size of every other member
+    bottom.json                the bottom POMDP's names, discount, variables and values, and
+                               the table of its arrays in bottom.bin
+    bottom.bin                 those arrays (T, Z, R per action as csr or dense, start,
+                               nonexec, state_values), one after the other
+    levels/<d>.json            SST level d: node names, parents, neighbours
+    levels/<d>.actions.json    internal level d: every abstract action's summary (source,
+                               target, row, mean steps, bounds, status, key) and where its
+                               chunk lies in levels/<d>.aa.bin, with the chunk's sha256
+    levels/<d>.aa.bin          one chunk per abstract action: its local POMDP (zlib), then its
+                               policy (alpha vectors and their actions, raw)
 
-Same input and seed give the same bytes: members are sorted, JSON is canonical, zip entries
-carry a fixed timestamp, and what describes one compile rather than the hierarchy (wall-clock
-times, how many abstract actions were solved or taken from the cache) stays out: it goes to a
-``.compile.json`` report beside the artefact. Loading never executes code (no pickle: ``allow_pickle=False``), checks
-the format and version, every member's size and checksum, and refuses anything else with a
-one-line reason (:class:`khc.errors.InputError`, exit code 2).
+Why stored members and chunks (docs/hierarchy.md, "The artefact"): a stored member is a byte
+range of the file, so the reader maps the file and slices it; one abstract action is one
+slice, verified and decompressed when a run first uses it. Opening costs the central
+directory and the manifest — a dozen members, whatever the world's size — and the dense local
+matrices, mostly zeros, still shrink to a few per cent through their chunk's zlib.
+
+Integrity: the manifest carries its zip CRC-32 (checked when it is read); every other member's
+sha256 is in the manifest and checked before the member is first used; a level's chunks are
+each checked against the sha256 in the level's ``actions.json`` (itself checked whole) before
+the chunk is used, so a run pays for what it reads, not for the whole file
+(:meth:`Artefact.verify` checks every byte, ``khc inspect --verify``). Same input and seed
+give the same bytes: members are sorted, JSON is canonical, zip entries carry a fixed
+timestamp, and what describes one compile rather than the hierarchy (wall-clock times, how many
+abstract actions were solved or taken from the cache) stays out: it goes to a ``.compile.json``
+report beside the artefact. Loading never executes code (no pickle: arrays are raw bytes of a
+few plain dtypes) and refuses anything else with a one-line reason
+(:class:`khc.errors.InputError`, exit code 2).
 """
 
 from __future__ import annotations
@@ -26,8 +41,12 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import mmap
+import re
+import struct
 import zipfile
-from dataclasses import asdict, dataclass
+import zlib
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -37,21 +56,20 @@ from khc.errors import InputError
 from khc.fsutil import atomic_write_bytes
 
 FORMAT = "khc-hpomdp"
-FORMAT_VERSION = 1
-MAX_MEMBER_BYTES = 1 << 30       # 1 GiB uncompressed per member
-MAX_TOTAL_BYTES = 4 << 30        # 4 GiB uncompressed in all
-MAX_RATIO = 200                  # a member may not expand more than this (zip bombs)
+#: 1: one zip member per array (57,285 for 10,000 cells); 2: packed per level (this module)
+FORMAT_VERSION = 2
+#: the manifest is read whole before anything else (an old, deflated one too)
+MAX_MANIFEST_BYTES = 256 << 20
+MAX_MANIFEST_RATIO = 200         # a deflated (format 1) manifest may not expand more (zip bomb)
+#: one abstract action's local POMDP, decompressed
+MAX_CHUNK_BYTES = 1 << 30
+#: dtypes an array may have (raw little-endian bytes; nothing that could hold an object)
+DTYPES = ("<f8", "<i8", "<i4", "|b1")
 _EPOCH = (1980, 1, 1, 0, 0, 0)
-#: Members stored without compression: alpha vectors are float64 values that deflate to 70 %
-#: of their size at half the cost of compressing every other member (2x2x2 at sigma 1.0:
-#: 14 of 28 ms for 1.1 of 4.8 MB); the matrices, mostly zeros, deflate to 5 %.
-STORED_SUFFIXES = (".alphas.npy",)
-
-
-def _npy(a: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.lib.format.write_array(buf, np.ascontiguousarray(a), allow_pickle=False)
-    return buf.getvalue()
+_ALIGN = 8
+_MEMBER = re.compile(r"manifest\.json|bottom\.json|bottom\.bin|"
+                     r"levels/(0|[1-9][0-9]{0,2})\.(json|actions\.json|aa\.bin)")
+_LOCAL_HEADER = struct.Struct("<4s22xHH")
 
 
 def _json(obj) -> bytes:
@@ -61,60 +79,175 @@ def _json(obj) -> bytes:
             + "\n").encode()
 
 
+def report_path(artefact_path: str | Path) -> str:
+    """The compile report beside an artefact (times, solved and cached counts)."""
+    return str(artefact_path) + ".compile.json"
+
+
 def file_sha256(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+# ------------------------------------------------------------------------------ raw arrays
+class Packer:
+    """Arrays laid one after the other (each at a multiple of 8 bytes) with their table:
+    name -> ``{"dtype", "shape", "offset"}``; :func:`unpack` reads them back."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = []
+        self.size = 0
+        self.table: dict[str, dict] = {}
+
+    def add(self, name: str, a: np.ndarray) -> None:
+        a = np.ascontiguousarray(a)
+        if a.dtype.str not in DTYPES:
+            a = a.astype(np.float64 if a.dtype.kind == "f" else np.int64)
+        self.table[name] = {"dtype": a.dtype.str, "shape": list(a.shape), "offset": self.size}
+        data = a.tobytes()
+        pad = -len(data) % _ALIGN
+        self.parts.append(data + b"\0" * pad)
+        self.size += len(data) + pad
+
+    def matrix(self, name: str, m) -> dict:
+        """Add one matrix (dense or csr) and return how to find it again (:func:`matrix`)."""
+        import scipy.sparse as sp
+
+        if sp.issparse(m):
+            m = sp.csr_array(m)
+            for part in ("data", "indices", "indptr"):
+                self.add(f"{name}.{part}", getattr(m, part))
+            return {"csr": name, "shape": list(m.shape)}
+        self.add(name, np.asarray(m, dtype=np.float64))
+        return {"dense": name}
+
+    def bytes(self) -> bytes:
+        return b"".join(self.parts)
+
+
+def unpack(buf, table: dict, where: str, path: str | None = None) -> dict[str, np.ndarray]:
+    """The arrays ``table`` lists in ``buf`` (copied out: writable, and independent of the
+    file); :class:`InputError` naming ``where`` (in ``path``) for anything out of place."""
+    out = {}
+    n = len(buf)
+    try:
+        if not isinstance(table, dict):
+            raise ValueError("no table of its arrays")
+        for name, t in table.items():
+            dtype, shape, offset = t["dtype"], tuple(t["shape"]), t["offset"]
+            if dtype not in DTYPES or not all(isinstance(x, int) and x >= 0 for x in shape) \
+                    or not isinstance(offset, int) or offset < 0:
+                raise ValueError(f"array {name} is described wrongly")
+            count = int(np.prod(shape, dtype=np.int64)) if shape else 1
+            size = count * np.dtype(dtype).itemsize
+            if offset + size > n:
+                raise ValueError(f"array {name} runs past the end")
+            out[name] = np.frombuffer(buf, dtype=dtype, count=count, offset=offset
+                                      ).reshape(shape).copy()
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"damaged artefact ({where}: {exc})", path=path) from exc
+    return out
+
+
+def matrix(arrays: dict[str, np.ndarray], desc: dict):
+    """A matrix :meth:`Packer.matrix` described."""
+    import scipy.sparse as sp    # not at the top: khc inspect reads no matrix
+
+    if "csr" in desc:
+        name = desc["csr"]
+        return sp.csr_array((arrays[f"{name}.data"], arrays[f"{name}.indices"],
+                             arrays[f"{name}.indptr"]), shape=tuple(desc["shape"]))
+    return arrays[desc["dense"]]
+
+
+# -------------------------------------------------------------------------------- writing
+def _bottom(bottom) -> tuple[bytes, bytes]:
+    """``bottom.json`` and ``bottom.bin``."""
+    m = bottom.model
+    if m.R_obs is not None:
+        raise ValueError("a bottom POMDP with observation-dependent rewards has no artefact "
+                         "form")
+    pack = Packer()
+    mats = {which: [pack.matrix(f"{which}.{a}", mat) for a, mat in enumerate(getattr(m, which))]
+            for which in ("T", "Z", "R")}
+    pack.add("start", m.start)
+    pack.add("nonexec", np.asarray(bottom.nonexec, dtype=np.bool_))
+    pack.add("state_values", np.asarray(bottom.state_values, dtype=np.int64))
+    doc = {"states": list(m.states), "actions": list(m.actions),
+           "observations": list(m.observations), "discount": m.discount, "values": m.values,
+           "matrices": mats, "arrays": pack.table,
+           "variables": list(bottom.variables),
+           "variable_values": {v: [x if isinstance(x, str) else int(x) for x in vals]
+                               for v, vals in bottom.values.items()}}
+    return _json(doc), pack.bytes()
+
+
+def _chunk(aa) -> tuple[bytes, dict]:
+    """One abstract action's chunk (its local POMDP, zlib, then its policy, raw) and where
+    its parts are within it."""
+    loc = aa.local
+    lm = loc.model
+    pack = Packer()
+    for which in ("T", "Z", "R"):
+        pack.add(which, lm.stack(which))
+    pack.add("start", lm.start)
+    for name in ("states", "actions", "observations", "goal"):
+        pack.add(name, np.asarray(getattr(loc, name), dtype=np.int64))
+    head = _json({"state_names": list(lm.states), "action_names": list(lm.actions),
+                  "observation_names": list(lm.observations), "discount": lm.discount,
+                  "n_children": loc.n_children, "arrays": pack.table})
+    head += b" " * (-len(head) % _ALIGN)
+    raw = struct.pack("<Q", len(head)) + head + pack.bytes()
+    model = zlib.compress(raw, 1)
+    policy = Packer()
+    policy.add("alphas", np.asarray(aa.alphas, dtype=np.float64))
+    policy.add("alpha_actions", np.asarray(aa.alpha_actions, dtype=np.int64))
+    data = model + policy.bytes()
+    return data, {"model": len(model), "model_raw": len(raw), "policy": policy.table,
+                  "size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+
+
 def members_of(h, sources: list[str]) -> tuple[dict[str, bytes], dict]:
     """Every member's bytes and the manifest (without its member table) for hierarchy ``h``."""
-    from khc.pomdp import cassandra
-
     out: dict[str, bytes] = {}
-    bottom = h.bottom
-    out["bottom.pomdp"] = cassandra.dumps(bottom.model).encode()
-    out["bottom/nonexec.npy"] = _npy(bottom.nonexec.astype(np.bool_))
-    out["bottom/state_values.npy"] = _npy(bottom.state_values.astype(np.int64))
+    out["bottom.json"], out["bottom.bin"] = _bottom(h.bottom)
     by_level: dict[int, list] = {}
-    for n, aa in enumerate(h.actions):
-        by_level.setdefault(aa.level, []).append(n)
+    for aa in h.actions:
+        by_level.setdefault(aa.level, []).append(aa)
+    levels = []
     for level in h.sst.levels:
-        doc = {"depth": level.depth, "names": list(level.names),
-               "parent": [int(p) for p in level.parent],
-               "neighbours": [[int(x) for x in nb] for nb in level.neighbours]}
-        if level.depth in by_level:
-            doc["abstract_actions"] = by_level[level.depth]
-        out[f"levels/{level.depth}.json"] = _json(doc)
-    aas = []
-    for n, aa in enumerate(h.actions):
-        loc = aa.local
-        lm = loc.model
-        out[f"aa/{n}.T.npy"] = _npy(lm.stack("T"))
-        out[f"aa/{n}.Z.npy"] = _npy(lm.stack("Z"))
-        out[f"aa/{n}.R.npy"] = _npy(lm.stack("R"))
-        out[f"aa/{n}.json"] = _json({
-            "state_names": list(lm.states), "action_names": list(lm.actions),
-            "observation_names": list(lm.observations), "discount": lm.discount,
-            "start": [float(x) for x in lm.start],
-            "states": [int(s) for s in loc.states], "n_children": loc.n_children,
-            "actions": [int(a) for a in loc.actions],
-            "observations": [int(o) for o in loc.observations],
-            "goal": [int(g) for g in loc.goal]})
-        out[f"aa/{n}.alphas.npy"] = _npy(aa.alphas)
-        out[f"aa/{n}.actions.npy"] = _npy(aa.alpha_actions)
-        aas.append({"name": aa.name, "level": aa.level, "source": aa.source,
-                    "target": aa.target, "row": {str(k): v for k, v in sorted(aa.counts.items())},
+        d = level.depth
+        out[f"levels/{d}.json"] = _json({
+            "depth": d, "names": list(level.names), "parent": [int(p) for p in level.parent],
+            "neighbours": [[int(x) for x in nb] for nb in level.neighbours]})
+        entry = {"depth": d, "states": level.size, "abstract_actions": len(by_level.get(d, ()))}
+        if d in by_level:
+            chunks, summaries, statuses = [], [], {}
+            offset = 0
+            for aa in by_level[d]:
+                data, at = _chunk(aa)
+                at["offset"] = offset
+                offset += len(data)
+                chunks.append(data)
+                statuses[aa.status] = statuses.get(aa.status, 0) + 1
+                summaries.append({
+                    "name": aa.name, "source": aa.source, "target": aa.target,
+                    "row": {str(k): v for k, v in sorted(aa.counts.items())},
                     "mean_steps": aa.mean_steps, "lower": aa.lower, "upper": aa.upper,
-                    "status": aa.status, "alphas": int(aa.alphas.shape[0]), "key": aa.key})
+                    "status": aa.status, "alphas": int(aa.alphas.shape[0]), "key": aa.key,
+                    "chunk": at})
+            out[f"levels/{d}.actions.json"] = _json({"depth": d, "abstract_actions": summaries})
+            out[f"levels/{d}.aa.bin"] = b"".join(chunks)
+            entry["solver_status"] = dict(sorted(statuses.items()))
+        levels.append(entry)
+    m = h.bottom.model
     manifest = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "khc_version": __version__,
         "sources": [{"path": p, "sha256": file_sha256(p)} for p in sources],
         "options": asdict(h.options),
         "hierarchy_variable": h.sst.variable,
-        "variables": list(bottom.variables),
-        "values": {v: [x if isinstance(x, str) else int(x) for x in vals]
-                   for v, vals in bottom.values.items()},
-        "levels": [{"depth": lvl.depth, "states": lvl.size} for lvl in h.sst.levels],
-        "abstract_actions": aas,
+        "bottom": {"states": m.n_states, "actions": m.n_actions,
+                   "observations": m.n_observations},
+        "levels": levels,
     }
     return out, manifest
 
@@ -127,10 +260,9 @@ def to_bytes(members: dict[str, bytes], manifest: dict) -> bytes:
     with zipfile.ZipFile(buf, "w") as z:
         for name, data in [("manifest.json", _json(manifest)), *sorted(members.items())]:
             info = zipfile.ZipInfo(name, date_time=_EPOCH)
-            info.compress_type = zipfile.ZIP_STORED if name.endswith(STORED_SUFFIXES) \
-                else zipfile.ZIP_DEFLATED
+            info.compress_type = zipfile.ZIP_STORED
             info.external_attr = 0o644 << 16
-            z.writestr(info, data, compresslevel=1)
+            z.writestr(info, data)
     return buf.getvalue()
 
 
@@ -141,68 +273,170 @@ def write(h, path: str | Path, sources: list[str]) -> bytes:
     return data
 
 
-# ---------------------------------------------------------------------------------- loading
+# -------------------------------------------------------------------------------- reading
 @dataclass(frozen=True, eq=False, slots=True)
 class Artefact:
-    """A verified artefact: the manifest and the raw members (parsed on demand)."""
+    """An opened artefact: its manifest (checked) and where each member lies in the mapped
+    file. Members are read, and verified, on first use."""
 
     path: str
     manifest: dict
-    members: dict[str, bytes]
+    #: member name -> (first byte in the file, size)
+    places: dict[str, tuple[int, int]]
+    data: mmap.mmap | bytes
+    #: members whose sha256 was checked (each is checked once)
+    _checked: set = field(default_factory=set, init=False, repr=False)
+
+    def _fail(self, reason: str) -> InputError:
+        return InputError(f"damaged artefact ({reason})", path=self.path)
+
+    def raw(self, name: str, *, check: bool = True) -> memoryview:
+        """Member ``name``'s bytes (a view of the file), its sha256 checked on first use
+        (``check=False``: the caller checks the parts it uses, as :meth:`chunk` does)."""
+        if name not in self.places:
+            raise self._fail(f"member {name} is missing")
+        start, size = self.places[name]
+        view = memoryview(self.data)[start:start + size]
+        if check and name not in self._checked:
+            if hashlib.sha256(view).hexdigest() != self.manifest["members"][name]["sha256"]:
+                raise self._fail(f"member {name} fails its checksum")
+            self._checked.add(name)
+        return view
 
     def json(self, name: str):
         try:
-            return json.loads(self.members[name])
-        except (KeyError, ValueError) as exc:
-            raise InputError(f"member {name} is missing or not JSON", path=self.path) from exc
+            return json.loads(bytes(self.raw(name)))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise self._fail(f"member {name} is not JSON") from exc
 
-    def array(self, name: str) -> np.ndarray:
+    def arrays(self, name: str, table: dict) -> dict[str, np.ndarray]:
+        """The arrays ``table`` lists in member ``name``."""
+        return unpack(self.raw(name), table, f"member {name}", self.path)
+
+    def chunk(self, name: str, at: dict, label: str) -> tuple[dict, dict, dict]:
+        """One chunk of a packed member: (its model header, its model arrays, its policy
+        arrays), its sha256 (``at``, from the level's verified index) checked before use and
+        its decompression bounded by the size the index declares (zip bombs)."""
         try:
-            return np.lib.format.read_array(io.BytesIO(self.members[name]), allow_pickle=False)
-        except (KeyError, ValueError, OSError) as exc:
-            raise InputError(f"member {name} is missing or not an array", path=self.path) from exc
-
-    def pomdp(self, name: str):
-        from khc.pomdp import cassandra
-
+            offset, size, zsize, raw_size = at["offset"], at["size"], at["model"], at["model_raw"]
+            if not all(isinstance(x, int) and x >= 0 for x in (offset, size, zsize, raw_size)) \
+                    or zsize > size:
+                raise ValueError("its place is described wrongly")
+        except (KeyError, TypeError, ValueError) as exc:
+            raise self._fail(f"{label}: {exc}") from exc
+        member = self.raw(name, check=False)
+        if offset + size > len(member):
+            raise self._fail(f"{label} runs past the end of {name}")
+        data = member[offset:offset + size]
+        if hashlib.sha256(data).hexdigest() != at.get("sha256"):
+            raise self._fail(f"{label} fails its checksum")
+        if raw_size > MAX_CHUNK_BYTES:
+            raise InputError(f"refusing {label}: it would expand to {raw_size:,} bytes",
+                             path=self.path)
+        unzip = zlib.decompressobj()
         try:
-            text = self.members[name].decode("utf-8")
-        except (KeyError, UnicodeDecodeError) as exc:
-            raise InputError(f"member {name} is missing or not text", path=self.path) from exc
-        return cassandra.loads(text, source=f"{self.path}:{name}")
+            raw = unzip.decompress(data[:zsize], raw_size)
+            ok = len(raw) == raw_size and unzip.eof and not unzip.unconsumed_tail
+        except zlib.error as exc:
+            raise self._fail(f"{label}: {exc}") from exc
+        if not ok:
+            raise InputError(f"refusing {label}: it does not expand to the {raw_size:,} bytes "
+                             "its index declares (a zip bomb?)", path=self.path)
+        try:
+            (n,) = struct.unpack_from("<Q", raw)
+            head = json.loads(raw[8:8 + n])
+            table = head["arrays"]
+        except (struct.error, ValueError, KeyError, TypeError) as exc:
+            raise self._fail(f"{label}: {exc}") from exc
+        model = unpack(memoryview(raw)[8 + n:], table, label, self.path)
+        policy = unpack(data[zsize:], at.get("policy"), label, self.path)
+        return head, model, policy
+
+    def verify(self) -> None:
+        """Check every abstract action's chunk (a refusal names the first damaged one), then
+        every member whole (what ``khc inspect --verify`` does)."""
+        try:
+            for entry in self.manifest["levels"]:
+                d = entry.get("depth")
+                if entry.get("abstract_actions"):
+                    doc = self.json(f"levels/{d}.actions.json")
+                    for s in doc["abstract_actions"]:
+                        self.chunk(f"levels/{d}.aa.bin", s["chunk"],
+                                   f"abstract action {s['name']}")
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise self._fail(f"inconsistent index: {exc}") from exc
+        for name in self.places:
+            if name != "manifest.json":
+                self.raw(name)
 
 
 def read(path: str | Path) -> Artefact:
-    """Open and verify an artefact; :class:`InputError` with a one-line reason otherwise."""
+    """Open an artefact and check its layout and manifest; :class:`InputError` with a
+    one-line reason otherwise. Members are checked when first used (:class:`Artefact`)."""
     path = str(path)
     try:
-        raw = Path(path).read_bytes()
+        with open(path, "rb") as f:
+            size = f.seek(0, 2)
+            if size < 22:
+                raise InputError("not a khc .hpomdp artefact (not a zip file)", path=path)
+            data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            if data[:2] != b"PK":
+                raise InputError("not a khc .hpomdp artefact (not a zip file)", path=path)
+            try:
+                z = zipfile.ZipFile(f)
+                infos = z.infolist()
+                manifest = _manifest(z, infos, path)
+            except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError,
+                    EOFError) as exc:
+                raise InputError(f"damaged artefact ({exc})", path=path) from exc
     except OSError as exc:
         raise InputError(f"cannot read: {exc.strerror or exc}", path=path) from exc
-    if not raw.startswith(b"PK"):
-        raise InputError("not a khc .hpomdp artefact (not a zip file)", path=path)
-    try:
-        z = zipfile.ZipFile(io.BytesIO(raw))
-        infos = z.infolist()
-    except (zipfile.BadZipFile, OSError, ValueError) as exc:
-        raise InputError(f"damaged artefact ({exc})", path=path) from exc
-    names = [i.filename for i in infos]
-    if len(set(names)) != len(names):
-        raise InputError("damaged artefact (a member appears twice)", path=path)
-    total = 0
+    table = manifest.get("members")
+    if not isinstance(table, dict) or not all(
+            isinstance(m, dict) and isinstance(m.get("size"), int) for m in table.values()):
+        raise InputError("damaged artefact (no member table)", path=path)
+    if not isinstance(manifest.get("levels"), list):
+        raise InputError("damaged artefact (no levels in the manifest)", path=path)
+    places = {}
     for info in infos:
-        if info.file_size > MAX_MEMBER_BYTES or \
-                info.file_size > MAX_RATIO * max(info.compress_size, 1) + 65536:
-            raise InputError(f"refusing member {info.filename}: it would expand to "
-                             f"{info.file_size:,} bytes (a zip bomb?)", path=path)
-        total += info.file_size
-        if total > MAX_TOTAL_BYTES:
-            raise InputError("refusing an artefact that expands to more than 4 GiB", path=path)
+        name = info.filename
+        if name not in table and name != "manifest.json":
+            raise InputError(f"damaged artefact (unexpected member {name})", path=path)
+        if info.compress_type != zipfile.ZIP_STORED or info.file_size != info.compress_size:
+            raise InputError(f"refusing member {name}: compressed, where this khc writes every "
+                             "member stored (a zip bomb?)", path=path)
+        start = _data_start(data, info, path)
+        if start + info.file_size > size:
+            raise InputError(f"damaged artefact (member {name} runs past the end)", path=path)
+        if name != "manifest.json" and info.file_size != table[name]["size"]:
+            raise InputError(f"damaged artefact (member {name} has the wrong size)", path=path)
+        places[name] = (start, info.file_size)
+    missing = sorted(set(table) - set(places))
+    if missing:
+        raise InputError(f"damaged artefact (member {missing[0]} is missing)", path=path)
+    return Artefact(path, manifest, places, data)
+
+
+def _manifest(z: zipfile.ZipFile, infos: list[zipfile.ZipInfo], path: str) -> dict:
+    """The manifest, after the checks that need no member's content: names, duplicates, the
+    format and its version (an older artefact is refused before its layout is looked at)."""
+    names = {i.filename for i in infos}
+    if len(names) != len(infos):
+        raise InputError("damaged artefact (a member appears twice)", path=path)
     if "manifest.json" not in names:
         raise InputError("not a khc .hpomdp artefact (no manifest.json)", path=path)
+    info = z.getinfo("manifest.json")
+    if info.file_size > MAX_MANIFEST_BYTES or \
+            info.file_size > MAX_MANIFEST_RATIO * max(info.compress_size, 1) + 65536:
+        raise InputError(f"refusing manifest.json: it would expand to {info.file_size:,} bytes "
+                         "(a zip bomb?)", path=path)
+    with z.open(info) as f:               # checks the zip CRC-32 at the end
+        raw = f.read(MAX_MANIFEST_BYTES + 1)
+    if len(raw) > MAX_MANIFEST_BYTES:
+        raise InputError("refusing manifest.json: larger than declared", path=path)
     try:
-        manifest = json.loads(_read_member(z, "manifest.json", path))
-    except ValueError as exc:
+        manifest = json.loads(raw)
+    except (ValueError, UnicodeDecodeError) as exc:
         raise InputError("damaged artefact (manifest.json is not JSON)", path=path) from exc
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise InputError("not a khc .hpomdp artefact (foreign manifest)", path=path)
@@ -210,31 +444,27 @@ def read(path: str | Path) -> Artefact:
     if not isinstance(version, int):
         raise InputError("damaged artefact (no format version)", path=path)
     if version > FORMAT_VERSION:
-        raise InputError(f"written by a newer khc (format {version}; this khc reads up to "
+        raise InputError(f"written by a newer khc (format {version}; this khc reads format "
                          f"{FORMAT_VERSION}): upgrade khc", path=path)
-    table = manifest.get("members")
-    if not isinstance(table, dict):
-        raise InputError("damaged artefact (no member table)", path=path)
-    members: dict[str, bytes] = {}
-    for name, meta in table.items():
-        if name not in names:
-            raise InputError(f"damaged artefact (member {name} is missing)", path=path)
-        data = _read_member(z, name, path)
-        if len(data) != meta.get("size") or hashlib.sha256(data).hexdigest() != meta.get("sha256"):
-            raise InputError(f"damaged artefact (member {name} fails its checksum)", path=path)
-        members[name] = data
-    extra = set(names) - set(table) - {"manifest.json"}
-    if extra:
-        raise InputError(f"damaged artefact (unexpected member {sorted(extra)[0]})", path=path)
-    return Artefact(path, manifest, members)
+    if version < FORMAT_VERSION:
+        raise InputError(f"written by an older khc (format {version}; this khc reads format "
+                         f"{FORMAT_VERSION}): recompile the world with this khc", path=path)
+    odd = sorted(n for n in names if not _MEMBER.fullmatch(n))
+    if odd:
+        raise InputError(f"damaged artefact (unexpected member {odd[0]})", path=path)
+    return manifest
 
 
-def _read_member(z: zipfile.ZipFile, name: str, path: str) -> bytes:
+def _data_start(data, info: zipfile.ZipInfo, path: str) -> int:
+    """Where a stored member's bytes begin: after its local header (which must name it)."""
+    at = info.header_offset
     try:
-        with z.open(name) as f:
-            data = f.read(MAX_MEMBER_BYTES + 1)
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-        raise InputError(f"damaged artefact (member {name}: {exc})", path=path) from exc
-    if len(data) > MAX_MEMBER_BYTES:
-        raise InputError(f"refusing member {name}: larger than declared", path=path)
-    return data
+        sig, n_name, n_extra = _LOCAL_HEADER.unpack_from(data, at)
+    except struct.error as exc:
+        raise InputError(f"damaged artefact (member {info.filename}: no local header)",
+                         path=path) from exc
+    name = data[at + 30:at + 30 + n_name]
+    if sig != b"PK\x03\x04" or name != info.filename.encode("utf-8"):
+        raise InputError(f"damaged artefact (member {info.filename}: bad local header)",
+                         path=path)
+    return at + 30 + n_name + n_extra

@@ -103,10 +103,15 @@ class AbstractAction:
     cached: bool
 
     def row(self, n_nodes: int, simulations: int) -> np.ndarray:
-        out = np.zeros(n_nodes)
-        for k, c in self.counts.items():
-            out[k] = c / simulations
-        return out
+        return counts_row(self.counts, n_nodes, simulations)
+
+
+def counts_row(counts: dict[int, int], n_nodes: int, simulations: int) -> np.ndarray:
+    """An abstract action's row ``T(s_i, a_ij, .)`` from its simulation counts per node."""
+    out = np.zeros(n_nodes)
+    for k, c in counts.items():
+        out[k] = c / simulations
+    return out
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -135,6 +140,15 @@ class Hierarchy:
                                  self.options.discount, with_help=with_help)
             self._skeletons[key] = got
         return got
+
+    def level_actions(self, depth: int) -> list[int]:
+        """The indices in :attr:`actions` of SST level ``depth``'s abstract actions, in the
+        level model's order, without reading any (a loaded hierarchy's actions are read from
+        the artefact when first used: :class:`khc.hierarchy.load.LazyActions`)."""
+        levels = getattr(self.actions, "levels", None)
+        if levels is None:
+            levels = [a.level for a in self.actions]
+        return [n for n, level in enumerate(levels) if level == depth]
 
     def plan(self, goal: str | int, *, start: str | int | None = None, belief=None,
              max_steps: int | None = None, confidence: float | None = None,
@@ -181,11 +195,14 @@ def bottom_level(bottom: Bottom) -> LevelModel:
 
 def abstract_level(names: tuple[str, ...], actions: list[AbstractAction],
                    simulations: int) -> LevelModel:
+    """The model of the level whose abstract actions are ``actions`` (anything with their
+    ``name``, ``source``, ``counts`` and ``mean_steps``: a loaded artefact's summaries, which
+    spare reading their local POMDPs)."""
     n = len(names)
     T = []
     for aa in actions:
         # the identity, but the source's row: the simulated outcomes (csr built directly)
-        row = aa.row(n, simulations)
+        row = counts_row(aa.counts, n, simulations)
         cols = np.flatnonzero(row)
         s = aa.source
         indptr = np.concatenate([np.arange(s + 1), s + len(cols) + np.arange(n - s)])

@@ -11,6 +11,7 @@ from khc.diagnostics import Diagnostic
 from khc.errors import KhcError, UsageError
 from khc.hierarchy.build import Cache, Hierarchy, Options, ProgressFn, build_hierarchy, \
     default_cache_dir
+from khc.hierarchy.artefact import report_path
 from khc.pipeline import Timings, bottom_pomdp
 
 
@@ -83,6 +84,3 @@ def write_artefact(compiled: Compiled, out: str | Path) -> None:
                    for d, v in stats["levels"].items()}}, indent=1) + "\n")
 
 
-def report_path(artefact_path: str | Path) -> str:
-    """The compile report beside an artefact (times, solved and cached counts)."""
-    return str(artefact_path) + ".compile.json"

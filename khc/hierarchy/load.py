@@ -1,7 +1,16 @@
-"""``.hpomdp`` → :class:`khc.hierarchy.build.Hierarchy` (verified; never executes code)."""
+"""``.hpomdp`` → :class:`khc.hierarchy.build.Hierarchy` (verified; never executes code).
+
+Loading reads the manifest, the bottom POMDP, the state space tree and each level's index of
+abstract actions — what every request needs, whatever the world's size. An abstract action's
+local POMDP and policy are read (and their chunk verified) when first used:
+:class:`LazyActions` stands for ``Hierarchy.actions``.
+"""
 
 from __future__ import annotations
 
+import operator
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -11,19 +20,69 @@ from khc.hierarchy import artefact
 from khc.hierarchy.build import AbstractAction, Hierarchy, Options, abstract_level, bottom_level
 from khc.hierarchy.local import LocalPOMDP
 from khc.hierarchy.sst import SST, Level
-from khc.pomdp.model import from_dense
+from khc.pomdp.model import POMDP, from_dense
 from khc.weigh import Bottom
+
+
+@dataclass(frozen=True, slots=True)
+class ActionSummary:
+    """What a level's index says of one abstract action: all but its local POMDP and policy
+    (enough for the level's model, :func:`khc.hierarchy.build.abstract_level`)."""
+
+    name: str
+    level: int
+    source: int
+    target: int
+    counts: dict[int, int]
+    mean_steps: float
+    lower: float
+    upper: float | None
+    status: str
+    key: str
+    #: where its chunk lies in ``levels/<level>.aa.bin`` (:meth:`artefact.Artefact.chunk`)
+    chunk: dict
+
+
+class LazyActions(Sequence):
+    """A loaded hierarchy's abstract actions, in the order the compile built them (the levels
+    from the bottom up): each one's local POMDP and policy are read from the artefact, and
+    verified, when it is first used, then kept."""
+
+    def __init__(self, art: artefact.Artefact, summaries: list[ActionSummary]) -> None:
+        self._art = art
+        self.summaries = tuple(summaries)
+        #: each abstract action's SST level, without reading any
+        self.levels = tuple(s.level for s in summaries)
+        self._loaded: dict[int, AbstractAction] = {}
+
+    def __len__(self) -> int:
+        return len(self.summaries)
+
+    def __getitem__(self, n):
+        if isinstance(n, slice):
+            return [self[i] for i in range(*n.indices(len(self)))]
+        n = operator.index(n)
+        if n < 0:
+            n += len(self)
+        if not 0 <= n < len(self):
+            raise IndexError("abstract action index out of range")
+        got = self._loaded.get(n)
+        if got is None:
+            got = self._loaded[n] = _action(self._art, self.summaries[n])
+        return got
+
+    @property
+    def loaded(self) -> int:
+        """How many have been read so far."""
+        return len(self._loaded)
 
 
 def load(path: str | Path) -> Hierarchy:
     art = artefact.read(path)
     m = art.manifest
+    path = str(path)
     try:
-        model = art.pomdp("bottom.pomdp")
-        variables = tuple(m["variables"])
-        values = {v: tuple(m["values"][v]) for v in variables}
-        bottom = Bottom(model, variables, values, art.array("bottom/state_values.npy"),
-                        art.array("bottom/nonexec.npy"))
+        bottom = _bottom(art)
         levels = []
         for entry in m["levels"]:
             doc = art.json(f"levels/{entry['depth']}.json")
@@ -32,34 +91,65 @@ def load(path: str | Path) -> Hierarchy:
                                 tuple(np.asarray(nb, dtype=np.int64) for nb in doc["neighbours"])))
         sst = SST(tuple(levels), m["hierarchy_variable"])
         options = Options(**m["options"])
-        actions = []
+        by_level: dict[int, list[ActionSummary]] = {}
+        for entry in m["levels"]:
+            d = entry["depth"]
+            if entry["abstract_actions"]:
+                doc = art.json(f"levels/{d}.actions.json")
+                by_level[d] = [ActionSummary(
+                    s["name"], d, s["source"], s["target"],
+                    {int(k): v for k, v in s["row"].items()}, s["mean_steps"], s["lower"],
+                    s["upper"], s["status"], s["key"], s["chunk"])
+                    for s in doc["abstract_actions"]]
+                if len(by_level[d]) != entry["abstract_actions"]:
+                    raise ValueError(f"level {d}'s index does not list its abstract actions")
         models = [None] * (sst.depth + 1)
         models[sst.depth] = bottom_level(bottom)
-        for n, meta in enumerate(m["abstract_actions"]):
-            idx = art.json(f"aa/{n}.json")
-            lm = from_dense(idx["state_names"], idx["action_names"], idx["observation_names"],
-                            art.array(f"aa/{n}.T.npy"), art.array(f"aa/{n}.Z.npy"),
-                            art.array(f"aa/{n}.R.npy"), idx["discount"],
-                            np.asarray(idx["start"], dtype=np.float64))
-            problems = lm.validate()
-            if problems:
-                raise InputError(f"damaged artefact (abstract action {n}: "
-                                 f"{problems[0].message})", path=str(path))
-            local = LocalPOMDP(lm,
-                               np.asarray(idx["states"], dtype=np.int64), idx["n_children"],
-                               np.asarray(idx["actions"], dtype=np.int64),
-                               np.asarray(idx["observations"], dtype=np.int64),
-                               np.asarray(idx["goal"], dtype=np.int64))
-            actions.append(AbstractAction(
-                meta["name"], meta["level"], meta["source"], meta["target"], local,
-                art.array(f"aa/{n}.alphas.npy"), art.array(f"aa/{n}.actions.npy"),
-                {int(k): v for k, v in meta["row"].items()}, meta["mean_steps"],
-                meta["lower"], meta["upper"], 0.0, meta["status"], meta["key"], True))
         for d in range(sst.depth - 1, 0, -1):
-            models[d] = abstract_level(sst.levels[d].names,
-                                       [a for a in actions if a.level == d],
+            models[d] = abstract_level(sst.levels[d].names, by_level.get(d, []),
                                        options.simulations)
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
-        raise InputError(f"damaged artefact (inconsistent manifest: {exc})", path=str(path)) \
+        summaries = [s for d in range(sst.depth - 1, 0, -1) for s in by_level.get(d, [])]
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        raise InputError(f"damaged artefact (inconsistent manifest: {exc})", path=path) \
             from exc
-    return Hierarchy(sst, bottom, tuple(models), tuple(actions), options, {})
+    return Hierarchy(sst, bottom, tuple(models), LazyActions(art, summaries), options, {})
+
+
+def _bottom(art: artefact.Artefact) -> Bottom:
+    doc = art.json("bottom.json")
+    arrays = art.arrays("bottom.bin", doc["arrays"])
+    T, Z, R = (tuple(artefact.matrix(arrays, desc) for desc in doc["matrices"][which])
+               for which in ("T", "Z", "R"))
+    model = POMDP(tuple(doc["states"]), tuple(doc["actions"]), tuple(doc["observations"]),
+                  T, Z, R, float(doc["discount"]), arrays["start"], doc["values"], None,
+                  {"source": f"{art.path}:bottom"})
+    problems = model.validate()
+    if problems:
+        raise InputError(f"damaged artefact (the bottom POMDP: {problems[0].message})",
+                         path=art.path)
+    variables = tuple(doc["variables"])
+    values = {v: tuple(doc["variable_values"][v]) for v in variables}
+    return Bottom(model, variables, values, arrays["state_values"], arrays["nonexec"])
+
+
+def _action(art: artefact.Artefact, s: ActionSummary) -> AbstractAction:
+    """Abstract action ``s``'s local POMDP and policy, read from its (verified) chunk."""
+    label = f"abstract action {s.name}"
+    head, a, policy = art.chunk(f"levels/{s.level}.aa.bin", s.chunk, label)
+    try:
+        lm = from_dense(head["state_names"], head["action_names"], head["observation_names"],
+                        a["T"], a["Z"], a["R"], head["discount"], a["start"])
+        problems = lm.validate()
+        if not problems and policy["alphas"].shape[1:] != (lm.n_states,):
+            problems = [f"its alpha vectors are not over its {lm.n_states} states"]
+        if problems:
+            first = problems[0]
+            raise InputError(f"damaged artefact ({label}: "
+                             f"{getattr(first, 'message', first)})", path=art.path)
+        local = LocalPOMDP(lm, a["states"], int(head["n_children"]), a["actions"],
+                           a["observations"], a["goal"])
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise InputError(f"damaged artefact ({label}: {exc})", path=art.path) from exc
+    return AbstractAction(s.name, s.level, s.source, s.target, local, policy["alphas"],
+                          policy["alpha_actions"], s.counts, s.mean_steps, s.lower, s.upper,
+                          0.0, s.status, s.key, True)

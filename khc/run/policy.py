@@ -315,8 +315,8 @@ class PolicyRun:
         self.limits = limits or RunLimits()
         self.max_steps = self.limits.step_limit(n)
         self._ancestors = {d: h.sst.ancestor_map(d) for d in range(1, h.sst.depth + 1)}
-        self._by_level = {d: [a for a in h.actions if a.level == d]
-                          for d in range(1, h.sst.depth)}
+        # indices only: a loaded hierarchy reads an abstract action when it first runs
+        self._by_level = {d: h.level_actions(d) for d in range(1, h.sst.depth)}
         self._aa_policies: dict[tuple[int, int], Policy] = {}
         self.steps = 0
         #: names of the policies in control, outermost first (the run's call stack)
@@ -409,7 +409,7 @@ class PolicyRun:
     def _aa_policy(self, level: int, k: int) -> Policy:
         key = (level, k)
         if key not in self._aa_policies:
-            aa = self._by_level[level][k]
+            aa = self.h.actions[self._by_level[level][k]]
             self._aa_policies[key] = Policy(aa.name, level + 1, aa.local, aa.alphas,
                                             aa.alpha_actions)
         return self._aa_policies[key]
