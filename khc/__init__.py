@@ -16,7 +16,9 @@ def compile_file(path, *, jobs: int = 1, cache_dir=True, **options):
 
 
 def load(path):
-    """Load and verify a ``.hpomdp`` artefact (never executes code from it)."""
+    """Load a ``.hpomdp`` artefact (never executes code from it): the bottom POMDP and the
+    levels are read and verified now, each abstract action when it is first used
+    (docs/hierarchy.md, "The artefact")."""
     from khc.hierarchy.load import load as _load
 
     return _load(path)

@@ -25,7 +25,7 @@ import os
 import sys
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
@@ -121,7 +121,9 @@ class Hierarchy:
     #: ``levels[d]`` is the model of SST level d (``None`` for the root); the bottom level is
     #: the bottom POMDP
     models: tuple[LevelModel | None, ...]
-    actions: tuple[AbstractAction, ...]
+    #: a tuple once built; loaded from an artefact, a sequence that reads each one when first
+    #: used (:class:`khc.hierarchy.load.LazyActions`)
+    actions: Sequence[AbstractAction]
     options: Options
     stats: dict = field(default_factory=dict)
     #: request skeletons built so far (:meth:`local_skeleton`)
