@@ -23,8 +23,10 @@ from khc.solvers import solve
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER12 = ROOT / "examples" / "paper12.kh"
-#: fast settings for tests: a loose precision, few simulations
-FAST = dict(precision=5.0, time_limit=1.0, simulations=30)
+#: fast settings for tests: a loose precision, few simulations, and a time limit no solve
+#: reaches (the precision stops them): a solve cut where a slow or busy machine got to would
+#: make two runs of one task differ for a reason that is not what a test checks
+FAST = dict(precision=5.0, time_limit=600.0, simulations=30)
 
 
 @pytest.fixture(scope="module")
