@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     h = khc.load(path)
     t1 = time.perf_counter()
-    policy = h.plan(args.goal, start=args.start)
+    policy = khc.plan(h, args.goal, start=args.start)
     policy.act()
     print(f"khc.load {t1 - t0:.2f} s in this process; the first decision of {args.start} -> "
           f"{args.goal} read {h.actions.loaded} of {len(h.actions)} abstract actions; peak "

@@ -22,3 +22,16 @@ def load(path):
     from khc.hierarchy.load import load as _load
 
     return _load(path)
+
+
+def plan(h, goal, *, start=None, belief=None, max_steps=None, confidence=None, cache=None):
+    """A hierarchical policy for ``goal`` in the hierarchy ``h`` (from :func:`load` or
+    :func:`compile_file`): ``act()``, ``observe(o)``, ``done``; the keywords are those of
+    :func:`khc.run.policy.request`, which this is.
+
+    >>> # policy = khc.plan(khc.load("world.hpomdp"), "C12", start="C1")
+    """
+    from khc.run.policy import request as _request
+
+    return _request(h, goal, start=start, belief=belief, max_steps=max_steps,
+                    confidence=confidence, cache=cache)

@@ -1,5 +1,5 @@
 """Connectivity: KH804 for a world whose states cannot all reach each other (the lint pass
-khc/check/passes/connectivity.py), and ``khc run`` / ``Hierarchy.plan`` refusing a request whose
+khc/check/passes/connectivity.py), and ``khc run`` / ``khc.plan`` refusing a request whose
 start cannot reach its goal (khc/run/reachable.py); docs/semantics.md "Connectivity",
 docs/run.md "Requests that cannot succeed"."""
 
@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import khc
 from khc import diagnostics as D
 from khc.errors import UnreachableGoal
 from khc.pipeline import lint_file
@@ -227,13 +228,13 @@ def test_a_request_inside_one_part_runs_without_a_word(cut, run_khc) -> None:
 def test_plan_refuses_and_warns(cut) -> None:
     h, _ = cut
     with pytest.raises(UnreachableGoal, match="goal B4 cannot be reached from A1") as info:
-        h.plan("B4", start="A1")
+        khc.plan(h, "B4", start="A1")
     assert info.value.exit_code == 1
     with pytest.warns(UserWarning, match="only 50% of the start belief"):
-        h.plan("B4")
+        khc.plan(h, "B4")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert not h.plan("A6", start="A1").done
+        assert not khc.plan(h, "A6", start="A1").done
 
 
 def test_one_way_parts_at_run_time() -> None:

@@ -289,7 +289,7 @@ def test_loading_reads_no_abstract_action_until_one_is_used(compiled_p12) -> Non
     assert loaded.actions.loaded == 0
     assert [loaded.models[d].actions for d in range(1, h.sst.depth)] == \
         [h.models[d].actions for d in range(1, h.sst.depth)]
-    policy = loaded.plan("C12", start="C1")
+    policy = khc.plan(loaded, "C12", start="C1")
     rng = np.random.default_rng(0)
     bottom = loaded.bottom.model
     state = bottom.states.index("C1")
@@ -336,7 +336,7 @@ def test_load_round_trips(compiled_p12) -> None:
     for d in range(1, h.sst.depth):
         assert (loaded.models[d].T[0] != h.models[d].T[0]).nnz == 0
         assert np.array_equal(loaded.models[d].steps, h.models[d].steps)
-    p1, p2 = loaded.plan("C12", start="C1"), h.plan("C12", start="C1")
+    p1, p2 = khc.plan(loaded, "C12", start="C1"), khc.plan(h, "C12", start="C1")
     for x, y in zip(p1.policies, p2.policies):
         assert x.name == y.name and np.array_equal(x.alphas, y.alphas)
     assert p1.act() == p2.act()

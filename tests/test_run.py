@@ -141,7 +141,7 @@ def test_global_belief_sums_up_the_tree(p12) -> None:
     h, _ = p12
     b = np.zeros(12)
     b[_idx(h, "C1")], b[_idx(h, "C6")], b[_idx(h, "C12")] = 0.5, 0.3, 0.2
-    policy = h.plan("C12", belief=b)
+    policy = khc.plan(h, "C12", belief=b)
     assert policy.belief(3) == pytest.approx({"S1": 0.5, "S3": 0.3, "S6": 0.2})
     assert policy.belief(2) == pytest.approx({"R1": 0.5, "R2": 0.3, "R3": 0.2})
     assert policy.belief(1) == pytest.approx({"B1": 0.8, "B2": 0.2})
@@ -191,7 +191,7 @@ def test_leaving_a_section_makes_control_go_up_then_down(p12) -> None:
     from khc.run.env import Simulator
 
     h, _ = p12
-    policy = h.plan("C12", start="C11")
+    policy = khc.plan(h, "C12", start="C11")
     policy.act()
     policy.observe("C1")  # impossible from C11: the filter relocalises near C1
     env = Simulator(h.bottom.model, _idx(h, "C1"), np.random.default_rng(4))
@@ -210,7 +210,7 @@ def test_leaving_a_section_makes_control_go_up_then_down(p12) -> None:
 
 def test_every_run_ends(p12) -> None:
     h, _ = p12
-    policy = h.plan("C12", start="C1", max_steps=5)
+    policy = khc.plan(h, "C12", start="C1", max_steps=5)
     for _ in range(100):
         if policy.done:
             break
@@ -229,8 +229,8 @@ def test_a_run_ends_only_once_confident_of_the_goal(p12) -> None:
     h, _ = p12
     b = np.zeros(12)
     b[_idx(h, "C12")], b[_idx(h, "C11")] = 0.9, 0.1
-    assert h.plan("C12", belief=b, confidence=0.0).done
-    policy = h.plan("C12", belief=b)
+    assert khc.plan(h, "C12", belief=b, confidence=0.0).done
+    policy = khc.plan(h, "C12", belief=b)
     assert not policy.done and policy.act() is not None
     env = Simulator(h.bottom.model, _idx(h, "C12"), np.random.default_rng(2))
     for _ in range(50):
@@ -273,13 +273,13 @@ def test_run_limits_are_checked() -> None:
 def test_api_errors(p12) -> None:
     h, _ = p12
     with pytest.raises(UsageError, match="unknown state 'C13'; did you mean"):
-        h.plan("C13")
-    policy = h.plan("C12", start="C1")
+        khc.plan(h, "C13")
+    policy = khc.plan(h, "C12", start="C1")
     policy.act()
     with pytest.raises(UsageError, match="unknown observation"):
         policy.observe("nowhere")
     with pytest.raises(UsageError, match="start belief"):
-        h.plan("C12", belief=np.zeros(12))
+        khc.plan(h, "C12", belief=np.zeros(12))
 
 
 # ---- metrics ----------------------------------------------------------------------------------
@@ -516,3 +516,93 @@ def test_cli_names_the_reason_of_a_failed_run(p12, run_khc) -> None:
     code, text, _ = run_khc("run", str(out), "--goal", "C12", "--start", "C1", "--max-steps",
                             "2")
     assert code == 1 and "failed (step_bound: no goal after 2 steps" in text
+
+
+# ---- one direction between the hierarchy and the run (docs/run.md, "From Python") -------------
+def _khc_imports(path: Path, module: str, package: bool) -> dict[str | None, set[str]]:
+    """The khc modules ``module`` (the file ``path``) imports, by the top-level function that
+    imports them (``None``: the module's body, classes and methods included), resolving
+    ``from khc.x import y`` to ``khc.x.y`` where that is a module."""
+    import ast
+
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    base = module.split(".") if package else module.split(".")[:-1]
+    out: dict[str | None, set[str]] = {}
+
+    def resolve(node: ast.ImportFrom) -> str:
+        if not node.level:
+            return node.module or ""
+        parts = base[:len(base) - node.level + 1]
+        return ".".join(parts + ([node.module] if node.module else []))
+
+    def visit(tree_node: ast.AST, owner: str | None) -> None:
+        for node in ast.walk(tree_node):
+            found: list[str] = []
+            if isinstance(node, ast.Import):
+                found = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                mod = resolve(node)
+                # from the package khc itself: its body and the names taken (see _reaches_run)
+                found = ["khc.__body__" if mod == "khc" else mod] + \
+                    [f"{mod}.{a.name}" for a in node.names]
+            out.setdefault(owner, set()).update(f for f in found
+                                                if f == "khc" or f.startswith("khc."))
+
+    functions = {n.name: n for n in tree.body
+                 if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)}
+    for name, fn in functions.items():
+        visit(fn, name)
+    for node in tree.body:
+        if node not in functions.values():
+            visit(node, None)
+    return out
+
+
+def _khc_modules() -> dict[str, dict[str | None, set[str]]]:
+    root = ROOT / "khc"
+    mods = {}
+    for path in root.rglob("*.py"):
+        rel = path.relative_to(ROOT).with_suffix("")
+        package = rel.name == "__init__"
+        name = ".".join(rel.parts[:-1] if package else rel.parts)
+        mods[name] = _khc_imports(path, name, package)
+    facade = mods["khc"]
+    mods["khc.__body__"] = {None: facade.get(None, set())}
+    for fn, names in facade.items():
+        if fn is not None:
+            mods.setdefault(f"khc.{fn}", {fn: names})
+    for imports in mods.values():             # drop names that are attributes, not modules
+        for owner, names in imports.items():
+            imports[owner] = {n for n in names if n in mods}
+    return mods
+
+
+def _reaches_run(mods, start: str) -> list[str] | None:
+    """A chain of imports from ``start`` to a module of ``khc.run``, or ``None``. ``import khc``
+    follows all of the package's ``__init__``; ``from khc import __version__`` only its body
+    (``khc.__body__``) and the functions it takes (``khc.plan``, ...): the façade ``khc.plan``
+    imports ``khc.run`` inside the function, which ``__version__`` does not depend on."""
+    seen = {start}
+    todo = [[start]]
+    while todo:
+        chain = todo.pop()
+        imports = mods[chain[-1]]
+        for n in sorted(set().union(*imports.values()) if imports else ()):
+            if n == "khc.run" or n.startswith("khc.run."):
+                return chain + [n]
+            if n not in seen:
+                seen.add(n)
+                todo.append(chain + [n])
+    return None
+
+
+def test_hierarchy_never_imports_run() -> None:
+    mods = _khc_modules()
+    hierarchy = [m for m in mods if m == "khc.hierarchy" or m.startswith("khc.hierarchy.")]
+    assert "khc.hierarchy.build" in hierarchy and "khc.run.policy" in mods
+    chains = {m: c for m in hierarchy if (c := _reaches_run(mods, m))}
+    assert not chains, f"khc.hierarchy imports khc.run: {chains}"
+    # ...and the façade is what keeps the Python API whole
+    assert "khc.run.policy" in mods["khc"]["plan"]
+    assert _reaches_run(mods, "khc.plan") and not _reaches_run(mods, "khc.__body__")
+    assert khc.plan.__doc__ and "khc.run.policy.request" in khc.plan.__doc__

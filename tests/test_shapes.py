@@ -98,7 +98,7 @@ def test_a_level_of_one_node_terminates_at_once(hand) -> None:
     policies, _ = plan(h, "B5")
     assert [p.name for p in policies] == ["LP1:Floor", "LP2:WardB", "LP3:SB", "LP4:B5"]
     assert policies[0].local.model.actions == ("terminate",)
-    run = h.plan("B5", start="A1")
+    run = khc.plan(h, "B5", start="A1")
     assert (run.trace[0].kind, run.trace[0].policy, run.trace[0].step) == \
         ("terminate", "LP1:Floor", 0)
     # the chain's single children: terminate (and help, below level 1) only, down to the halls

@@ -152,40 +152,6 @@ class Hierarchy:
             levels = [a.level for a in self.actions]
         return [n for n, level in enumerate(levels) if level == depth]
 
-    def plan(self, goal: str | int, *, start: str | int | None = None, belief=None,
-             max_steps: int | None = None, confidence: float | None = None,
-             cache: dict | None = None):
-        """A :class:`khc.run.policy.HierarchicalPolicy` for ``goal`` (a state name, or
-        ``var=value,...``): ``act()``, ``observe(o)``, ``belief(level)``, ``done``.
-
-        ``start`` (a state) gives a point-mass initial belief; ``belief`` a vector over the
-        bottom states (default: uniform). ``confidence``: the belief at the goal the run must
-        reach before it ends (default :data:`khc.run.CONFIDENCE`; 0 for the paper's letter).
-
-        Raises :class:`khc.errors.UnreachableGoal` when the start (or every state the belief
-        holds) cannot reach the goal, and warns (``UserWarning``) when only part of the
-        belief can (:func:`khc.run.reachable.request_reach`).
-        """
-        from khc.run import CONFIDENCE
-        from khc.run.policy import HierarchicalPolicy, RunLimits, goal_index
-        from khc.run.reachable import warn_unreachable
-
-        n = self.bottom.model.n_states
-        b0 = None
-        s0 = None
-        if start is not None:
-            s0 = goal_index(self, start) if isinstance(start, str) else int(start)
-            b0 = np.zeros(n)
-            b0[s0] = 1.0
-        elif belief is not None:
-            b0 = np.asarray(belief, dtype=np.float64)
-        goal = goal_index(self, goal) if isinstance(goal, str) else int(goal)
-        warn_unreachable(self.bottom.model, goal, start=s0,
-                         belief=np.full(n, 1.0 / n) if b0 is None else b0)
-        limits = RunLimits(max_steps=max_steps or 0,
-                           confidence=CONFIDENCE if confidence is None else confidence)
-        return HierarchicalPolicy(self, goal, start=b0, limits=limits, cache=cache)
-
 
 def bottom_level(bottom: Bottom) -> LevelModel:
     m = bottom.model

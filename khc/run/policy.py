@@ -27,6 +27,7 @@ from khc.errors import UsageError
 from khc.hierarchy.build import Hierarchy, Options
 from khc.hierarchy.local import LocalPOMDP
 from khc.run import BOUNCING, CONFIDENCE, STEP_BOUND
+from khc.run.reachable import warn_unreachable
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -289,7 +290,7 @@ class PolicyRun:
     4-5 and the arrival rule). A planner says which local policies it plans (:meth:`_plan`) and
     in which order control passes between them (:meth:`_run`); see :mod:`khc.run.planners`.
 
-    >>> # policy = khc.load("world.hpomdp").plan("C12", start="C1")
+    >>> # policy = khc.plan(khc.load("world.hpomdp"), "C12", start="C1")
     >>> # while not policy.done: policy.observe(robot.do(policy.act()))
     """
 
@@ -499,3 +500,36 @@ class HierarchicalPolicy(PolicyRun):
             self._check_bounces()
         self.trace.append(Event(self.steps, "done", self.h.sst.depth, self.policies[-1].name))
 
+
+def request(h: Hierarchy, goal: str | int, *, start: str | int | None = None,
+            belief=None, max_steps: int | None = None, confidence: float | None = None,
+            cache: dict | None = None) -> HierarchicalPolicy:
+    """A :class:`HierarchicalPolicy` for ``goal`` (a state name, or ``var=value,...``):
+    ``act()``, ``observe(o)``, ``belief(level)``, ``done``. The Python API's one entry for a
+    request (``khc.plan`` is this function).
+
+    ``start`` (a state) gives a point-mass initial belief; ``belief`` a vector over the
+    bottom states (default: uniform). ``confidence``: the belief at the goal the run must
+    reach before it ends (default :data:`khc.run.CONFIDENCE`; 0 for the paper's letter).
+
+    Raises :class:`khc.errors.UnreachableGoal` when the start (or every state the belief
+    holds) cannot reach the goal, and warns (``UserWarning``) when only part of the
+    belief can (:func:`khc.run.reachable.request_reach`).
+
+    >>> # policy = request(khc.load("world.hpomdp"), "C12", start="C1")
+    """
+    n = h.bottom.model.n_states
+    b0 = None
+    s0 = None
+    if start is not None:
+        s0 = goal_index(h, start) if isinstance(start, str) else int(start)
+        b0 = np.zeros(n)
+        b0[s0] = 1.0
+    elif belief is not None:
+        b0 = np.asarray(belief, dtype=np.float64)
+    goal = goal_index(h, goal) if isinstance(goal, str) else int(goal)
+    warn_unreachable(h.bottom.model, goal, start=s0,
+                     belief=np.full(n, 1.0 / n) if b0 is None else b0)
+    limits = RunLimits(max_steps=max_steps or 0,
+                       confidence=CONFIDENCE if confidence is None else confidence)
+    return HierarchicalPolicy(h, goal, start=b0, limits=limits, cache=cache)
