@@ -7,6 +7,7 @@ import json
 import os
 import sys
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 
@@ -46,6 +47,14 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=d.seed, help=f"({d.seed})")
     p.add_argument("--jobs", "-j", type=int, default=None,
                    help="processes solving abstract actions (default: all cores)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="where abstract actions are solved: this machine's processes (local, "
+                   "the default) or a running Dask cluster (dask, needs --scheduler and "
+                   "pip install 'khc[dask]'); same artefact either way")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="the Dask scheduler of --executor dask, e.g. tcp://HOST:8786")
+    p.add_argument("--connect-timeout", type=float, default=None, metavar="S",
+                   help="seconds to reach the Dask scheduler and find a worker (5)")
     cache = p.add_mutually_exclusive_group()
     cache.add_argument("--cache", metavar="DIR", help="solved-action cache folder "
                        "(default: ~/.cache/khc/aa, or $XDG_CACHE_HOME/khc/aa)")
@@ -78,19 +87,23 @@ def run(args: argparse.Namespace) -> int:
     check_writable(out)
     cache = False if args.no_cache else (Path(args.cache) if args.cache else True)
     t0 = time.perf_counter()
-    try:
-        compiled = compile_world(args.file, options, jobs=jobs, cache_dir=cache,
-                                 progress=_Progress() if args.format == "text" else None)
-    except CompileError as exc:
-        print_diagnostics(list(exc.diagnostics), args.format)
-        return 1
+    with ExitStack() as stack:
+        solvers = _executor(args, stack)
+        try:
+            compiled = compile_world(args.file, options, jobs=jobs, cache_dir=cache,
+                                     progress=_Progress() if args.format == "text" else None,
+                                     solvers=solvers)
+        except CompileError as exc:
+            print_diagnostics(list(exc.diagnostics), args.format)
+            return 1
     print_diagnostics(list(compiled.diagnostics), "text")
     write_artefact(compiled, out)
     h = compiled.hierarchy
     summary = {"output": out, "levels": len(h.sst.levels) - 1,
                "abstract_actions": len(h.actions), "solved": h.stats["solved"],
                "shared": h.stats["shared"], "cached": h.stats["cached"], "jobs": jobs,
-               "solved_in_workers": h.stats["in_workers"],
+               "executor": args.executor, "solved_in_workers": h.stats["in_workers"],
+               "workers": h.stats["where"],
                "time_s": round(time.perf_counter() - t0, 3),
                "stages": {k: round(v, 3) for k, v in compiled.timings.stages.items()}}
     if args.format == "json":
@@ -104,10 +117,28 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _executor(args: argparse.Namespace, stack: ExitStack):
+    """The build's solvers of ``--executor`` (None: the local default); a cluster is connected
+    to here, before any work, so that an unreachable one is an error at once."""
+    from khc.errors import UsageError
+
+    if args.executor == "local":
+        if args.scheduler or args.connect_timeout is not None:
+            raise UsageError("--scheduler and --connect-timeout are for --executor dask")
+        return None
+    if not args.scheduler:
+        raise UsageError("--executor dask needs --scheduler ADDRESS (e.g. tcp://HOST:8786)")
+    from khc.hierarchy.cluster import CONNECT_TIMEOUT_S, Cluster
+
+    timeout = CONNECT_TIMEOUT_S if args.connect_timeout is None else args.connect_timeout
+    if not timeout > 0:
+        raise UsageError("--connect-timeout must be positive")
+    return stack.enter_context(Cluster(args.scheduler, timeout=timeout)).solvers
+
+
 def _workers(summary: dict) -> str:
     n = summary["solved_in_workers"]
-    return f", {n} of them in {summary['jobs'] - 1} worker process" \
-        f"{'es' if summary['jobs'] > 2 else ''}" if n else ""
+    return f", {n} of them in {summary['workers']}" if n else ""
 
 
 def _shared(summary: dict) -> str:

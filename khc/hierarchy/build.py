@@ -9,7 +9,8 @@ of the last local state it was in (``eq:sim-prob``). Those counts over ``M`` are
 action's row ``T(s_i, a_ij, ·)`` at its level; from any other node it changes nothing
 (``eq:T-not-s0``); its observation is the node reached (``eq:O-aa``).
 
-The abstract actions of one level are independent: they run in a process pool, and one whose
+The abstract actions of one level are independent: they run in a process pool (or on a Dask
+cluster, :mod:`khc.hierarchy.cluster`, through the same :class:`Solvers` seam), and one whose
 local POMDP (matrices, rewards, settings) is the same as one already solved, up to a
 renumbering of its states, actions and observations (:mod:`khc.hierarchy.canon`), is not
 solved again (content-addressed, in memory and on disk); the shared result is mapped back
@@ -30,6 +31,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import scipy.sparse as sp
@@ -363,6 +365,32 @@ def default_cache_dir() -> Path:
 
 # ------------------------------------------------------------------------------------ build
 ProgressFn = Callable[[int, int, int], None]  # (level, done, total)
+#: Called once per task with :func:`solve_and_simulate`'s answer, in whatever order they finish.
+DoneFn = Callable[[dict], None]
+
+
+class Solvers(Protocol):
+    """Where a build's tasks (:func:`solve_task`) are solved: :class:`_Solving` (this process
+    and a process pool, the default) or :class:`khc.hierarchy.cluster.DaskSolving` (a Dask
+    cluster). The build consults the cache and drops duplicates before it offers a task, so a
+    task is always a problem nobody has solved yet. The order answers come in never changes the
+    hierarchy (each task's random stream comes from its key)."""
+
+    #: how many tasks were solved elsewhere than in the building process
+    in_workers: int
+    #: where that was, for the compile summary ("1 worker process", "the Dask cluster at ...")
+    where: str
+
+    def offer(self, task: tuple, done: DoneFn, coming: int) -> None:
+        """Take ``task`` while up to ``coming`` more of the level are still being built."""
+
+    def finish(self, done: DoneFn) -> None:
+        """Return once every task offered has been answered through ``done``."""
+
+
+#: Makes a build's :class:`Solvers` from the build's ExitStack (what they start is closed with
+#: it) and ``jobs``.
+SolversFactory = Callable[[ExitStack, int], Solvers]
 
 #: BLAS / OpenMP thread counts of the worker processes: the workers already use every core,
 #: and a multi-threaded BLAS in each of them oversubscribes the machine (2x2x2 at sigma 1.0 on
@@ -450,6 +478,11 @@ class _Solving:
         self.inflight: set = set()
         self.spent, self.solved = 0.0, 0
 
+    @property
+    def where(self) -> str:
+        n = self.jobs - 1
+        return f"{n} worker process{'es' if n > 1 else ''}"
+
     def _start(self) -> None:
         self.pool = self.stack.enter_context(worker_pool(self.jobs - 1, self.method))
         self.ready = [self.pool.submit(warm_up) for _ in range(self.jobs - 1)]
@@ -506,15 +539,18 @@ class _Solving:
 
 
 def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1,
-                    cache: Cache | None = None, progress: ProgressFn | None = None
-                    ) -> Hierarchy:
+                    cache: Cache | None = None, progress: ProgressFn | None = None,
+                    solvers: SolversFactory | None = None) -> Hierarchy:
+    """The hierarchy of ``bottom`` over ``sst``: each level's abstract actions built, and those
+    not in ``cache`` solved by ``solvers`` (default :class:`_Solving`: this process and up to
+    ``jobs - 1`` worker processes)."""
     cache = cache or Cache(None)
     models: list[LevelModel | None] = [None] * (sst.depth + 1)
     models[sst.depth] = bottom_level(bottom)
     all_actions: list[AbstractAction] = []
     stats = {"solved": 0, "shared": 0, "cached": 0, "levels": {}}
     with ExitStack() as stack:
-        solving = _Solving(stack, jobs)
+        solving = (solvers or _Solving)(stack, jobs)
         for d in range(sst.depth - 1, 0, -1):
             t0 = time.perf_counter()
             level, below = sst.levels[d], sst.levels[d + 1]
@@ -584,4 +620,5 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             models[d] = abstract_level(level.names, level_actions, options.simulations)
             all_actions.extend(level_actions)
         stats["in_workers"] = solving.in_workers
+        stats["where"] = solving.where
     return Hierarchy(sst, bottom, tuple(models), tuple(all_actions), options, stats)

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from khc.diagnostics import Diagnostic
 from khc.errors import KhcError, UsageError
-from khc.hierarchy.build import Cache, Hierarchy, Options, ProgressFn, build_hierarchy, \
-    default_cache_dir
+from khc.hierarchy.build import Cache, Hierarchy, Options, ProgressFn, SolversFactory, \
+    build_hierarchy, default_cache_dir
 from khc.pipeline import Timings, bottom_pomdp
 
 
@@ -45,8 +45,11 @@ def options_from(**kw) -> Options:
 
 
 def compile_world(path: str | Path, options: Options, *, jobs: int = 1,
-                  cache_dir: Path | None | bool = True, progress: ProgressFn | None = None
-                  ) -> Compiled:
+                  cache_dir: Path | None | bool = True, progress: ProgressFn | None = None,
+                  solvers: SolversFactory | None = None) -> Compiled:
+    """Compile the world at ``path``; ``solvers`` says where its abstract actions are solved
+    (default: this process and ``jobs - 1`` workers; a Dask cluster:
+    :meth:`khc.hierarchy.cluster.Cluster.solvers`)."""
     timings = Timings()
     result = bottom_pomdp(path, timings=timings)
     if result.bottom is None:
@@ -62,7 +65,7 @@ def compile_world(path: str | Path, options: Options, *, jobs: int = 1,
     folder = default_cache_dir() if cache_dir is True else (cache_dir or None)
     with timings.stage("build"):
         h = build_hierarchy(result.bottom, sst, options, jobs=jobs, cache=Cache(folder),
-                            progress=progress)
+                            progress=progress, solvers=solvers)
     return Compiled(h, result.diagnostics, timings, kb.sources)
 
 
