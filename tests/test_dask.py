@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from khc.hierarchy.cluster import INSTALL, WorkerMismatch, batch_size, solve_batch
+from khc.hierarchy.cluster import INSTALL, WorkerMismatch, batch_size, pack, solve_batch
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER12 = ROOT / "examples" / "paper12.kh"
@@ -119,7 +119,7 @@ def test_a_worker_running_other_code_refuses_the_batch() -> None:
 
     task = (None, 1, 1, [], {"solver": Options().solver}, "0" * 64)
     with pytest.raises(WorkerMismatch, match="this worker runs khc"):
-        solve_batch([task], ("0.0.0-other", "x"))
+        solve_batch(pack([task]), ("0.0.0-other", "x"))
 
 
 def test_without_distributed_the_option_says_what_to_install(tmp_path) -> None:

@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
                "abstract_actions": len(h.actions), "solved": h.stats["solved"],
                "shared": h.stats["shared"], "cached": h.stats["cached"], "jobs": jobs,
                "executor": args.executor, "solved_in_workers": h.stats["in_workers"],
-               "workers": h.stats["where"],
+               "workers": h.stats["where"], "batches": h.stats["batches"],
                "time_s": round(time.perf_counter() - t0, 3),
                "stages": {k: round(v, 3) for k, v in compiled.timings.stages.items()}}
     if args.format == "json":

@@ -378,6 +378,9 @@ class Solvers(Protocol):
 
     #: how many tasks were solved elsewhere than in the building process
     in_workers: int
+    #: how many submissions those took (tasks travel one by one to a local worker, in batches
+    #: to a cluster)
+    batches: int
     #: where that was, for the compile summary ("1 worker process", "the Dask cluster at ...")
     where: str
 
@@ -477,6 +480,10 @@ class _Solving:
         self.tasks: deque = deque()
         self.inflight: set = set()
         self.spent, self.solved = 0.0, 0
+
+    @property
+    def batches(self) -> int:
+        return self.in_workers          # one task per submission, and each is answered
 
     @property
     def where(self) -> str:
@@ -620,5 +627,6 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             models[d] = abstract_level(level.names, level_actions, options.simulations)
             all_actions.extend(level_actions)
         stats["in_workers"] = solving.in_workers
+        stats["batches"] = solving.batches
         stats["where"] = solving.where
     return Hierarchy(sst, bottom, tuple(models), tuple(all_actions), options, stats)

@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import hashlib
 import math
+import pickle
 import queue
 import socket
 import time
+import zlib
 from contextlib import ExitStack
 
 from khc import __version__
@@ -79,9 +81,18 @@ def identity(solver: str) -> tuple[str, str]:
     return __version__, str(get(solver).revision)
 
 
-def solve_batch(tasks: list[tuple], expected: tuple[str, str]) -> list[tuple[dict, float]]:
-    """Run on a worker: :func:`solve_and_simulate` of each task, with the seconds it took.
-    Pure: the same tasks give the same answers wherever and however often they run."""
+def pack(tasks: list[tuple]) -> bytes:
+    """A batch as it travels: its tasks pickled and deflated. Their dense matrices are mostly
+    zeros: 3x3x3's 237 tasks are 80 MB pickled, 2.4 MB deflated (zlib level 1, ~1 ms a task),
+    which the scheduler and the network carry without complaint (dask warns from 10 MB)."""
+    return zlib.compress(pickle.dumps(tasks, protocol=pickle.HIGHEST_PROTOCOL), 1)
+
+
+def solve_batch(packed: bytes, expected: tuple[str, str]) -> list[tuple[dict, float]]:
+    """Run on a worker: :func:`solve_and_simulate` of each task of a :func:`pack`-ed batch,
+    with the seconds it took. Pure: the same tasks give the same answers wherever and however
+    often they run."""
+    tasks = pickle.loads(zlib.decompress(packed))
     if tasks:
         here = identity(tasks[0][4]["solver"])
         if here != tuple(expected):
@@ -194,7 +205,8 @@ class DaskSolving:
         self.inflight: list = []
         #: the futures of the batches done, in the order they finished
         self.arrived: queue.Queue = queue.Queue()
-        self.spent, self.answered = 0.0, 0
+        #: the workers' seconds over the tasks answered; the seconds this process waited
+        self.spent, self.answered, self.waited = 0.0, 0, 0.0
         self.expected: tuple[str, str] | None = None
         stack.callback(self._cancel)
 
@@ -213,7 +225,7 @@ class DaskSolving:
         digest.update("/".join(self.expected).encode())
         # the key names the batch's content: the same batch from another compile on this
         # cluster, while it is held, is the same answer (and is computed once)
-        future = self.client.submit(solve_batch, tasks, self.expected,
+        future = self.client.submit(solve_batch, pack(tasks), self.expected,
                                     key=f"khc-aa-{digest.hexdigest()[:40]}", pure=True,
                                     retries=RETRIES)
         self.inflight.append(future)
@@ -267,6 +279,7 @@ class DaskSolving:
     def finish(self, done: DoneFn) -> None:
         self._send(len(self.pending))                # the whole queue: it is all known now
         while self.inflight:
+            t0 = time.perf_counter()
             try:
                 future = self.arrived.get(timeout=PATIENCE_S)
             except queue.Empty:
@@ -276,4 +289,6 @@ class DaskSolving:
                                        f"with {len(self.inflight)} batch(es) of abstract "
                                        "actions to solve") from None
                 continue
+            finally:
+                self.waited += time.perf_counter() - t0
             self._take(future, done)
