@@ -48,6 +48,8 @@ FIRST_BATCH = 4
 SPREAD = 2
 #: Seconds without an answer after which a compile checks that the cluster still has a worker.
 PATIENCE_S = 30.0
+#: Seconds the cluster's thread count is taken as known (:meth:`Cluster.threads`).
+THREADS_TTL_S = 2.0
 #: Re-runs of a batch that raised (a worker that died is handled by the scheduler on its own).
 RETRIES = 2
 
@@ -145,6 +147,7 @@ class Cluster:
         from distributed.comm import parse_address, parse_host_port
 
         self.address, self.batch_s = address.strip(), batch_s
+        self._threads: tuple[float, int] | None = None
         try:
             scheme, location = parse_address(self.address)
             host_port = parse_host_port(location) if scheme in ("tcp", "tls") else None
@@ -170,9 +173,13 @@ class Cluster:
                              f"dask worker {self.address})") from None
 
     def threads(self) -> int:
-        """The worker threads the scheduler knows of now."""
-        workers = self.client.scheduler_info().get("workers", {})
-        return sum(int(w.get("nthreads", 1)) for w in workers.values()) or 1
+        """The worker threads the scheduler knew of at most :data:`THREADS_TTL_S` ago (asking
+        is a round trip to the scheduler, and a level offers hundreds of tasks a second)."""
+        now = time.monotonic()
+        if self._threads is None or now - self._threads[0] > THREADS_TTL_S:
+            workers = self.client.scheduler_info().get("workers", {})
+            self._threads = now, sum(int(w.get("nthreads", 1)) for w in workers.values()) or 1
+        return self._threads[1]
 
     def solvers(self, stack: ExitStack, jobs: int) -> DaskSolving:
         """A build's solvers on this cluster (``jobs`` is the local pool's: unused)."""
