@@ -182,6 +182,20 @@ def test_an_unreachable_scheduler_is_one_line_at_the_start(address, message, tmp
     assert "level" not in r.stderr and not out.exists()     # nothing was compiled
 
 
+@needs_distributed
+def test_a_scheduler_without_workers_is_one_line_at_the_start() -> None:
+    from khc.errors import UsageError
+    from khc.hierarchy.cluster import Cluster
+
+    bare = _bounded(distributed.LocalCluster, n_workers=0, processes=False, protocol="tcp://",
+                    host="127.0.0.1", dashboard_address=None)
+    try:
+        with pytest.raises(UsageError, match="has no worker after 1 s"):
+            _bounded(Cluster, bare.scheduler_address, timeout=1)
+    finally:
+        _bounded(bare.close)
+
+
 # --------------------------------------------------------------------- through a cluster
 @needs_distributed
 def test_paper12_through_the_cli_is_the_local_artefact(cluster, local_bytes, tmp_path) -> None:

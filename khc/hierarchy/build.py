@@ -381,7 +381,8 @@ class Solvers(Protocol):
     #: how many submissions those took (tasks travel one by one to a local worker, in batches
     #: to a cluster)
     batches: int
-    #: where that was, for the compile summary ("1 worker process", "the Dask cluster at ...")
+    #: where that was, for the compile summary ("1 worker process", "workers of the Dask
+    #: cluster at ...")
     where: str
 
     def offer(self, task: tuple, done: DoneFn, coming: int) -> None:
