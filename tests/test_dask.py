@@ -64,6 +64,31 @@ def _khc(*argv: str, timeout: float = BOUND_S, **kw) -> subprocess.CompletedProc
                           text=True, timeout=timeout, **kw)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _no_thread_left():
+    """Leave the test process with the threads it had: distributed keeps two one-thread
+    executors alive once used ("Dask-Offload", and "Dask-Callback-Thread" for futures' done
+    callbacks, which khc.hierarchy.cluster uses), and a process with another thread
+    starts its local workers by spawning rather than forking (khc.hierarchy.build.start_method),
+    which the tests after this module must not see. Its replacement starts no thread until
+    used."""
+    yield
+    if distributed is None:
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    from distributed import Future, utils
+
+    utils._offload_executor.shutdown(wait=True)
+    utils._offload_executor = ThreadPoolExecutor(max_workers=1,
+                                                 thread_name_prefix="Dask-Offload")
+    if Future._cb_executor is not None:
+        Future._cb_executor.shutdown(wait=True)
+        Future._cb_executor = None                 # made again on the next callback
+    left = [t.name for t in threading.enumerate() if t is not threading.main_thread()]
+    assert not left, f"threads left running: {left}"
+
+
 @pytest.fixture(scope="module")
 def cluster():
     """A scheduler and two single-threaded worker processes (nannies restart a killed one),
