@@ -862,3 +862,33 @@ def test_isomorphic_abstract_actions_are_solved_once() -> None:
         np.testing.assert_array_equal(a.alphas[:, ra.states], b.alphas[:, rb.states])
         assert (np.argsort(ra.actions)[a.alpha_actions] ==
                 np.argsort(rb.actions)[b.alpha_actions]).all()
+
+
+# ---- an abstract level holds its outcomes only ----------------------------------------------
+def test_abstract_level_gathers_what_its_stacked_matrices_hold(compiled_p12) -> None:
+    """An abstract level keeps each abstract action's row from its source, not |A| matrices of
+    |S| x |S| (quadratic in the world): its matrices built one at a time are the identity but
+    for that row, and gathering rows without them gives exactly what the stacked matrices
+    give, each row's entries in column order (the local POMDPs sum them in that order)."""
+    from khc.hierarchy.local import _rows
+
+    h, _ = compiled_p12
+    for d in range(1, h.sst.depth):
+        m = h.models[d]
+        n = len(m.states)
+        assert m.outcomes is not None and m.outcomes.shape == (len(m.actions), n)
+        for a, aa in enumerate(x for x in h.actions if x.level == d):
+            t = m.T[a].toarray()
+            want = np.eye(n)
+            want[aa.source] = aa.row(n, h.options.simulations)
+            assert np.array_equal(t, want) and np.array_equal(m.Z[a].toarray(), np.eye(n))
+        rng = np.random.default_rng(d)
+        for _ in range(5):
+            acts = rng.choice(len(m.actions), size=min(3, len(m.actions)), replace=False)
+            states = np.sort(rng.choice(n, size=min(4, n), replace=False))
+            for which in ("T", "Z"):
+                got = m.gather(which, acts, states)
+                want = _rows(m.stacked(which), (acts[:, None] * n + states[None, :]).ravel())
+                for g, w in zip(got, want):
+                    assert np.array_equal(g, w), which
+    assert h.models[h.sst.depth].outcomes is None            # the bottom is the bottom POMDP

@@ -163,28 +163,26 @@ def bottom_level(bottom: Bottom) -> LevelModel:
                       np.ones(m.n_actions))
 
 
-def abstract_level(names: tuple[str, ...], actions: list[AbstractAction],
-                   simulations: int) -> LevelModel:
+def abstract_level(names: tuple[str, ...], actions: Sequence, simulations: int) -> LevelModel:
     """The model of the level whose abstract actions are ``actions`` (anything with their
     ``name``, ``source``, ``counts`` and ``mean_steps``: a loaded artefact's summaries, which
-    spare reading their local POMDPs)."""
+    spare reading their policies): each one's row from its source, the simulated outcomes
+    (:meth:`LevelModel.abstract`; the identity elsewhere)."""
     n = len(names)
-    T = []
+    indptr, indices, data = [0], [], []
     for aa in actions:
-        # the identity, but the source's row: the simulated outcomes (csr built directly)
-        row = counts_row(aa.counts, n, simulations)
-        cols = np.flatnonzero(row)
-        s = aa.source
-        indptr = np.concatenate([np.arange(s + 1), s + len(cols) + np.arange(n - s)])
-        indices = np.concatenate([np.arange(s), cols, np.arange(s + 1, n)])
-        data = np.concatenate([np.ones(s), row[cols], np.ones(n - s - 1)])
-        T.append(sp.csr_array((data, indices.astype(np.int32), indptr.astype(np.int32)),
-                              shape=(n, n)))
-    eye = sp.identity(n, format="csr")
-    Z = [eye] * len(actions)             # an abstract action observes the node reached
-    return LevelModel(names, tuple(a.name for a in actions), names, tuple(T), tuple(Z), None,
-                      np.asarray([a.source for a in actions], dtype=np.int64),
-                      np.asarray([a.mean_steps for a in actions]))
+        # counts_row's entries, without its dense row (|A| |S| again)
+        cols = np.asarray(sorted(k for k, c in aa.counts.items() if c), dtype=np.int64)
+        indices.append(cols)
+        data.append(np.asarray([aa.counts[k] / simulations for k in cols.tolist()]))
+        indptr.append(indptr[-1] + len(cols))
+    outcomes = sp.csr_array(
+        (np.concatenate(data) if data else np.zeros(0),
+         np.concatenate(indices).astype(np.int32) if indices else np.zeros(0, np.int32),
+         np.asarray(indptr, dtype=np.int32)), shape=(len(actions), n))
+    return LevelModel.abstract(names, tuple(a.name for a in actions),
+                               np.asarray([a.source for a in actions], dtype=np.int64),
+                               outcomes, np.asarray([a.mean_steps for a in actions]))
 
 
 def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray,

@@ -21,6 +21,7 @@ Decisions the paper leaves open (docs/hierarchy.md has the reasons):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,18 +42,38 @@ class LevelModel:
     ``T[a]`` is ``|S| x |S|`` and ``Z[a]`` ``|S| x |O|`` (csr), as in :mod:`khc.pomdp.model`.
     ``source[a]`` is the node an abstract action starts from (``-1`` for a concrete action);
     ``steps[a]`` the mean number of concrete steps it takes (1 for a concrete action).
+
+    An abstract level (:meth:`abstract`) holds only ``outcomes``, each abstract action's row
+    from its source (``eq:sim-prob``): everywhere else it is the identity (``eq:T-not-s0``) and
+    it observes the node reached (``eq:O-aa``). Its ``T`` and ``Z`` are built one matrix at a
+    time when asked for, and :meth:`gather` reads rows without building them: the level's
+    matrices stacked would take ``|A| |S|`` entries (23 million at 10,000 cells, 600 million
+    at 200,000), where ``outcomes`` takes a few per action.
     """
 
     states: tuple[str, ...]
     actions: tuple[str, ...]
     observations: tuple[str, ...]
-    T: tuple[sp.csr_array, ...]
-    Z: tuple[sp.csr_array, ...]
+    T: Sequence[sp.csr_array]
+    Z: Sequence[sp.csr_array]
     nonexec: np.ndarray | None
     source: np.ndarray
     steps: np.ndarray
+    #: an abstract level's rows from each action's source (``|A| x |S|`` csr), else ``None``
+    outcomes: sp.csr_array | None = None
     #: ``T`` and ``Z`` stacked into one csr each (row ``a * |S| + s``), built on first use
     _stacks: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    @classmethod
+    def abstract(cls, names: tuple[str, ...], actions: tuple[str, ...], source: np.ndarray,
+                 outcomes: sp.csr_array, steps: np.ndarray) -> LevelModel:
+        """The level whose actions are abstract actions from ``source[a]`` with the rows
+        ``outcomes[a]`` there (the level's own nodes are its observations)."""
+        source = np.asarray(source, dtype=np.int64)
+        outcomes = sp.csr_array(outcomes)
+        return cls(names, actions, names, _AbstractT(source, outcomes),
+                   _Identities(len(actions), len(names)), None, source,
+                   np.asarray(steps, dtype=np.float64), outcomes)
 
     def stacked(self, which: str) -> sp.csr_array:
         """``T`` (``which="T"``) or ``Z`` as one ``(|A| |S|) x n`` csr: every action's rows
@@ -64,9 +85,73 @@ class LevelModel:
             # a level without actions (a single node with no neighbours: one building) has
             # no rows to stack
             got = sp.csr_array(sp.vstack([sp.csr_array(m) for m in mats], format="csr")) \
-                if mats else sp.csr_array((0, width))
+                if len(mats) else sp.csr_array((0, width))
             self._stacks[which] = got
         return got
+
+    def gather(self, which: str, actions: np.ndarray, states: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The entries of ``T[a][s]`` (``which="T"``) or ``Z[a][s]`` for every ``a`` in
+        ``actions`` and ``s`` in ``states``, as (row ``k * len(states) + i``, column, value)
+        arrays sorted by row, each row's entries in column order (:func:`_rows`'s answer on
+        :meth:`stacked`, without stacking an abstract level)."""
+        actions = np.asarray(actions, dtype=np.int64)
+        states = np.asarray(states, dtype=np.int64)
+        if self.outcomes is None:
+            return _rows(self.stacked(which),
+                         (actions[:, None] * len(self.states) + states[None, :]).ravel())
+        n = len(states)
+        k, i = np.divmod(np.arange(len(actions) * n), n)
+        cols = states[i]
+        own = (cols == self.source[actions[k]]) if which == "T" else np.zeros(len(k), bool)
+        rest = np.flatnonzero(~own)                # the identity: the node stays (is seen)
+        at = np.flatnonzero(own)
+        lr, c, v = _rows(self.outcomes, actions[k[at]])
+        r = np.concatenate([rest, at[lr]])
+        order = np.argsort(r, kind="stable")       # each source row keeps its column order
+        return (r[order], np.concatenate([cols[rest], c])[order],
+                np.concatenate([np.ones(len(rest)), v])[order])
+
+
+class _AbstractT(Sequence):
+    """An abstract level's ``T``: action ``a``'s matrix, the identity but for its source's row,
+    built when asked for (:meth:`LevelModel.abstract`)."""
+
+    def __init__(self, source: np.ndarray, outcomes: sp.csr_array) -> None:
+        self.source, self.outcomes = source, outcomes
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def __getitem__(self, a):
+        if isinstance(a, slice):
+            return [self[x] for x in range(*a.indices(len(self)))]
+        a = range(len(self))[a]
+        n, s = self.outcomes.shape[1], int(self.source[a])
+        lo, hi = self.outcomes.indptr[a], self.outcomes.indptr[a + 1]
+        cols, vals = self.outcomes.indices[lo:hi], self.outcomes.data[lo:hi]
+        indptr = np.concatenate([np.arange(s + 1), s + len(cols) + np.arange(n - s)])
+        indices = np.concatenate([np.arange(s), cols, np.arange(s + 1, n)])
+        data = np.concatenate([np.ones(s), vals, np.ones(n - s - 1)])
+        return sp.csr_array((data, indices.astype(np.int32), indptr.astype(np.int32)),
+                            shape=(n, n))
+
+
+class _Identities(Sequence):
+    """``count`` identity matrices of side ``n`` (an abstract level's ``Z``), one built when
+    asked for."""
+
+    def __init__(self, count: int, n: int) -> None:
+        self.count, self.n = count, n
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, a):
+        if isinstance(a, slice):
+            return [self[x] for x in range(*a.indices(len(self)))]
+        range(self.count)[a]
+        return sp.identity(self.n, format="csr")
 
 
 @dataclass(frozen=True, slots=True)
@@ -236,9 +321,8 @@ def local_skeleton(level: LevelModel, children_i: np.ndarray,
     src = level.source
     candidates = np.arange(len(level.actions)) if (src < 0).all() else \
         np.flatnonzero((src >= 0) & (local_pos[np.maximum(src, 0)] >= 0))
-    nL = len(level.states)
     # every candidate's rows of the local states in one gather: local row k * n + i
-    r, c, v = _rows(level.stacked("T"), (candidates[:, None] * nL + states[None, :]).ravel())
+    r, c, v = level.gather("T", candidates, states)
     k_of, i_of = np.divmod(r, n)
     inside = local_pos[c]
     keep = inside >= 0
@@ -259,8 +343,7 @@ def local_skeleton(level: LevelModel, children_i: np.ndarray,
 
     # eq:def-observations-aa: what the local states can give under those actions
     if acts:
-        zr, zc, zv = _rows(level.stacked("Z"),
-                           (np.asarray(acts)[:, None] * nL + states[None, :]).ravel())
+        zr, zc, zv = level.gather("Z", np.asarray(acts), states)
         pos = zv > 0
         zk, zi = np.divmod(zr[pos], n)
         zc, zv = zc[pos], zv[pos]
