@@ -442,14 +442,14 @@ def test_damaged_artefact_is_refused(compiled_p12, tmp_path, run_khc, damage, re
 
 
 def _damage_chunk(good: Path, bad: Path, name: str) -> None:
-    """Flip one byte inside abstract action ``name``'s chunk (its local POMDP's part)."""
+    """Flip one byte inside abstract action ``name``'s chunk (its policy)."""
     with zipfile.ZipFile(good) as z:
         for info in z.infolist():
             if info.filename.endswith(".actions.json"):
                 for s in json.loads(z.read(info))["abstract_actions"]:
                     if s["name"] == name:
                         pack = info.filename.replace(".actions.json", ".aa.bin")
-                        at = s["chunk"]["offset"] + s["chunk"]["model"] // 2
+                        at = s["chunk"]["offset"] + s["chunk"]["size"] // 2
     _flip(good, bad, _member_start(good, pack) + at)
 
 
@@ -477,38 +477,55 @@ def test_damaged_abstract_action_is_refused_when_used(compiled_p12, tmp_path, ru
     assert run_khc("inspect", "--verify", str(good))[0] == 0
 
 
-@pytest.mark.parametrize("declared,reason", [(-1, "zip bomb"), (2 << 30, "would expand")])
-def test_abstract_action_that_expands_past_its_index_is_refused(
-        compiled_p12, tmp_path, declared, reason) -> None:
-    """A chunk consistent with every checksum whose model expands to more than the index
-    declares (or past the 1 GiB cap) is refused, and never decompressed past that."""
-    _, good = compiled_p12
-    bad = tmp_path / "bomb.hpomdp"
+@pytest.mark.parametrize("edit,reason", [
+    ("digest", "not the one the compile solved"), ("source", "not the one the compile solved"),
+    ("alphas", "does not fit")])
+def test_abstract_action_whose_rebuilt_local_pomdp_differs_is_refused(
+        compiled_p12, tmp_path, run_khc, edit, reason) -> None:
+    """An abstract action's local POMDP is rebuilt from the level below, not read: an index
+    consistent with every checksum whose digest, or whose source node, says otherwise than the
+    rebuilt model (a damaged index, or a khc that builds local POMDPs differently), or whose
+    policy does not fit the rebuilt model, is refused in one line when the action is used."""
+    h, good = compiled_p12
+    bad = tmp_path / "other.hpomdp"
+    n = h.level_actions(1)[0]
 
-    def edit(members):
+    def change(members):
         doc = json.loads(members["levels/1.actions.json"])
-        at = doc["abstract_actions"][0]["chunk"]
-        at["model_raw"] = at["model_raw"] + declared if declared < 0 else declared
+        s = doc["abstract_actions"][0]
+        if edit == "digest":
+            s["local"] = "0" * 64
+        elif edit == "source":
+            s["source"], s["target"] = s["target"], s["source"]
+        else:
+            shape = s["chunk"]["policy"]["alphas"]["shape"]
+            shape[:] = [shape[0] * shape[1], 1]              # the same bytes, one column
         members["levels/1.actions.json"] = json.dumps(doc).encode()
-    _repack(good, bad, edit)
+    _repack(good, bad, change)
     loaded = khc.load(bad)
-    n = loaded.level_actions(1)[0]
     with pytest.raises(khc.errors.InputError, match=reason):
         loaded.actions[n]
+    if edit != "source":     # (a moved source changes the level's model: the run goes elsewhere)
+        code, _, err = run_khc("run", str(bad), "--goal", "C12", "--start", "C1")
+        assert code == 2 and reason in err and "Traceback" not in err, err
+        assert len(err.strip().splitlines()) == 1
+    assert khc.load(good).actions[n].digest == h.actions[n].digest
 
 
-def test_older_artefact_asks_for_a_recompile(tmp_path, run_khc) -> None:
-    """An artefact khc wrote in format 1 (one zip member per array: tests/data/artefact,
-    written by khc before the packed layout) is refused in one line, exit 2."""
-    old = ROOT / "tests" / "data" / "artefact" / "format1_paper12.hpomdp"
+@pytest.mark.parametrize("version", [1, 2])
+def test_older_artefact_asks_for_a_recompile(tmp_path, run_khc, version) -> None:
+    """An artefact khc wrote in format 1 (one zip member per array) or 2 (packed, with the
+    local POMDPs deflated in the chunks), both in tests/data/artefact, written by earlier khc,
+    is refused in one line, exit 2."""
+    old = ROOT / "tests" / "data" / "artefact" / f"format{version}_paper12.hpomdp"
     with zipfile.ZipFile(old) as z:
-        assert json.loads(z.read("manifest.json"))["format_version"] == 1
-        assert "aa/0.alphas.npy" in z.namelist()
+        assert json.loads(z.read("manifest.json"))["format_version"] == version
+        assert ("aa/0.alphas.npy" in z.namelist()) == (version == 1)
     for command in (["inspect", str(old)], ["run", str(old), "--goal", "C12", "--start", "C1"]):
         code, _, err = run_khc(*command)
         assert code == 2 and "Traceback" not in err
         assert len(err.strip().splitlines()) == 1
-        assert "older khc (format 1" in err and "recompile" in err
+        assert f"older khc (format {version}" in err and "recompile" in err
     with pytest.raises(khc.errors.InputError, match="recompile"):
         khc.load(old)
 

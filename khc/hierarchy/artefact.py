@@ -12,16 +12,24 @@ Members (every one stored, not deflated)::
                                nonexec, state_values), one after the other
     levels/<d>.json            SST level d: node names, parents, neighbours
     levels/<d>.actions.json    internal level d: every abstract action's summary (source,
-                               target, row, mean steps, bounds, status, key) and where its
-                               chunk lies in levels/<d>.aa.bin, with the chunk's sha256
-    levels/<d>.aa.bin          one chunk per abstract action: its local POMDP (zlib), then its
-                               policy (alpha vectors and their actions, raw)
+                               target, row, mean steps, bounds, status, key, the digest of its
+                               local POMDP) and where its chunk lies in levels/<d>.aa.bin, with
+                               the chunk's sha256
+    levels/<d>.aa.bin          one chunk per abstract action: its policy (alpha vectors and
+                               their actions, raw)
 
 Why stored members and chunks (docs/hierarchy.md, "The artefact"): a stored member is a byte
 range of the file, so the reader maps the file and slices it; one abstract action is one
-slice, verified and decompressed when a run first uses it. Opening costs the central
-directory and the manifest — a dozen members, whatever the world's size — and the dense local
-matrices, mostly zeros, still shrink to a few per cent through their chunk's zlib.
+slice, verified when a run first uses it. Opening costs the central directory and the
+manifest — a dozen members, whatever the world's size.
+
+An abstract action's local POMDP is not stored (format 2 stored it, deflated: 90 % of a
+10,000-cell artefact, and holding the dense ones until the write took 1.6 GB of the
+compile). It is a function of the level below (the bottom POMDP, or the level's model from
+its abstract actions' summaries) and of the two nodes: the reader rebuilds it with the
+compile's own code and refuses it, one line, unless it matches the ``local`` digest the
+compile recorded (:func:`khc.hierarchy.build.local_digest`). So what a policy is used with is
+exactly what it was solved for, and nothing in the file is decompressed.
 
 Integrity: the manifest carries its zip CRC-32 (checked when it is read); every other member's
 sha256 is in the manifest and checked before the member is first used; a level's chunks are
@@ -45,7 +53,6 @@ import mmap
 import re
 import struct
 import zipfile
-import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -56,13 +63,12 @@ from khc.errors import InputError
 from khc.fsutil import atomic_write_bytes
 
 FORMAT = "khc-hpomdp"
-#: 1: one zip member per array (57,285 for 10,000 cells); 2: packed per level (this module)
-FORMAT_VERSION = 2
+#: 1: one zip member per array (57,285 for 10,000 cells); 2: packed per level, with every
+#: abstract action's local POMDP (deflated); 3: packed per level, policies only (this module)
+FORMAT_VERSION = 3
 #: the manifest is read whole before anything else (an old, deflated one too)
 MAX_MANIFEST_BYTES = 256 << 20
 MAX_MANIFEST_RATIO = 200         # a deflated (format 1) manifest may not expand more (zip bomb)
-#: one abstract action's local POMDP, decompressed
-MAX_CHUNK_BYTES = 1 << 30
 #: dtypes an array may have (raw little-endian bytes; nothing that could hold an object)
 DTYPES = ("<f8", "<i8", "<i4", "|b1")
 _EPOCH = (1980, 1, 1, 0, 0, 0)
@@ -182,28 +188,16 @@ def _bottom(bottom) -> tuple[bytes, bytes]:
 
 
 def _chunk(aa) -> tuple[bytes, dict]:
-    """One abstract action's chunk (its local POMDP, zlib, then its policy, raw) and where
-    its parts are within it."""
-    loc = aa.local
-    lm = loc.model
-    pack = Packer()
-    for which in ("T", "Z", "R"):
-        pack.add(which, lm.stack(which))
-    pack.add("start", lm.start)
-    for name in ("states", "actions", "observations", "goal"):
-        pack.add(name, np.asarray(getattr(loc, name), dtype=np.int64))
-    head = _json({"state_names": list(lm.states), "action_names": list(lm.actions),
-                  "observation_names": list(lm.observations), "discount": lm.discount,
-                  "n_children": loc.n_children, "arrays": pack.table})
-    head += b" " * (-len(head) % _ALIGN)
-    raw = struct.pack("<Q", len(head)) + head + pack.bytes()
-    model = zlib.compress(raw, 1)
+    """One abstract action's chunk, its policy (alpha vectors and their actions, raw), and
+    where its parts are within it. Its local POMDP is not stored: a reader rebuilds it from the
+    level below, as the compile built it, and checks it against the digest in the level's
+    index (docs/hierarchy.md, "The artefact")."""
     policy = Packer()
     policy.add("alphas", np.asarray(aa.alphas, dtype=np.float64))
     policy.add("alpha_actions", np.asarray(aa.alpha_actions, dtype=np.int64))
-    data = model + policy.bytes()
-    return data, {"model": len(model), "model_raw": len(raw), "policy": policy.table,
-                  "size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    data = policy.bytes()
+    return data, {"policy": policy.table, "size": len(data),
+                  "sha256": hashlib.sha256(data).hexdigest()}
 
 
 def members_of(h, sources: list[str]) -> tuple[dict[str, bytes], dict]:
@@ -234,7 +228,7 @@ def members_of(h, sources: list[str]) -> tuple[dict[str, bytes], dict]:
                     "row": {str(k): v for k, v in sorted(aa.counts.items())},
                     "mean_steps": aa.mean_steps, "lower": aa.lower, "upper": aa.upper,
                     "status": aa.status, "alphas": int(aa.alphas.shape[0]), "key": aa.key,
-                    "chunk": at})
+                    "local": aa.digest, "chunk": at})
             out[f"levels/{d}.actions.json"] = _json({"depth": d, "abstract_actions": summaries})
             out[f"levels/{d}.aa.bin"] = b"".join(chunks)
             entry["solver_status"] = dict(sorted(statuses.items()))
@@ -313,14 +307,12 @@ class Artefact:
         """The arrays ``table`` lists in member ``name``."""
         return unpack(self.raw(name), table, f"member {name}", self.path)
 
-    def chunk(self, name: str, at: dict, label: str) -> tuple[dict, dict, dict]:
-        """One chunk of a packed member: (its model header, its model arrays, its policy
-        arrays), its sha256 (``at``, from the level's verified index) checked before use and
-        its decompression bounded by the size the index declares (zip bombs)."""
+    def chunk(self, name: str, at: dict, label: str) -> dict:
+        """One chunk of a packed member, an abstract action's policy arrays, its sha256
+        (``at``, from the level's verified index) checked before use."""
         try:
-            offset, size, zsize, raw_size = at["offset"], at["size"], at["model"], at["model_raw"]
-            if not all(isinstance(x, int) and x >= 0 for x in (offset, size, zsize, raw_size)) \
-                    or zsize > size:
+            offset, size = at["offset"], at["size"]
+            if not all(isinstance(x, int) and x >= 0 for x in (offset, size)):
                 raise ValueError("its place is described wrongly")
         except (KeyError, TypeError, ValueError) as exc:
             raise self._fail(f"{label}: {exc}") from exc
@@ -330,27 +322,7 @@ class Artefact:
         data = member[offset:offset + size]
         if hashlib.sha256(data).hexdigest() != at.get("sha256"):
             raise self._fail(f"{label} fails its checksum")
-        if raw_size > MAX_CHUNK_BYTES:
-            raise InputError(f"refusing {label}: it would expand to {raw_size:,} bytes",
-                             path=self.path)
-        unzip = zlib.decompressobj()
-        try:
-            raw = unzip.decompress(data[:zsize], raw_size)
-            ok = len(raw) == raw_size and unzip.eof and not unzip.unconsumed_tail
-        except zlib.error as exc:
-            raise self._fail(f"{label}: {exc}") from exc
-        if not ok:
-            raise InputError(f"refusing {label}: it does not expand to the {raw_size:,} bytes "
-                             "its index declares (a zip bomb?)", path=self.path)
-        try:
-            (n,) = struct.unpack_from("<Q", raw)
-            head = json.loads(raw[8:8 + n])
-            table = head["arrays"]
-        except (struct.error, ValueError, KeyError, TypeError) as exc:
-            raise self._fail(f"{label}: {exc}") from exc
-        model = unpack(memoryview(raw)[8 + n:], table, label, self.path)
-        policy = unpack(data[zsize:], at.get("policy"), label, self.path)
-        return head, model, policy
+        return unpack(data, at.get("policy"), label, self.path)
 
     def verify(self) -> None:
         """Check every abstract action's chunk (a refusal names the first damaged one), then

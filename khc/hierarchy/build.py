@@ -30,6 +30,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Protocol
 
@@ -91,7 +92,10 @@ class AbstractAction:
     level: int
     source: int
     target: int
-    local: LocalPOMDP
+    #: builds its local POMDP from the level below (:func:`rebuild_local`). Not kept: the
+    #: dense local POMDPs of a 10,000-cell world's rooms take 1.6 GB, and what uses one (a
+    #: run executing the abstract action) needs a handful; a loaded one returns its verified copy
+    make_local: Callable[[], LocalPOMDP]
     alphas: np.ndarray
     alpha_actions: np.ndarray
     #: simulation counts per node of ``level`` (only s_i and its neighbours are non-zero)
@@ -103,9 +107,42 @@ class AbstractAction:
     status: str
     key: str
     cached: bool
+    #: :func:`local_digest` of its local POMDP as the compile built it (an artefact's reader
+    #: rebuilds the local POMDP and checks it against this)
+    digest: str
+
+    @property
+    def local(self) -> LocalPOMDP:
+        """Its local POMDP (built on each use: keep it while you use it)."""
+        return self.make_local()
 
     def row(self, n_nodes: int, simulations: int) -> np.ndarray:
         return counts_row(self.counts, n_nodes, simulations)
+
+
+def rebuild_local(level: LevelModel, children_i: np.ndarray, neighbours: tuple[np.ndarray, ...],
+                  discount: float, children_j: frozenset[int], rewards: Rewards,
+                  names: tuple[str, str]) -> LocalPOMDP:
+    """The local POMDP of the abstract action from the node with ``children_i`` to the node
+    with ``children_j`` over ``level`` (what the compile built and solved)."""
+    return local_skeleton(level, children_i, neighbours, discount).with_goal(
+        set(children_j), rewards, names)
+
+
+def local_digest(local: LocalPOMDP, steps: np.ndarray) -> str:
+    """The sha256 of a local POMDP's problem exactly as numbered: its arrays and its actions'
+    step counts (``steps``, :func:`_problem`'s), not which level nodes its states are. Equal
+    digests, equal problems in the same numbering: the build relabels and keys one of them
+    only; a reader checks that the local POMDP it rebuilds is the one the compile solved."""
+    m = local.model
+    h = hashlib.sha256(b"khc-local/1\n")
+    h.update(np.asarray([local.n_children, len(local.states), m.n_states, m.n_actions,
+                         m.n_observations], dtype=np.int64).tobytes())
+    h.update(np.asarray([m.discount], dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(steps, dtype=np.float64).tobytes())
+    for a in (m.stack("T"), m.stack("Z"), m.stack("R"), m.start):
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return h.hexdigest()
 
 
 def counts_row(counts: dict[int, int], n_nodes: int, simulations: int) -> np.ndarray:
@@ -185,11 +222,17 @@ def abstract_level(names: tuple[str, ...], actions: Sequence, simulations: int) 
                                outcomes, np.asarray([a.mean_steps for a in actions]))
 
 
+def _solve_key_json(options: Options) -> bytes:
+    return json.dumps(options.solve_key(), sort_keys=True).encode()
+
+
 def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray,
-                relabel: Relabelling | None = None, problem: tuple | None = None) -> str:
+                relabel: Relabelling | None = None, problem: tuple | None = None,
+                solve_key: bytes | None = None) -> str:
     """The cache key: the local POMDP's exact arrays (in the order ``relabel`` gives, when
     given: :mod:`khc.hierarchy.canon`), its actions' step counts, the options. ``problem`` is
-    :func:`_problem`'s answer when the caller has it already."""
+    :func:`_problem`'s answer when the caller has it already, ``solve_key`` the options' part
+    (:func:`_solve_key_json`)."""
     from khc.solvers import get
 
     m, steps = problem or _problem(local, level_steps, relabel)
@@ -197,7 +240,7 @@ def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray,
     # the backend's revision: a cache written by a build whose solver gave other vectors for
     # the same model is not this build's answer (same input, same artefact, cache or not)
     h.update(f"khc-aa/{CACHE_FORMAT}/{__version__}/{get(options.solver).revision}\n".encode())
-    h.update(json.dumps(options.solve_key(), sort_keys=True).encode())
+    h.update(solve_key or _solve_key_json(options))
     h.update(b"\n")
     h.update(np.ascontiguousarray(steps, dtype=np.float64).tobytes())
     h.update(np.asarray([local.n_children, len(local.states), m.n_states, m.n_actions,
@@ -391,6 +434,10 @@ _WORKER_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM
 POOL_WORTH_S = {"fork": 0.05, "spawn": 0.4}
 #: Tasks handed to each worker ahead of time (so it never waits for the parent).
 AHEAD = 2
+#: The most bytes of local POMDPs waiting to be solved while a level is built: past it the
+#: parent solves from the front before it builds more (a 10,000-cell world's rooms are 327
+#: distinct problems of ~5 MB each; queued whole, the queue alone held 1.6 GB)
+QUEUE_BYTES = 64 << 20
 
 
 def start_method() -> str:
@@ -462,6 +509,7 @@ class _Solving:
         self.in_workers = 0
         self.method = start_method()
         self.tasks: deque = deque()
+        self.queued = 0                  # bytes of the tasks' models in self.tasks
         self.inflight: set = set()
         self.spent, self.solved = 0.0, 0
 
@@ -492,9 +540,14 @@ class _Solving:
             self.in_workers += 1
             done(f.result())
 
+    def _take(self, front: bool):
+        task = self.tasks.popleft() if front else self.tasks.pop()
+        self.queued -= _task_bytes(task)
+        return task
+
     def _solve_here(self, done: Callable[[dict], None]) -> None:
         t0 = time.perf_counter()
-        done(solve_and_simulate(self.tasks.popleft()))
+        done(solve_and_simulate(self._take(front=True)))
         self.spent += time.perf_counter() - t0
         self.solved += 1
 
@@ -508,16 +561,21 @@ class _Solving:
             self._start()
         if self.pool is not None:
             while self.tasks and len(self.inflight) < AHEAD * self._workers():
-                self.inflight.add(self.pool.submit(solve_and_simulate, self.tasks.pop()))
+                self.inflight.add(self.pool.submit(solve_and_simulate,
+                                                   self._take(front=False)))
 
     def offer(self, task: tuple, done: Callable[[dict], None], coming: int) -> None:
         """Queue ``task`` while the level's other tasks are still being built (up to ``coming``
         more): the workers, if started, get it at once; the parent solves the level's first
         task at once (its time decides whether the workers are worth starting)."""
         self.tasks.append(task)
+        self.queued += _task_bytes(task)
         if self.jobs > 1 and self.pool is None and not self.solved:
             self._solve_here(done)
         self._pump(done, coming)
+        while self.queued > QUEUE_BYTES and self.tasks:
+            self._solve_here(done)
+            self._pump(done, coming)
 
     def finish(self, done: Callable[[dict], None]) -> None:
         """Solve every queued task, the parent from the front, the workers from the back."""
@@ -529,6 +587,12 @@ class _Solving:
                 self._collect(wait(self.inflight, return_when=FIRST_COMPLETED).done, done)
 
 
+def _task_bytes(task: tuple) -> int:
+    """What a task's model takes in memory (its dense ``T``, ``Z`` and ``R``)."""
+    m = task[0]
+    return sum(m.stack(w).nbytes for w in ("T", "Z", "R"))
+
+
 def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1,
                     cache: Cache | None = None, progress: ProgressFn | None = None,
                     solvers: SolversFactory | None = None) -> Hierarchy:
@@ -536,6 +600,7 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
     not in ``cache`` solved by ``solvers`` (default :class:`_Solving`: this process and up to
     ``jobs - 1`` worker processes)."""
     cache = cache or Cache(None)
+    rewards, solve_key = options.rewards(), _solve_key_json(options)
     models: list[LevelModel | None] = [None] * (sst.depth + 1)
     models[sst.depth] = bottom_level(bottom)
     all_actions: list[AbstractAction] = []
@@ -547,7 +612,9 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             level, below = sst.levels[d], sst.levels[d + 1]
             below_model = models[d + 1]
             children = level.children_of(below)
-            todo: dict[str, tuple] = {}
+            # the keys offered to the solvers (not their tasks: a level's dense problems, kept
+            # until its end, were 1.6 GB of a 10,000-cell compile)
+            todo: set[str] = set()
             shared = done = 0
             built = False
 
@@ -563,6 +630,9 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             # ones while the parent builds the rest)
             coming = sum(len(level.neighbours[i]) for i in range(level.size))
             specs = []
+            # local POMDPs met at this level, by digest: an equal one (the same problem in the
+            # same numbering: most of a large world's) is relabelled and keyed once
+            seen: dict[str, tuple[Relabelling, str]] = {}
             for i in range(level.size):
                 # every abstract action from s_i shares all but its goal's part
                 skeleton = local_skeleton(below_model, children[i], below.neighbours,
@@ -570,39 +640,52 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                 for j in level.neighbours[i]:
                     j = int(j)
                     coming -= 1
-                    local = skeleton.with_goal(set(children[j].tolist()), options.rewards(),
-                                               (level.names[i], level.names[j]))
-                    relabel = canonical(local, _problem(local, below_model.steps, None)[1])
-                    problem = _problem(local, below_model.steps, relabel)
-                    key = content_key(local, options, below_model.steps, problem=problem)
-                    specs.append((i, j, local, key, relabel))
+                    names = (level.names[i], level.names[j])
+                    goal = frozenset(children[j].tolist())
+                    local = skeleton.with_goal(set(goal), rewards, names)
+                    steps = _problem(local, below_model.steps, None)[1]
+                    digest = local_digest(local, steps)
+                    got = seen.get(digest)
+                    if got is None:
+                        relabel = canonical(local, steps)
+                        problem = _problem(local, below_model.steps, relabel)
+                        key = content_key(local, options, below_model.steps, problem=problem,
+                                          solve_key=solve_key)
+                        seen[digest] = (relabel, key)
+                    else:
+                        (relabel, key), problem = got, None
+                    make = partial(rebuild_local, below_model, children[i], below.neighbours,
+                                   options.discount, goal, rewards, names)
+                    specs.append((i, j, local.states, key, relabel, digest, make))
                     if key in todo:
                         shared += 1      # the same problem as an abstract action solved now
                     elif cache.get(key) is None:
-                        todo[key] = task = solve_task(local, options, below_model.steps, key,
-                                                      problem=problem)
-                        solving.offer(task, finished, coming)
+                        problem = problem or _problem(local, below_model.steps, relabel)
+                        todo.add(key)
+                        solving.offer(solve_task(local, options, below_model.steps, key,
+                                                 problem=problem), finished, coming)
+                    del local
             built = True
             total = len(todo)
             if progress:
                 progress(d, done, total)
             solving.finish(finished)
             level_actions = []
-            for i, j, local, key, relabel in specs:
+            for i, j, states, key, relabel, digest, make in specs:
                 entry = cache.get(key)
                 counts: dict[int, int] = {}
                 ends = relabel.states_back(np.asarray(entry["ends"], dtype=np.int64))
                 for local_state in np.flatnonzero(ends):
-                    node = int(below.parent[local.states[local_state]])
+                    node = int(below.parent[states[local_state]])
                     counts[node] = counts.get(node, 0) + int(ends[local_state])
                 alphas, alpha_actions = relabel.alphas_back(
                     np.asarray(entry["alphas"], dtype=np.float64),
                     np.asarray(entry["alpha_actions"], dtype=np.int64))
                 level_actions.append(AbstractAction(
-                    f"{level.names[i]}_to_{level.names[j]}", d, i, j, local,
+                    f"{level.names[i]}_to_{level.names[j]}", d, i, j, make,
                     alphas, alpha_actions, counts,
                     float(entry["mean_steps"]), float(entry["lower"]), entry["upper"],
-                    float(entry["solve_time"]), entry["status"], key, key not in todo))
+                    float(entry["solve_time"]), entry["status"], key, key not in todo, digest))
             stats["solved"] += total
             stats["shared"] += shared
             stats["cached"] += len(specs) - total - shared

@@ -97,8 +97,8 @@ def _sums(idx: np.ndarray, h: np.ndarray, n: int) -> np.ndarray:
 
 
 #: Odd multipliers that tell the roles apart (an entry's action, source, target; a state's
-#: outgoing, incoming and observation entries).
-_K = [_U(0x9E3779B97F4A7C15 + 2 * k) for k in range(12)]
+#: outgoing, incoming, observation and reward-row entries; an action's).
+_K = [_U(0x9E3779B97F4A7C15 + 2 * k) for k in range(14)]
 
 
 def canonical(local: LocalPOMDP, steps: np.ndarray) -> Relabelling:
@@ -122,12 +122,21 @@ def canonical(local: LocalPOMDP, steps: np.ndarray) -> Relabelling:
         ca = _mix(a_block * _U(0x53) + _mix(_bits(np.asarray(steps)) + _U(1)))
         co = _mix(o_block * _U(0x55) + _U(2))
 
-        ta, ts, tt = np.nonzero((T != 0) | (R != 0))
+        # the transitions (with their rewards) are entries joining an action and two states;
+        # a reward where T is 0 (most of R: the step cost, R- for the states to avoid) joins
+        # only its action and source state, summed over the row whatever its target: taking
+        # every (a, s, s') of a dense R as an entry made refinement cost |A| |S|^2 a round
+        support = T != 0
+        ta, ts, tt = np.nonzero(support)
         hv_t = _mix(_bits(T[ta, ts, tt]) + _mix(_bits(R[ta, ts, tt]) + _U(3)))
+        off = _mix(_bits(R) + _U(5))
+        off[support | (R == 0)] = 0
+        ra, rs = np.nonzero(off.sum(axis=2))       # wrapping sums: order-free
+        hv_r = off.sum(axis=2)[ra, rs]
         za, zs, zo = np.nonzero(Z)
         hv_z = _mix(_bits(Z[za, zs, zo]) + _U(4))
-        by_state = np.concatenate([ts, tt, zs])
-        by_action = np.concatenate([ta, za])
+        by_state = np.concatenate([ts, tt, zs, rs])
+        by_action = np.concatenate([ta, za, ra])
 
         def refine(cs, ca, co):
             # one round: every entry hashes its value with the colours of what it joins; a
@@ -138,10 +147,11 @@ def canonical(local: LocalPOMDP, steps: np.ndarray) -> Relabelling:
             for _ in range(MAX_ROUNDS):
                 e = _mix(hv_t + ca[ta] * _K[0] + cs[ts] * _K[1] + cs[tt] * _K[2])
                 f = _mix(hv_z + ca[za] * _K[3] + cs[zs] * _K[4] + co[zo] * _K[5])
+                g = _mix(hv_r + ca[ra] * _K[0] + cs[rs] * _K[1])
                 cs = _mix(cs * _K[6] + _sums(by_state, np.concatenate(
-                    [e * _K[7], e * _K[8], f * _K[9]]), nS))
-                ca = _mix(ca * _K[6] + _sums(by_action, np.concatenate([e * _K[10], f * _K[11]]),
-                                             nA))
+                    [e * _K[7], e * _K[8], f * _K[9], g * _K[12]]), nS))
+                ca = _mix(ca * _K[6] + _sums(by_action, np.concatenate(
+                    [e * _K[10], f * _K[11], g * _K[13]]), nA))
                 co = _mix(co * _K[6] + _sums(zo, f, nO))
                 new = len(np.unique(np.concatenate([cs, ca, co])))
                 if new == count or new == nS + nA + nO:     # stable, or every colour alone

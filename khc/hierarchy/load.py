@@ -2,8 +2,9 @@
 
 Loading reads the manifest, the bottom POMDP, the state space tree and each level's index of
 abstract actions — what every request needs, whatever the world's size. An abstract action's
-local POMDP and policy are read (and their chunk verified) when first used:
-:class:`LazyActions` stands for ``Hierarchy.actions``.
+policy is read (and its chunk verified) when first used, and its local POMDP rebuilt from the
+level below and checked against the digest the compile recorded: :class:`LazyActions` stands
+for ``Hierarchy.actions``.
 """
 
 from __future__ import annotations
@@ -17,10 +18,10 @@ import numpy as np
 
 from khc.errors import InputError
 from khc.hierarchy import artefact
-from khc.hierarchy.build import AbstractAction, Hierarchy, Options, abstract_level, bottom_level
-from khc.hierarchy.local import LocalPOMDP
+from khc.hierarchy.build import AbstractAction, Hierarchy, Options, _problem, abstract_level, \
+    bottom_level, local_digest, rebuild_local
 from khc.hierarchy.sst import SST, Level
-from khc.pomdp.model import POMDP, from_dense
+from khc.pomdp.model import POMDP
 from khc.weigh import Bottom
 
 
@@ -39,17 +40,20 @@ class ActionSummary:
     upper: float | None
     status: str
     key: str
+    #: :func:`khc.hierarchy.build.local_digest` of its local POMDP
+    digest: str
     #: where its chunk lies in ``levels/<level>.aa.bin`` (:meth:`artefact.Artefact.chunk`)
     chunk: dict
 
 
 class LazyActions(Sequence):
     """A loaded hierarchy's abstract actions, in the order the compile built them (the levels
-    from the bottom up): each one's local POMDP and policy are read from the artefact, and
-    verified, when it is first used, then kept."""
+    from the bottom up): each one's policy is read from the artefact and its local POMDP
+    rebuilt, both verified, when it is first used, then kept."""
 
-    def __init__(self, art: artefact.Artefact, summaries: list[ActionSummary]) -> None:
-        self._art = art
+    def __init__(self, art: artefact.Artefact, summaries: list[ActionSummary],
+                 sst: SST, models: list, options: Options) -> None:
+        self._art, self._sst, self._models, self._options = art, sst, models, options
         self.summaries = tuple(summaries)
         #: each abstract action's SST level, without reading any
         self.levels = tuple(s.level for s in summaries)
@@ -68,7 +72,8 @@ class LazyActions(Sequence):
             raise IndexError("abstract action index out of range")
         got = self._loaded.get(n)
         if got is None:
-            got = self._loaded[n] = _action(self._art, self.summaries[n])
+            got = self._loaded[n] = _action(self._art, self.summaries[n], self._sst,
+                                            self._models, self._options)
         return got
 
     @property
@@ -99,7 +104,7 @@ def load(path: str | Path) -> Hierarchy:
                 by_level[d] = [ActionSummary(
                     s["name"], d, s["source"], s["target"],
                     {int(k): v for k, v in s["row"].items()}, s["mean_steps"], s["lower"],
-                    s["upper"], s["status"], s["key"], s["chunk"])
+                    s["upper"], s["status"], s["key"], s["local"], s["chunk"])
                     for s in doc["abstract_actions"]]
                 if len(by_level[d]) != entry["abstract_actions"]:
                     raise ValueError(f"level {d}'s index does not list its abstract actions")
@@ -112,7 +117,8 @@ def load(path: str | Path) -> Hierarchy:
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         raise InputError(f"damaged artefact (inconsistent manifest: {exc})", path=path) \
             from exc
-    return Hierarchy(sst, bottom, tuple(models), LazyActions(art, summaries), options, {})
+    return Hierarchy(sst, bottom, tuple(models), LazyActions(art, summaries, sst, models, options),
+                     options, {})
 
 
 def _bottom(art: artefact.Artefact) -> Bottom:
@@ -132,24 +138,32 @@ def _bottom(art: artefact.Artefact) -> Bottom:
     return Bottom(model, variables, values, arrays["state_values"], arrays["nonexec"])
 
 
-def _action(art: artefact.Artefact, s: ActionSummary) -> AbstractAction:
-    """Abstract action ``s``'s local POMDP and policy, read from its (verified) chunk."""
+def _action(art: artefact.Artefact, s: ActionSummary, sst: SST, models: list,
+            options: Options) -> AbstractAction:
+    """Abstract action ``s``: its policy read from its (verified) chunk, its local POMDP
+    rebuilt from the level below and checked against the digest the compile recorded."""
     label = f"abstract action {s.name}"
-    head, a, policy = art.chunk(f"levels/{s.level}.aa.bin", s.chunk, label)
+    policy = art.chunk(f"levels/{s.level}.aa.bin", s.chunk, label)
     try:
-        lm = from_dense(head["state_names"], head["action_names"], head["observation_names"],
-                        a["T"], a["Z"], a["R"], head["discount"], a["start"])
-        problems = lm.validate()
-        if not problems and policy["alphas"].shape[1:] != (lm.n_states,):
-            problems = [f"its alpha vectors are not over its {lm.n_states} states"]
-        if problems:
-            first = problems[0]
-            raise InputError(f"damaged artefact ({label}: "
-                             f"{getattr(first, 'message', first)})", path=art.path)
-        local = LocalPOMDP(lm, a["states"], int(head["n_children"]), a["actions"],
-                           a["observations"], a["goal"])
+        level, below = sst.levels[s.level], sst.levels[s.level + 1]
+        children = level.children_of(below)
+        below_model = models[s.level + 1]
+        local = rebuild_local(below_model, children[s.source], below.neighbours,
+                              options.discount, frozenset(children[s.target].tolist()),
+                              options.rewards(), (level.names[s.source], level.names[s.target]))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise InputError(f"damaged artefact ({label}: {exc})", path=art.path) from exc
-    return AbstractAction(s.name, s.level, s.source, s.target, local, policy["alphas"],
-                          policy["alpha_actions"], s.counts, s.mean_steps, s.lower, s.upper,
-                          0.0, s.status, s.key, True)
+    if local_digest(local, _problem(local, below_model.steps, None)[1]) != s.digest:
+        raise InputError(f"{label}: its local POMDP, rebuilt by this khc, is not the one the "
+                         "compile solved (damaged, or compiled by another khc): recompile the "
+                         "world with this khc", path=art.path)
+    alphas, alpha_actions = policy["alphas"], policy["alpha_actions"]
+    if alphas.ndim != 2 or alphas.shape[1] != local.model.n_states or \
+            alpha_actions.shape != alphas.shape[:1] or \
+            not ((alpha_actions >= 0) & (alpha_actions < local.model.n_actions)).all():
+        raise InputError(f"damaged artefact ({label}: its policy does not fit its "
+                         f"{local.model.n_states} states and {local.model.n_actions} actions)",
+                         path=art.path)
+    return AbstractAction(s.name, s.level, s.source, s.target, lambda: local, alphas,
+                          alpha_actions, s.counts, s.mean_steps, s.lower, s.upper, 0.0,
+                          s.status, s.key, True, s.digest)
