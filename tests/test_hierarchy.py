@@ -909,3 +909,29 @@ def test_abstract_level_gathers_what_its_stacked_matrices_hold(compiled_p12) -> 
                 for g, w in zip(got, want):
                     assert np.array_equal(g, w), which
     assert h.models[h.sst.depth].outcomes is None            # the bottom is the bottom POMDP
+
+
+def test_signatures_are_invariant_and_a_lone_one_is_keyed_as_numbered(compiled_p12) -> None:
+    """Abstract actions that share a solve (the same problem under a relabelling) have the
+    same signature, so the build never keys apart what it could share; one whose signature is
+    alone in its level is keyed as numbered, without a canonical relabelling."""
+    from khc.hierarchy.build import _signatures
+
+    h, _ = compiled_p12
+    alone_seen = shared_seen = 0
+    for d in range(1, h.sst.depth):
+        level, below = h.sst.levels[d], h.sst.levels[d + 1]
+        sigs = _signatures(level, below, h.models[d + 1], level.children_of(below))
+        actions = [h.actions[n] for n in h.level_actions(d)]
+        assert len(sigs) == len(actions)
+        by_key: dict[str, set] = {}
+        for aa, sig in zip(actions, sigs):
+            by_key.setdefault(aa.key, set()).add(sig)
+        assert all(len(v) == 1 for v in by_key.values())
+        shared_seen += sum(len(v) > 0 for k, v in by_key.items()
+                           if sum(a.key == k for a in actions) > 1)
+        for aa, sig in zip(actions, sigs):
+            if sigs.count(sig) == 1:
+                alone_seen += 1
+                assert aa.key == content_key(aa.local, h.options, h.models[d + 1].steps)
+    assert alone_seen and shared_seen

@@ -25,7 +25,7 @@ import json
 import os
 import sys
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import ExitStack, contextmanager
@@ -46,7 +46,7 @@ from khc.hierarchy.sst import SST
 from khc.weigh import Bottom
 
 #: Bump when what a cache entry means changes (its key or its content).
-CACHE_FORMAT = 2
+CACHE_FORMAT = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,15 +129,20 @@ def rebuild_local(level: LevelModel, children_i: np.ndarray, neighbours: tuple[n
         set(children_j), rewards, names)
 
 
-def local_digest(local: LocalPOMDP, steps: np.ndarray) -> str:
-    """The sha256 of a local POMDP's problem exactly as numbered: its arrays and its actions'
-    step counts (``steps``, :func:`_problem`'s), not which level nodes its states are. Equal
-    digests, equal problems in the same numbering: the build relabels and keys one of them
-    only; a reader checks that the local POMDP it rebuilds is the one the compile solved."""
-    m = local.model
+def counts_row(counts: dict[int, int], n_nodes: int, simulations: int) -> np.ndarray:
+    """An abstract action's row ``T(s_i, a_ij, .)`` from its simulation counts per node."""
+    out = np.zeros(n_nodes)
+    for k, c in counts.items():
+        out[k] = c / simulations
+    return out
+
+
+def problem_digest(m, steps: np.ndarray, n_children: int, n_inside: int) -> str:
+    """The sha256 of a local POMDP's problem exactly as numbered: its model's arrays, its
+    actions' step counts (``steps``, :func:`_problem`'s) and its blocks' sizes."""
     h = hashlib.sha256(b"khc-local/1\n")
-    h.update(np.asarray([local.n_children, len(local.states), m.n_states, m.n_actions,
-                         m.n_observations], dtype=np.int64).tobytes())
+    h.update(np.asarray([n_children, n_inside, m.n_states, m.n_actions, m.n_observations],
+                        dtype=np.int64).tobytes())
     h.update(np.asarray([m.discount], dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(steps, dtype=np.float64).tobytes())
     for a in (m.stack("T"), m.stack("Z"), m.stack("R"), m.start):
@@ -145,11 +150,44 @@ def local_digest(local: LocalPOMDP, steps: np.ndarray) -> str:
     return h.hexdigest()
 
 
-def counts_row(counts: dict[int, int], n_nodes: int, simulations: int) -> np.ndarray:
-    """An abstract action's row ``T(s_i, a_ij, .)`` from its simulation counts per node."""
-    out = np.zeros(n_nodes)
-    for k, c in counts.items():
-        out[k] = c / simulations
+def local_digest(local: LocalPOMDP, steps: np.ndarray) -> str:
+    """:func:`problem_digest` of ``local`` as numbered, not of which level nodes its states are.
+    Equal digests, equal problems in the same numbering: the build relabels and keys one of
+    them only; a reader checks that the local POMDP it rebuilds is the one the compile
+    solved."""
+    return problem_digest(local.model, steps, local.n_children, len(local.states))
+
+
+def _signatures(level, below, below_model: LevelModel, children: list[np.ndarray]
+                ) -> list[bytes]:
+    """A cheap invariant of every abstract action's local POMDP of ``level``, in the build's
+    order (by source, then by neighbour): the sizes of its blocks (children, other states,
+    goal states) and the sorted step counts of the level's actions that start at its states.
+    Two local POMDPs that are the same problem under a relabelling have the same signature, so
+    one whose signature no other action of the level has is the same problem as none of them:
+    it is keyed as numbered, without its canonical relabelling (which, with the relabelled
+    copy of its dense arrays, was most of building a 10,000-cell world's room level)."""
+    if (below_model.source < 0).all():          # concrete actions: all of them are candidates
+        by_node = None
+        all_steps = np.sort(below_model.steps).tobytes()
+    else:
+        order = np.argsort(below_model.source, kind="stable")
+        bounds = np.searchsorted(below_model.source[order], np.arange(len(below.names) + 1))
+        by_node = (order, bounds)
+    out = []
+    for i in range(level.size):
+        inside = set(children[i].tolist())
+        states = inside | {int(n) for c in inside for n in below.neighbours[c]}
+        if by_node is None:
+            steps = all_steps
+        else:
+            order, bounds = by_node
+            acts = np.concatenate([order[bounds[s]:bounds[s + 1]] for s in sorted(states)])
+            steps = np.sort(below_model.steps[acts]).tobytes()
+        for j in level.neighbours[i]:
+            goal = sum(1 for c in children[int(j)].tolist() if c in states)
+            out.append(np.asarray([len(inside), len(states), goal], dtype=np.int64).tobytes()
+                       + steps)
     return out
 
 
@@ -228,27 +266,23 @@ def _solve_key_json(options: Options) -> bytes:
 
 def content_key(local: LocalPOMDP, options: Options, level_steps: np.ndarray,
                 relabel: Relabelling | None = None, problem: tuple | None = None,
-                solve_key: bytes | None = None) -> str:
+                solve_key: bytes | None = None, digest: str | None = None) -> str:
     """The cache key: the local POMDP's exact arrays (in the order ``relabel`` gives, when
-    given: :mod:`khc.hierarchy.canon`), its actions' step counts, the options. ``problem`` is
-    :func:`_problem`'s answer when the caller has it already, ``solve_key`` the options' part
-    (:func:`_solve_key_json`)."""
+    given: :mod:`khc.hierarchy.canon`) and its actions' step counts (their
+    :func:`problem_digest`), the options and the solver's revision. ``problem`` is
+    :func:`_problem`'s answer when the caller has it already, ``digest`` its digest,
+    ``solve_key`` the options' part (:func:`_solve_key_json`)."""
     from khc.solvers import get
 
-    m, steps = problem or _problem(local, level_steps, relabel)
+    if digest is None:
+        m, steps = problem or _problem(local, level_steps, relabel)
+        digest = problem_digest(m, steps, local.n_children, len(local.states))
     h = hashlib.sha256()
     # the backend's revision: a cache written by a build whose solver gave other vectors for
     # the same model is not this build's answer (same input, same artefact, cache or not)
     h.update(f"khc-aa/{CACHE_FORMAT}/{__version__}/{get(options.solver).revision}\n".encode())
     h.update(solve_key or _solve_key_json(options))
-    h.update(b"\n")
-    h.update(np.ascontiguousarray(steps, dtype=np.float64).tobytes())
-    h.update(np.asarray([local.n_children, len(local.states), m.n_states, m.n_actions,
-                         m.n_observations], dtype=np.int64).tobytes())
-    h.update(np.asarray([m.discount], dtype=np.float64).tobytes())
-    for arrays in (m.T, m.Z, m.R, (m.start,)):
-        for a in arrays:
-            h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    h.update(b"\n" + digest.encode())
     return h.hexdigest()
 
 
@@ -633,6 +667,9 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             # local POMDPs met at this level, by digest: an equal one (the same problem in the
             # same numbering: most of a large world's) is relabelled and keyed once
             seen: dict[str, tuple[Relabelling, str]] = {}
+            signatures = _signatures(level, below, below_model, children)
+            tally = Counter(signatures)
+            alone = [tally[x] == 1 for x in signatures]
             for i in range(level.size):
                 # every abstract action from s_i shares all but its goal's part
                 skeleton = local_skeleton(below_model, children[i], below.neighbours,
@@ -646,7 +683,15 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                     steps = _problem(local, below_model.steps, None)[1]
                     digest = local_digest(local, steps)
                     got = seen.get(digest)
-                    if got is None:
+                    if got is None and alone[len(specs)]:
+                        # the same problem as no other abstract action of the level: keyed as
+                        # numbered
+                        relabel = Relabelling.identity(local.model)
+                        problem = (local.model, steps)
+                        key = content_key(local, options, below_model.steps, solve_key=solve_key,
+                                          digest=digest)
+                        seen[digest] = (relabel, key)
+                    elif got is None:
                         relabel = canonical(local, steps)
                         problem = _problem(local, below_model.steps, relabel)
                         key = content_key(local, options, below_model.steps, problem=problem,

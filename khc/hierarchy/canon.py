@@ -63,6 +63,11 @@ class Relabelling:
     actions: np.ndarray
     observations: np.ndarray
 
+    @classmethod
+    def identity(cls, m: POMDP) -> Relabelling:
+        """``m``'s own numbering (a local POMDP keyed as numbered)."""
+        return cls(np.arange(m.n_states), np.arange(m.n_actions), np.arange(m.n_observations))
+
     def model(self, m: POMDP) -> POMDP:
         """``m`` with its states, actions and observations in canonical order."""
         s, a, o = self.states, self.actions, self.observations

@@ -80,6 +80,20 @@ class POMDP:
     #: ``T``, ``Z``, ``R`` as the stacked arrays their matrices are views of (:func:`from_dense`)
     _stacks: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
+    def __reduce__(self):
+        """Pickled (to a worker process) as the stacked arrays its matrices are views of, where
+        it has them: each view pickled alone is a copy, which sent every dense local POMDP
+        twice."""
+        fields = (self.states, self.actions, self.observations, self.T, self.Z, self.R,
+                  self.discount, self.start, self.values, self.R_obs, self.meta)
+        stacks = {k: v for k, v in self._stacks.items()
+                  if all(type(m) is np.ndarray for m in getattr(self, k))}
+        if not stacks:
+            return _unpickle, (fields, {})
+        fields = tuple(None if i in (3, 4, 5) and "TZR"[i - 3] in stacks else f
+                       for i, f in enumerate(fields))
+        return _unpickle, (fields, stacks)
+
     @property
     def n_states(self) -> int:
         return len(self.states)
@@ -171,6 +185,14 @@ def _row_dot(t: Matrix, r: Matrix) -> np.ndarray:
         prod = sp.csr_array(t).multiply(r)
         return np.asarray(prod.sum(axis=1)).ravel()
     return np.einsum("ij,ij->i", t, r)
+
+
+def _unpickle(fields: tuple, stacks: dict) -> POMDP:
+    fields = list(fields)
+    for i, which in ((3, "T"), (4, "Z"), (5, "R")):
+        if which in stacks:
+            fields[i] = tuple(stacks[which])
+    return with_stacks(POMDP(*fields), **stacks)
 
 
 def with_stacks(model: POMDP, **stacks: np.ndarray) -> POMDP:
