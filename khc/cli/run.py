@@ -87,7 +87,9 @@ def run(args: argparse.Namespace) -> int:
     if verbose:
         _announce(model, goal, first, belief, out)
     for_run(h.options)                      # never waits for the compiled loops' first build
-    chosen = make_planner(args.planner, h, cache)
+    # HP prepares each request's skeletons before it rather than every group's now: a large
+    # world's run touches a handful of its thousands (init_time_s sums what it built)
+    chosen = make_planner(args.planner, h, cache, on_demand=args.planner == "hp")
     episodes = []
     try:
         for k in range(args.episodes):

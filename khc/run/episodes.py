@@ -20,18 +20,32 @@ from khc.run import FAILURES
 
 
 def most_likely_graph(model: POMDP) -> sp.csr_array:
+    """One edge from each state to each action's most likely successor, where that is another
+    state (the first of equally likely ones, in the row's stored order). Vectorised over the
+    rows of every action: a Python loop over the states took ~0.3 s at 10,000 cells, before
+    any request."""
+    n = model.n_states
     rows, cols = [], []
     for t in model.T:
         m = sp.csr_array(t)
-        for s in range(model.n_states):
-            lo, hi = m.indptr[s], m.indptr[s + 1]
-            if hi > lo:
-                j = int(m.indices[lo + int(np.argmax(m.data[lo:hi]))])
-                if j != s:
-                    rows.append(s)
-                    cols.append(j)
-    n = model.n_states
-    return sp.csr_array((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+        counts = np.diff(m.indptr)
+        owned = np.flatnonzero(counts > 0)                 # the states with a successor
+        if not len(owned):
+            continue
+        row_of = np.repeat(np.arange(n), counts)
+        best = np.maximum.reduceat(m.data, m.indptr[owned])
+        top = np.zeros(n)
+        top[owned] = best
+        # the first stored entry of each row equal to the row's maximum (np.argmax's choice)
+        at = np.flatnonzero(m.data == top[row_of])
+        first = at[np.unique(row_of[at], return_index=True)[1]]
+        j = m.indices[first].astype(np.int64)
+        keep = j != owned
+        rows.append(owned[keep])
+        cols.append(j[keep])
+    r = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
+    c = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
+    return sp.csr_array((np.ones(len(r)), (r, c)), shape=(n, n))
 
 
 class ShortestPaths:

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Generator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,6 +38,7 @@ from khc.run.policy import (
     RunFailure,
     RunLimits,
     load_compiled,
+    prepare_request,
     prepare_requests,
     solved_policy,
 )
@@ -190,23 +191,44 @@ class Planner:
     """A planner ready for requests: ``planner(h, goal, start=..., limits=..., cache=...)``
     gives the run. ``init_time_s`` is what it computed before any request: TLP's legs and the
     skeletons of its final policies; HP's request skeletons (:func:`prepare_requests`), to which
-    its compile adds (measured there); FP has none."""
+    its compile adds (measured there); FP has none.
+
+    An HP planner made ``on_demand`` (:func:`planner`) starts with none of its skeletons and
+    builds, before each request, those of the request's groups not yet built
+    (:func:`prepare_request`); ``init_time_s`` is then the seconds all of that took so far:
+    the same work, done for the groups the requests use only, and still outside each
+    request's planning time."""
 
     kind: str
-    init_time_s: float
+    eager_s: float
     legs: TwoLevelLegs | None = None
+    on_demand: bool = False
+    #: the seconds each on-demand preparation took (one entry per request)
+    _prepared: list = field(default_factory=list, init=False, repr=False, compare=False)
+
+    @property
+    def init_time_s(self) -> float:
+        return self.eager_s + sum(self._prepared)
 
     def __call__(self, h: Hierarchy, goal, *, start=None, limits: RunLimits | None = None,
                  cache: dict | None = None) -> PolicyRun:
         if self.kind == "hp":
+            if self.on_demand:
+                self._prepared.append(prepare_request(h, goal))
             return HierarchicalPolicy(h, goal, start=start, limits=limits, cache=cache)
         if self.kind == "fp":
             return FlatPolicy(h, goal, start=start, limits=limits, cache=cache)
         return TwoLevelPolicy(h, goal, legs=self.legs, start=start, limits=limits, cache=cache)
 
 
-def planner(kind: str, h: Hierarchy, cache: dict | None = None) -> Planner:
-    """The planner ``kind`` (``hp``, ``fp`` or ``tlp``) for ``h``, initialised."""
+def planner(kind: str, h: Hierarchy, cache: dict | None = None, *,
+            on_demand: bool = False) -> Planner:
+    """The planner ``kind`` (``hp``, ``fp`` or ``tlp``) for ``h``, initialised.
+
+    ``on_demand`` (HP only; ``khc run``): prepare each request's skeletons before it, not
+    every group's now. The actions and outcomes are the same, and so is each request's
+    planning time; ``khc bench`` initialises HP in full, so that its ``init_time_s`` is the
+    paper's (every group, before any request)."""
     if kind not in PLANNERS:
         raise UsageError(f"unknown planner {kind!r}; known: {', '.join(PLANNERS)}")
     # loading the solver's compiled loops is loading code, as an import is: once per process,
@@ -216,5 +238,7 @@ def planner(kind: str, h: Hierarchy, cache: dict | None = None) -> Planner:
         legs = two_level_legs(h, cache)
         return Planner(kind, legs.init_time_s, legs)
     if kind == "hp":
+        if on_demand:
+            return Planner(kind, 0.0, on_demand=True)
         return Planner(kind, prepare_requests(h))
     return Planner(kind, 0.0)

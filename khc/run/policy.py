@@ -21,6 +21,7 @@ from collections.abc import Generator
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from khc.diagnostics import did_you_mean
 from khc.errors import UsageError
@@ -187,7 +188,8 @@ def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[l
     """Algorithm 2: the local policies for reaching ``goal``, top level first, and the seconds
     spent building and solving them. What does not depend on the goal (each sibling group's
     :meth:`Hierarchy.local_skeleton`) is built once per hierarchy: by :func:`prepare_requests`
-    before the first request, or else by the first request over that group."""
+    (every group) or :func:`prepare_request` (this goal's groups) before the request, or else
+    by the first request over that group, inside its planning time."""
     if isinstance(goal, str):
         goal = goal_index(h, goal)
     t0 = time.perf_counter()
@@ -196,10 +198,8 @@ def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[l
     out: list[Policy] = []
     opts = h.options
     rewards, settings = opts.rewards(), opts.settings()
-    for i in range(1, h.sst.depth + 1):
-        level, above = h.sst.levels[i], h.sst.levels[i - 1]
-        siblings = above.children_of(level)[gh[i - 1]]
-        model = h.models[i]
+    for i, siblings in request_groups(h, gh):
+        level, model = h.sst.levels[i], h.models[i]
         local = h.local_skeleton(i, siblings, i > 1).with_goal(
             {gh[i]}, rewards, (level.names[gh[i]], level.names[gh[i]]), local_policy=True)
         # level i's node fixes this local POMDP within h (its sibling group and goal)
@@ -210,16 +210,43 @@ def plan(h: Hierarchy, goal: int | str, *, cache: dict | None = None) -> tuple[l
     return out, time.perf_counter() - t0 + saved
 
 
+def request_groups(h: Hierarchy, gh: list[int]) -> list[tuple[int, np.ndarray]]:
+    """The sibling groups a request for the goal with hierarchical state ``gh`` plans over:
+    ``(level, the level's indices of the goal's ancestor's siblings)``, top level first — one
+    per level, the groups whose skeletons :func:`plan` uses."""
+    out = []
+    for i in range(1, h.sst.depth + 1):
+        level, above = h.sst.levels[i], h.sst.levels[i - 1]
+        out.append((i, above.children_of(level)[gh[i - 1]]))
+    return out
+
+
 def prepare_requests(h: Hierarchy) -> float:
     """Build every sibling group's request skeleton and what its requests share
     (:meth:`khc.hierarchy.local.LocalSkeleton.prepare_requests`): what :func:`plan` needs
-    whatever the goal, as an initialisation before requests; returns the seconds it took."""
+    whatever the goal, as an initialisation before requests (``khc bench``'s HP
+    initialisation); returns the seconds it took."""
     t0 = time.perf_counter()
     rewards = h.options.rewards()
     for i in range(1, h.sst.depth + 1):
         for siblings in h.sst.levels[i - 1].children_of(h.sst.levels[i]):
             if len(siblings):
                 h.local_skeleton(i, siblings, i > 1).prepare_requests(rewards)
+    return time.perf_counter() - t0
+
+
+def prepare_request(h: Hierarchy, goal: int | str) -> float:
+    """:func:`prepare_requests` for the groups one goal's request plans over only (one per
+    level, :func:`request_groups`): the same skeletons and shared parts, built where they are
+    not yet, so that the request's planning time is its goal's part and its solves, as after
+    the whole initialisation. A large world's run (``khc run``) touches a handful of its
+    thousands of groups; returns the seconds it took (0 when all were built)."""
+    if isinstance(goal, str):
+        goal = goal_index(h, goal)
+    t0 = time.perf_counter()
+    rewards = h.options.rewards()
+    for i, siblings in request_groups(h, hierarchical_state(h, goal)):
+        h.local_skeleton(i, siblings, i > 1).prepare_requests(rewards)
     return time.perf_counter() - t0
 
 
@@ -319,6 +346,7 @@ class PolicyRun:
         # indices only: a loaded hierarchy reads an abstract action when it first runs
         self._by_level = {d: h.level_actions(d) for d in range(1, h.sst.depth)}
         self._aa_policies: dict[tuple[int, int], Policy] = {}
+        self._z_csc: dict[int, sp.csc_array] = {}
         self.steps = 0
         #: names of the policies in control, outermost first (the run's call stack)
         self.stack: list[str] = []
@@ -392,10 +420,24 @@ class PolicyRun:
             self.done = True
             self._pending = None
 
+    def _z_column(self, action: int, observation: int) -> np.ndarray:
+        """``Z[action][:, observation]`` as a dense vector over the bottom states. A column of
+        a csr matrix costs a pass over all its entries; the action's matrix is turned into
+        csc once per run instead (~1 ms at 10,000 cells), so each step reads one column."""
+        z = self.h.bottom.model.Z[action]
+        if not sp.issparse(z):
+            return np.asarray(z)[:, observation]
+        csc = self._z_csc.get(action)
+        if csc is None:
+            csc = self._z_csc[action] = sp.csc_array(z)
+        lo, hi = csc.indptr[observation], csc.indptr[observation + 1]
+        col = np.zeros(csc.shape[0])
+        np.add.at(col, csc.indices[lo:hi], csc.data[lo:hi])
+        return col
+
     def _update(self, action: int, observation: int) -> None:
         m = self.h.bottom.model
-        z = m.Z[action][:, [observation]]
-        z = z.toarray().ravel() if hasattr(z, "toarray") else np.asarray(z).ravel()
+        z = self._z_column(action, observation)
         b = (m.T[action].T @ self.bottom_belief) * z
         total = b.sum()
         if total <= 0:
