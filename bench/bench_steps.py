@@ -5,7 +5,8 @@
 In this process: ``khc.load``, then for each request (start and goal drawn as the paper
 draws them, ``khc.experiments.draw_pairs``' rule: one cell in each of the two end buildings)
 HP's on-demand preparation of the request's skeletons (what ``khc run`` does,
-:func:`khc.run.policy.prepare_request`), its planning time, and every decision: the wall time
+:func:`khc.run.policy.prepare_request`; ``--full-init``: every group's first, as ``khc bench``
+does), its planning time, and every decision: the wall time
 of ``policy.observe(o)`` (the belief update and the choice of the next concrete action,
 through any number of policies) and of the first ``act()``. The environment's own step (the
 simulator's sampling) is outside every figure. Make a 10,000-cell world with::
@@ -32,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--requests", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-steps", type=int, default=400)
+    ap.add_argument("--full-init", action="store_true",
+                    help="initialise HP as khc bench does (every sibling group first) rather "
+                    "than on demand as khc run does")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     import khc
@@ -42,7 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     h = khc.load(args.artefact)
     print(f"khc.load {time.perf_counter() - t0:.2f} s; {h.bottom.model.n_states} bottom states")
-    hp = planner("hp", h, {}, on_demand=True)
+    t0 = time.perf_counter()
+    hp = planner("hp", h, {}) if args.full_init else planner("hp", h, {}, on_demand=True)
+    print(f"HP initialisation {hp.init_time_s:.2f} s ({time.perf_counter() - t0:.2f} s with "
+          "the compiled loops' loading)")
     node = h.sst.ancestor_map(1)
     first, last = np.flatnonzero(node == node.min()), np.flatnonzero(node == node.max())
     rng = np.random.default_rng(args.seed)

@@ -173,3 +173,105 @@ def test_the_filters_observation_column_is_zs(world) -> None:
             want = want.toarray().ravel() if hasattr(want, "toarray") else \
                 np.asarray(want).ravel()
             assert run._z_column(a, o).tobytes() == want.astype(np.float64).tobytes()
+
+
+class _Draw:
+    """A generator whose draws are given (to reach the rounding edge of the total)."""
+
+    def __init__(self, *values: float) -> None:
+        self.values = list(values)
+
+    def random(self) -> float:
+        return self.values.pop(0)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_sample_row_is_sample_index_of_the_dense_row(seed: int) -> None:
+    """The simulator's draw from a csr row's stored entries is sample_index's from the dense
+    row, for the same generator state: over many draws, rows with zeros between entries,
+    empty rows, explicit zeros, a non-canonical matrix (duplicates: the dense path) and a draw
+    at the total's rounding edge (sample_index's last index, even where it has no mass)."""
+    from khc.run.env import _row, sample_row
+    from khc.solvers.belief import sample_index
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 40))
+    dense = np.where(rng.random((n, n)) < 0.3, rng.random((n, n)), 0.0)
+    dense[rng.random(n) < 0.2] = 0.0
+    m = sp.csr_array(dense)
+    m.data[rng.random(len(m.data)) < 0.1] = 0.0          # explicit zeros, still stored
+    assert m.has_canonical_format
+    dup = sp.csr_array((np.r_[m.data, 0.25], np.r_[m.indices, 0],
+                        np.r_[m.indptr[:-1], m.indptr[-1] + 1]), shape=m.shape)
+    for mat in (m, dup, dense):
+        for i in range(n):
+            a, b = np.random.default_rng(seed * 100 + i), np.random.default_rng(seed * 100 + i)
+            for _ in range(20):
+                assert sample_row(a, mat, i) == sample_index(b, _row(mat, i))
+    edge = np.nextafter(1.0, 0.0)
+    for i in range(n):
+        assert sample_row(_Draw(edge), m, i) == sample_index(_Draw(edge), _row(m, i))
+
+
+def test_external_replies_are_checked_against_the_names(p12) -> None:
+    """An external environment's reply names an observation (and a state) of the model; the
+    check reads sets built once, and refuses what is not one, a non-string included."""
+    import io
+
+    from khc.errors import InputError
+    from khc.run.env import JsonLinesEnvironment
+
+    h, _ = p12
+    model = h.bottom.model
+    for reply, ok in (('{"observation": "C3", "state": "C3"}', True),
+                      ('{"observation": "C99"}', False), ('{"observation": 3}', False),
+                      ('{"observation": ["C3"]}', False),
+                      ('{"observation": "C3", "state": "C99"}', False),
+                      ('{"observation": "C3", "state": {"C3": 1}}', False)):
+        env = JsonLinesEnvironment(io.StringIO(reply + "\n"), io.StringIO(), model)
+        if ok:
+            assert env.step(model.actions[0]) == "C3" and env.state == "C3"
+        else:
+            with pytest.raises(InputError, match="unknown"):
+                env.step(model.actions[0])
+
+
+@pytest.fixture(scope="module")
+def p12(compiled_artefact):
+    return compiled_artefact(ROOT / "examples" / "paper12.kh")
+
+
+def test_string_observations_and_belief_files_read_by_name(p12, tmp_path, run_khc) -> None:
+    """observe() takes an observation's name (an index of the names, built at the first);
+    a belief file's states are looked up by name; unknown names are refused as before."""
+    from khc.errors import UsageError
+
+    h, path = p12
+    by_name, by_index = _plan_c12(h), _plan_c12(h)
+    model = h.bottom.model
+    while not by_name.done:
+        a, b = by_name.act(), by_index.act()
+        assert a == b
+        o = model.observations[(model.actions.index(a) * 5 + by_name.steps) % 12]
+        by_name.observe(o)
+        by_index.observe(model.observations.index(o))
+        assert by_name.bottom_belief.tobytes() == by_index.bottom_belief.tobytes()
+    again = _plan_c12(h)
+    again.act()
+    with pytest.raises(UsageError, match="unknown observation 'C13'"):
+        again.observe("C13")
+    belief = tmp_path / "b.json"
+    belief.write_text(json.dumps({"C1": 1, "C3": 3}), encoding="utf-8")
+    code, out, _ = run_khc("run", str(path), "--goal", "C12", "--start", "C1", "--belief",
+                           str(belief), "--format", "json")
+    assert code in (0, 1) and json.loads(out)["episodes"] == 1
+    belief.write_text(json.dumps({"C1": 1, "C13": 3}), encoding="utf-8")
+    code, _, err = run_khc("run", str(path), "--goal", "C12", "--start", "C1", "--belief",
+                           str(belief))
+    assert code != 0 and "unknown state 'C13' in the belief" in err
+
+
+def _plan_c12(h):
+    import khc
+
+    return khc.plan(h, "C12", start="C1", max_steps=15)

@@ -195,12 +195,15 @@ def _belief_file(path: str, model) -> np.ndarray:
     if not isinstance(doc, dict):
         raise InputError("a belief file is a JSON object {state: probability}", path=path)
     b = np.zeros(model.n_states)
+    # one look-up per entry: a search of the names per entry is quadratic in a large world's
+    # belief file (the first of equal names, as tuple.index gives)
+    index = {s: i for i, s in reversed(list(enumerate(model.states)))}
     for name, p in doc.items():
-        if name not in model.states:
+        if name not in index:
             raise InputError(f"unknown state {name!r} in the belief", path=path)
         if not isinstance(p, (int, float)) or p < 0:
             raise InputError(f"probability of {name!r} is not a non-negative number", path=path)
-        b[model.states.index(name)] = p
+        b[index[name]] = p
     if b.sum() <= 0:
         raise InputError("the belief has no mass", path=path)
     return b / b.sum()

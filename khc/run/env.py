@@ -20,6 +20,7 @@ import threading
 from typing import IO, Protocol
 
 import numpy as np
+import scipy.sparse as sp
 
 from khc.errors import InputError, UsageError
 from khc.pomdp.model import POMDP
@@ -52,8 +53,8 @@ class Simulator:
 
     def step(self, action: str) -> str:
         a = self.model.actions.index(action)
-        self.s = sample_index(self.rng, _row(self.model.T[a], self.s))
-        o = sample_index(self.rng, _row(self.model.Z[a], self.s))
+        self.s = sample_row(self.rng, self.model.T[a], self.s)
+        o = sample_row(self.rng, self.model.Z[a], self.s)
         return self.model.observations[o]
 
     def close(self) -> None:
@@ -65,6 +66,23 @@ def _row(m, i: int) -> np.ndarray:
     return (r.toarray() if hasattr(r, "toarray") else np.asarray(r)).ravel()
 
 
+def sample_row(rng: np.random.Generator, m, i: int) -> int:
+    """:func:`khc.solvers.belief.sample_index` of row ``i`` of ``m``, the same index for the
+    same generator state, read from a canonical csr row's stored entries alone: the running
+    sum over the dense row is constant across its zeros, so its first value above the draw is
+    at a stored entry, and its total is the stored entries'. A dense row of a 50,000-cell world
+    (its fancy indexing and cumulative sum) cost ~1.2 ms per step."""
+    if not (sp.issparse(m) and m.format == "csr" and m.has_canonical_format):
+        return sample_index(rng, _row(m, i))
+    lo, hi = m.indptr[i], m.indptr[i + 1]
+    if hi == lo:                                 # an empty row: as sample_index of zeros
+        return sample_index(rng, np.zeros(m.shape[1]))
+    c = np.cumsum(m.data[lo:hi])
+    k = int(np.searchsorted(c, rng.random() * c[-1], side="right"))
+    # past the last entry (the draw rounded up to the total): sample_index's last index
+    return int(m.indices[lo + k]) if k < hi - lo else m.shape[1] - 1
+
+
 class JsonLinesEnvironment:
     """An environment on the other end of a pair of pipes (a child process, or khc's own
     stdin/stdout when the robot started khc)."""
@@ -73,6 +91,9 @@ class JsonLinesEnvironment:
                  process: subprocess.Popen | None = None, timeout: float = REPLY_TIMEOUT) -> None:
         self.reader, self.writer, self.model = reader, writer, model
         self.process, self.timeout = process, timeout
+        # names checked in every reply: sets, not a search of a large world's names per step
+        self._observations = frozenset(model.observations)
+        self._states = frozenset(model.states)
         self._state: str | None = None
         # a reader thread, so a silent environment is noticed (a timeout) rather than waited on
         self._lines: queue.Queue[str] = queue.Queue()
@@ -119,10 +140,10 @@ class JsonLinesEnvironment:
             raise InputError(f"the environment's reply has no \"observation\": "
                              f"{line.strip()[:80]!r}")
         obs = reply["observation"]
-        if obs not in self.model.observations:
+        if not isinstance(obs, str) or obs not in self._observations:
             raise InputError(f"the environment replied with unknown observation {obs!r}")
         state = reply.get("state")
-        if state is not None and state not in self.model.states:
+        if state is not None and (not isinstance(state, str) or state not in self._states):
             raise InputError(f"the environment replied with unknown state {state!r}")
         self._state = state
         return obs

@@ -347,6 +347,8 @@ class PolicyRun:
         self._by_level = {d: h.level_actions(d) for d in range(1, h.sst.depth)}
         self._aa_policies: dict[tuple[int, int], Policy] = {}
         self._z_csc: dict[int, sp.csc_array] = {}
+        self._t_transposed: dict[int, object] = {}
+        self._obs_index: dict[str, int] | None = None
         self.steps = 0
         #: names of the policies in control, outermost first (the run's call stack)
         self.stack: list[str] = []
@@ -372,11 +374,17 @@ class PolicyRun:
         """What the robot perceived after the last action."""
         if self.done:
             raise UsageError("the policy is done; it takes no more observations")
-        obs = self.h.bottom.model.observations
         if isinstance(observation, str):
-            if observation not in obs:
+            if self._obs_index is None:
+                # a large world has one observation per cell: a search of the names per step
+                # cost ~0.4 ms at 50,000 cells
+                self._obs_index = {o: i for i, o in
+                                   reversed(list(enumerate(self.h.bottom.model.observations)))}
+            got = self._obs_index.get(observation)
+            if got is None:
+                obs = self.h.bottom.model.observations
                 raise UsageError(f"unknown observation {observation!r}" + _hint(observation, obs))
-            observation = obs.index(observation)
+            observation = got
         self._update(self._pending, int(observation))
         self._advance(int(observation))
 
@@ -438,7 +446,10 @@ class PolicyRun:
     def _update(self, action: int, observation: int) -> None:
         m = self.h.bottom.model
         z = self._z_column(action, observation)
-        b = (m.T[action].T @ self.bottom_belief) * z
+        t = self._t_transposed.get(action)
+        if t is None:                       # the transposed view, made once per action
+            t = self._t_transposed[action] = m.T[action].T
+        b = (t @ self.bottom_belief) * z
         total = b.sum()
         if total <= 0:
             # the observation is impossible where the robot believed it was (it was moved, or
