@@ -87,7 +87,9 @@ def run(args: argparse.Namespace) -> int:
     if verbose:
         _announce(model, goal, first, belief, out)
     for_run(h.options)                      # never waits for the compiled loops' first build
-    chosen = make_planner(args.planner, h, cache)
+    # HP prepares each request's skeletons before it rather than every group's now: a large
+    # world's run touches a handful of its thousands (init_time_s sums what it built)
+    chosen = make_planner(args.planner, h, cache, on_demand=args.planner == "hp")
     episodes = []
     try:
         for k in range(args.episodes):
@@ -193,12 +195,15 @@ def _belief_file(path: str, model) -> np.ndarray:
     if not isinstance(doc, dict):
         raise InputError("a belief file is a JSON object {state: probability}", path=path)
     b = np.zeros(model.n_states)
+    # one look-up per entry: a search of the names per entry is quadratic in a large world's
+    # belief file (the first of equal names, as tuple.index gives)
+    index = {s: i for i, s in reversed(list(enumerate(model.states)))}
     for name, p in doc.items():
-        if name not in model.states:
+        if name not in index:
             raise InputError(f"unknown state {name!r} in the belief", path=path)
         if not isinstance(p, (int, float)) or p < 0:
             raise InputError(f"probability of {name!r} is not a non-negative number", path=path)
-        b[model.states.index(name)] = p
+        b[index[name]] = p
     if b.sum() <= 0:
         raise InputError("the belief has no mass", path=path)
     return b / b.sum()
