@@ -935,3 +935,29 @@ def test_signatures_are_invariant_and_a_lone_one_is_keyed_as_numbered(compiled_p
                 alone_seen += 1
                 assert aa.key == content_key(aa.local, h.options, h.models[d + 1].steps)
     assert alone_seen and shared_seen
+
+
+@pytest.mark.parametrize("world", ["paper12", "3x2x2"])
+def test_every_abstract_action_is_what_its_digest_says(world, tmp_path) -> None:
+    """The build takes an abstract action's digest, numbering and key from an earlier one
+    built from the same skeleton and goal, or equal as numbered, without building it again:
+    each one's local POMDP, rebuilt, must be what its digest says (a reader refuses it
+    otherwise), and its key the one its own problem gets."""
+    import khc.cli.main
+    from khc.hierarchy.build import _problem, local_digest
+
+    if world == "paper12":
+        path = PAPER12
+    else:
+        path = tmp_path / "w.kh"
+        assert khc.cli.main.main(["gen", "--config", world, "-o", str(path)]) == 0
+    h = khc.compile_file(path, cache_dir=False, **FAST)
+    by_key: dict[str, str] = {}
+    for aa in h.actions:
+        local = aa.local
+        steps = h.models[aa.level + 1].steps
+        assert local_digest(local, _problem(local, steps, None)[1]) == aa.digest, aa.name
+        by_key.setdefault(aa.digest, aa.key)
+        assert by_key[aa.digest] == aa.key          # equal problems as numbered: one key
+    if world != "paper12":      # a generated world's sections repeat
+        assert len({a.digest for a in h.actions}) < len(h.actions)

@@ -667,6 +667,8 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
             # local POMDPs met at this level, by digest: an equal one (the same problem in the
             # same numbering: most of a large world's) is relabelled and keyed once
             seen: dict[str, tuple[Relabelling, str]] = {}
+            # ... and by what they are built from (LocalSkeleton.inputs_digest and the goal)
+            built_from: dict[bytes, tuple[str, Relabelling, str]] = {}
             signatures = _signatures(level, below, below_model, children)
             tally = Counter(signatures)
             alone = [tally[x] == 1 for x in signatures]
@@ -679,6 +681,20 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                     coming -= 1
                     names = (level.names[i], level.names[j])
                     goal = frozenset(children[j].tolist())
+                    make = partial(rebuild_local, below_model, children[i], below.neighbours,
+                                   options.discount, goal, rewards, names)
+                    # the same skeleton and goal as an abstract action built before: the same
+                    # local POMDP, not built again
+                    inputs = skeleton.inputs_digest() + skeleton.goal_at(goal).tobytes()
+                    got = built_from.get(inputs)
+                    if got is not None:
+                        digest, relabel, key = got
+                        specs.append((i, j, skeleton.states, key, relabel, digest, make))
+                        if key in todo:
+                            shared += 1
+                        elif cache.get(key) is None:       # (solved when first met)
+                            raise AssertionError(f"{names}: no answer for {key}")
+                        continue
                     local = skeleton.with_goal(set(goal), rewards, names)
                     steps = _problem(local, below_model.steps, None)[1]
                     digest = local_digest(local, steps)
@@ -699,8 +715,7 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                         seen[digest] = (relabel, key)
                     else:
                         (relabel, key), problem = got, None
-                    make = partial(rebuild_local, below_model, children[i], below.neighbours,
-                                   options.discount, goal, rewards, names)
+                    built_from[inputs] = (digest, relabel, key)
                     specs.append((i, j, local.states, key, relabel, digest, make))
                     if key in todo:
                         shared += 1      # the same problem as an abstract action solved now

@@ -244,8 +244,7 @@ class LocalSkeleton:
         n = len(states)
         nA, nS = self.T.shape[0], self.T.shape[1]
         term = len(self.acts)
-        at = self.local_pos[np.fromiter(children_j, dtype=np.int64, count=len(children_j))]
-        goal = np.sort(at[at >= 0])                       # their local indices
+        goal = self.goal_at(children_j)                     # their local indices
         is_goal = np.zeros(nS, dtype=bool)
         is_goal[goal] = True
         T = self.T.copy()
@@ -265,6 +264,42 @@ class LocalSkeleton:
                                   {"abstract_action": f"{names[0]} -> {names[1]}"}),
                             T=T, Z=self.Z, R=R)
         return LocalPOMDP(model, states, self.n_children, shared["actions"], self.obs, goal)
+
+    def inputs_digest(self) -> bytes:
+        """A digest of everything but the goal that :meth:`with_goal` builds an abstract
+        action's local POMDP from: its ``T`` and ``Z``, its blocks, and what its rewards read
+        of the level (which local state each action starts from, where a concrete action is
+        not executable, the actions' step counts). Two skeletons with equal digests give equal
+        local POMDPs for goals at the same local states (the build then builds one of them)."""
+        got = self._memo.get("digest")
+        if got is None:
+            import hashlib
+
+            level, acts = self.level, np.asarray(self.acts, dtype=np.int64)
+            src = level.source[acts]
+            src_local = np.where(src >= 0, self.local_pos[np.maximum(src, 0)], -2)
+            h = hashlib.sha256(b"khc-skeleton/1\n")
+            h.update(np.asarray([self.n_children, len(self.states), int(self.with_help)],
+                                dtype=np.int64).tobytes())
+            h.update(np.asarray([self.discount], dtype=np.float64).tobytes())
+            h.update(np.ascontiguousarray(level.steps[acts], dtype=np.float64).tobytes())
+            h.update(np.ascontiguousarray(src_local, dtype=np.int64).tobytes())
+            if level.nonexec is None:
+                h.update(b"executable everywhere")
+            else:
+                h.update(np.ascontiguousarray(level.nonexec[acts][:, self.states],
+                                              dtype=np.bool_).tobytes())
+            for a in (self.T, self.Z):
+                h.update(np.asarray(a.shape, dtype=np.int64).tobytes())
+                h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+            got = self._memo["digest"] = h.digest()
+        return got
+
+    def goal_at(self, children_j) -> np.ndarray:
+        """The local indices of the goal states ``children_j`` (level indices) that are local
+        states (what :meth:`with_goal` makes the goal)."""
+        at = self.local_pos[np.fromiter(children_j, dtype=np.int64, count=len(children_j))]
+        return np.sort(at[at >= 0])
 
     def prepare_requests(self, rewards: Rewards) -> None:
         """Build now what every request's local policy over this skeleton shares, whatever
