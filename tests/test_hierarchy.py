@@ -505,6 +505,8 @@ def test_abstract_action_whose_rebuilt_local_pomdp_differs_is_refused(
     loaded = khc.load(bad)
     with pytest.raises(khc.errors.InputError, match=reason):
         loaded.actions[n]
+    code, _, err = run_khc("inspect", "--verify", str(bad))      # finds it without a run
+    assert code == 2 and reason in err and len(err.strip().splitlines()) == 1, err
     if edit != "source":     # (a moved source changes the level's model: the run goes elsewhere)
         code, _, err = run_khc("run", str(bad), "--goal", "C12", "--start", "C1")
         assert code == 2 and reason in err and "Traceback" not in err, err

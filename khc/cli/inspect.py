@@ -13,12 +13,13 @@ def register(sub) -> None:
                        description="Print an artefact's levels, abstract actions, solver "
                        "statistics and where the compile time went. It reads the manifest (and "
                        "with --format json the levels' summaries), whatever the world's size; "
-                       "--verify checks every byte.")
+                       "--verify checks every byte and every abstract action.")
     p.add_argument("file", metavar="FILE", help="the .hpomdp artefact")
     p.add_argument("--format", choices=("text", "json"), default="text")
     p.add_argument("--verify", action="store_true",
                    help="check every member and every abstract action's chunk against its "
-                   "sha256 (reads the whole file)")
+                   "sha256 (reads the whole file), and rebuild every abstract action's local "
+                   "POMDP against its digest")
     p.set_defaults(run=run)
 
 
@@ -32,6 +33,10 @@ def summary(path: str, *, actions: bool = True, verify: bool = False) -> dict:
     art = artefact.read(path)
     if verify:
         art.verify()
+        from khc.hierarchy.load import load
+
+        # every abstract action's local POMDP, rebuilt by this khc, is the one solved
+        load(path).actions.check_all()
     m = art.manifest
     bottom = m.get("bottom")
     try:

@@ -471,7 +471,7 @@ AHEAD = 2
 #: The most bytes of local POMDPs waiting to be solved while a level is built: past it the
 #: parent solves from the front before it builds more (a 10,000-cell world's rooms are 327
 #: distinct problems of ~5 MB each; queued whole, the queue alone held 1.6 GB)
-QUEUE_BYTES = 64 << 20
+QUEUE_BYTES = 256 << 20
 
 
 def start_method() -> str:

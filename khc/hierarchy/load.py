@@ -76,6 +76,13 @@ class LazyActions(Sequence):
                                             self._models, self._options)
         return got
 
+    def check_all(self) -> None:
+        """Read every abstract action's policy and rebuild its local POMDP, each checked as
+        when first used, keeping none (``khc inspect --verify``)."""
+        for n, summary in enumerate(self.summaries):
+            if n not in self._loaded:
+                _action(self._art, summary, self._sst, self._models, self._options)
+
     @property
     def loaded(self) -> int:
         """How many have been read so far."""
