@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sys
 import zipfile
@@ -343,12 +344,23 @@ def test_load_round_trips(compiled_p12) -> None:
 
 
 # ---- damaged artefacts ----------------------------------------------------------------------
+def _reseal(data: bytes) -> bytes:
+    """``data`` with its whole-file sha256 made to match again: what a writer with a bug, or a
+    careful forger, would leave, so that the checks inside the file are what a test meets."""
+    data = bytearray(data)
+    assert data[-64 - len(artefact.SEAL):-64] == artefact.SEAL
+    data[-64:] = hashlib.sha256(data[:-64 - len(artefact.SEAL)]).hexdigest().encode()
+    return bytes(data)
+
+
 def _rezip(src: Path, dst: Path, edit) -> None:
     with zipfile.ZipFile(src) as z:
         items = [(i, z.read(i.filename)) for i in z.infolist()]
     with zipfile.ZipFile(dst, "w") as z:
         for info, data in edit(items):
             z.writestr(info, data)
+        z.comment = artefact.SEAL + b"0" * 64
+    dst.write_bytes(_reseal(dst.read_bytes()))
 
 
 def _manifest_edit(change):
@@ -384,10 +396,12 @@ def _member_start(path: Path, name: str) -> int:
     return info.header_offset + 30 + n + m
 
 
-def _flip(path: Path, dst: Path, at: int) -> None:
+def _flip(path: Path, dst: Path, at: int, *, reseal: bool = True) -> None:
+    """One byte of ``path`` flipped into ``dst``, its whole-file digest made to match again
+    unless not ``reseal`` (:func:`_reseal`)."""
     data = bytearray(path.read_bytes())
     data[at] ^= 0xFF
-    dst.write_bytes(bytes(data))
+    dst.write_bytes(_reseal(data) if reseal else bytes(data))
 
 
 @pytest.mark.parametrize("damage,reason", [
@@ -963,3 +977,59 @@ def test_every_abstract_action_is_what_its_digest_says(world, tmp_path) -> None:
         assert by_key[aa.digest] == aa.key          # equal problems as numbered: one key
     if world != "paper12":      # a generated world's sections repeat
         assert len({a.digest for a in h.actions}) < len(h.actions)
+
+
+def test_any_byte_changed_is_refused_before_use(compiled_p12, tmp_path, run_khc) -> None:
+    """The artefact ends with the sha256 of every byte before it (its zip comment): flipping
+    any one byte of the file — a zip local header, the central directory, a member, the digest
+    itself — is refused by the reader before it looks at anything else, and by the commands
+    in one line with exit 2."""
+    _, good = compiled_p12
+    data = bytearray(good.read_bytes())
+    bad = tmp_path / "bad.hpomdp"
+    seal = len(data) - 64 - len(artefact.SEAL)
+    for at in range(len(data)):                  # the reader's first gate, on every byte
+        data[at] ^= 0xFF
+        if seal <= at < seal + len(artefact.SEAL):
+            assert not artefact._sealed(data, "x")     # no digest: refused once parsed
+        else:
+            with pytest.raises(khc.errors.InputError, match="whole-file sha256"):
+                artefact._sealed(data, "x")
+        data[at] ^= 0xFF
+    assert artefact._sealed(data, "x")
+    for at in range(0, len(data), max(1, len(data) // 300)):    # the whole reader, from files
+        _flip(good, bad, at, reseal=False)
+        with pytest.raises(khc.errors.InputError):
+            artefact.read(bad)
+    rng = np.random.default_rng(0)
+    for at in [13, 28, len(data) - 1, len(data) - 70, *rng.integers(len(data), size=4)]:
+        _flip(good, bad, int(at), reseal=False)
+        for command in (["inspect", str(bad)], ["run", str(bad), "--goal", "C12", "--start",
+                                                "C1"]):
+            code, _, err = run_khc(*command)
+            assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    artefact.read(good)
+
+
+def test_artefact_does_not_depend_on_where_it_was_built(tmp_path, run_khc) -> None:
+    """The world's sources are recorded by name (the world relative to its folder, khc's own
+    modules as ``stdlib:NAME``) with their sha256: the same world compiled from two folders,
+    named relatively or absolutely, gives the same bytes, with no path of the builder's."""
+    outs = []
+    for where, name in (("a", "paper12.kh"), ("b/c", None)):
+        folder = tmp_path / where
+        folder.mkdir(parents=True)
+        (folder / "paper12.kh").write_bytes(PAPER12.read_bytes())
+        world = name or str(folder / "paper12.kh")
+        out = tmp_path / f"{where.replace('/', '_')}.hpomdp"
+        code, _, err = run_khc("compile", world, "-o", str(out), "--no-cache",
+                               *[f"--{k.replace('_', '-')}={v}" for k, v in FAST.items()],
+                               cwd=folder)
+        assert code == 0, err
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]
+    with zipfile.ZipFile(tmp_path / "a.hpomdp") as z:
+        m = json.loads(z.read("manifest.json"))
+        text = b"".join(z.read(n) for n in z.namelist() if n.endswith(".json"))
+    assert [s["path"] for s in m["sources"]] == ["paper12.kh", "stdlib:navigation"]
+    assert str(tmp_path).encode() not in text and str(ROOT).encode() not in text

@@ -3,7 +3,8 @@ level so that a command reads only what it uses.
 
 Members (every one stored, not deflated)::
 
-    manifest.json              format, versions, sources, options, the levels (sizes, how many
+    manifest.json              format, versions, sources (named independently of the
+                               builder: source_entries), options, the levels (sizes, how many
                                abstract actions, their solver statuses), the bottom's sizes, and
                                the sha256 and size of every other member
     bottom.json                the bottom POMDP's names, discount, variables and values, and
@@ -31,7 +32,9 @@ compile's own code and refuses it, one line, unless it matches the ``local`` dig
 compile recorded (:func:`khc.hierarchy.build.local_digest`). So what a policy is used with is
 exactly what it was solved for, and nothing in the file is decompressed.
 
-Integrity: the manifest carries its zip CRC-32 (checked when it is read); every other member's
+Integrity: the file ends with the sha256 of every byte before it (the zip comment,
+:data:`SEAL`), checked before anything else is read; inside, the manifest carries its zip
+CRC-32 (checked when it is read); every other member's
 sha256 is in the manifest and checked before the member is first used; a level's chunks are
 each checked against the sha256 in the level's ``actions.json`` (itself checked whole) before
 the chunk is used, so a run pays for what it reads, not for the whole file
@@ -50,6 +53,7 @@ import hashlib
 import io
 import json
 import mmap
+import os
 import re
 import struct
 import zipfile
@@ -76,6 +80,10 @@ _ALIGN = 8
 _MEMBER = re.compile(r"manifest\.json|bottom\.json|bottom\.bin|"
                      r"levels/(0|[1-9][0-9]{0,2})\.(json|actions\.json|aa\.bin)")
 _LOCAL_HEADER = struct.Struct("<4s22xHH")
+#: The zip comment, the file's last bytes: this prefix, then the sha256 (hex) of every byte of
+#: the file before it (format 3)
+SEAL = b"khc-sha256:"
+_SEAL_SIZE = len(SEAL) + 64
 
 
 def _json(obj) -> bytes:
@@ -92,6 +100,30 @@ def report_path(artefact_path: str | Path) -> str:
 
 def file_sha256(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def source_entries(sources: list[str]) -> list[dict]:
+    """The manifest's record of a world's sources (the world first, then what it imports),
+    each with its sha256, named so that the artefact does not depend on where it was built:
+    the world by its file name, a module of khc's standard library as ``stdlib:NAME``, any
+    other file relative to the world's folder (``/`` between parts)."""
+    from khc.resources import stdlib_dir
+
+    if not sources:
+        return []
+    world = Path(sources[0]).resolve()
+    stdlib = stdlib_dir().resolve()
+    out = []
+    for p in sources:
+        path = Path(p).resolve()
+        if path.is_relative_to(stdlib):
+            name = "stdlib:" + path.relative_to(stdlib).with_suffix("").as_posix()
+        elif path == world:
+            name = world.name
+        else:
+            name = Path(os.path.relpath(path, world.parent)).as_posix()
+        out.append({"path": name, "sha256": file_sha256(str(path))})
+    return out
 
 
 # ------------------------------------------------------------------------------ raw arrays
@@ -236,7 +268,7 @@ def members_of(h, sources: list[str]) -> tuple[dict[str, bytes], dict]:
     m = h.bottom.model
     manifest = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "khc_version": __version__,
-        "sources": [{"path": p, "sha256": file_sha256(p)} for p in sources],
+        "sources": source_entries(sources),
         "options": asdict(h.options),
         "hierarchy_variable": h.sst.variable,
         "bottom": {"states": m.n_states, "actions": m.n_actions,
@@ -257,7 +289,22 @@ def to_bytes(members: dict[str, bytes], manifest: dict) -> bytes:
             info.compress_type = zipfile.ZIP_STORED
             info.external_attr = 0o644 << 16
             z.writestr(info, data)
-    return buf.getvalue()
+        z.comment = SEAL + b"0" * 64                 # its place: the file's last bytes
+    data = bytearray(buf.getvalue())
+    data[-64:] = hashlib.sha256(data[:-_SEAL_SIZE]).hexdigest().encode()
+    return bytes(data)
+
+
+def _sealed(data, path: str) -> bool:
+    """Whether the file ends with a whole-file digest (the zip comment, :data:`SEAL`), checked
+    against everything before it: any other byte changed is refused here, before the zip's
+    structure or any member is looked at."""
+    if len(data) < _SEAL_SIZE + 22 or data[-_SEAL_SIZE:-64] != SEAL:
+        return False
+    if hashlib.sha256(memoryview(data)[:-_SEAL_SIZE]).hexdigest().encode() != data[-64:]:
+        raise InputError("damaged artefact (its whole-file sha256 does not match: the file "
+                         "was changed after khc wrote it)", path=path)
+    return True
 
 
 def write(h, path: str | Path, sources: list[str]) -> bytes:
@@ -354,6 +401,7 @@ def read(path: str | Path) -> Artefact:
             data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
             if data[:2] != b"PK":
                 raise InputError("not a khc .hpomdp artefact (not a zip file)", path=path)
+            sealed = _sealed(data, path)
             try:
                 z = zipfile.ZipFile(f)
                 infos = z.infolist()
@@ -361,6 +409,9 @@ def read(path: str | Path) -> Artefact:
             except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError,
                     EOFError) as exc:
                 raise InputError(f"damaged artefact ({exc})", path=path) from exc
+            if not sealed:                # (an older format was refused by _manifest)
+                raise InputError("damaged artefact (it does not end with its whole-file "
+                                 "sha256)", path=path)
     except OSError as exc:
         raise InputError(f"cannot read: {exc.strerror or exc}", path=path) from exc
     table = manifest.get("members")
