@@ -19,6 +19,7 @@ Starts a scheduler and ``--workers`` single-threaded worker processes on 127.0.0
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import statistics
@@ -26,7 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from contextlib import ExitStack
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -56,30 +57,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tasks", type=int, default=400)
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
-    os.environ["PYTHONPATH"] = str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")
-    for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(k, "1")
-    import distributed
-
     print(f"load average at the start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    with distributed.LocalCluster(n_workers=args.workers, processes=True, threads_per_worker=1,
-                                  host="127.0.0.1", dashboard_address=None) as cluster, \
-            distributed.Client(cluster.scheduler_address, set_as_default=False) as client:
-        client.gather(client.map(_noop, range(20), pure=False))          # warm
+    with local_cluster(args.workers) as (cluster, client):
         # a fresh worker imports khc (numpy, scipy) with its first task: ~1-2 s here, paid once
         # per worker; the timed compiles below find the workers warm
-        t0 = time.perf_counter()
-        client.run(_import_khc)
-        print(f"workers' first import of khc: {time.perf_counter() - t0:.2f} s")
-        t0 = time.perf_counter()
-        client.gather(client.map(_noop, range(args.tasks), pure=False))
-        per_task = (time.perf_counter() - t0) / args.tasks
-        trips = []
-        for i in range(50):
-            t0 = time.perf_counter()
-            client.submit(_noop, i, pure=False).result()
-            trips.append(time.perf_counter() - t0)
-        trip = statistics.median(trips)
+        print(f"workers' first import of khc: {warm_workers(client):.2f} s")
+        per_task, trip = scheduling_costs(client, args.tasks)
         print(f"scheduling: {per_task * 1e3:.2f} ms per task kept in flight ({args.tasks} "
               f"trivial tasks at once); {trip * 1e3:.2f} ms round trip of one task (median of "
               "50, each waited for)")
@@ -105,13 +88,58 @@ def main(argv: list[str] | None = None) -> int:
                       f"{build:.2f} s, {summary['solved']} solved in {batches} submissions")
             same = len(set(arts.values())) == 1
             print(f"artefacts the same bytes: {same}")
-            _model(cluster.scheduler_address, world, Path(tmp) / "m.hpomdp", per_task, trip,
-                   args.workers)
+            print_model(measure_model(cluster.scheduler_address, world, per_task))
     return 0 if same else 1
 
 
-def _model(address: str, world: Path, out: Path, per_task: float, trip: float,
-           workers: int) -> None:
+@contextmanager
+def local_cluster(workers: int):
+    """A scheduler and ``workers`` single-threaded worker processes on 127.0.0.1, and a client
+    of it: yields ``(cluster, client)``. BLAS at one thread, as the local pool and ``dask
+    worker``'s nanny have it, and khc importable in the workers (``PYTHONPATH``)."""
+    import distributed
+
+    os.environ["PYTHONPATH"] = str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")
+    for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(k, "1")
+    with distributed.LocalCluster(n_workers=workers, processes=True, threads_per_worker=1,
+                                  host="127.0.0.1", dashboard_address=None) as cluster, \
+            distributed.Client(cluster.scheduler_address, set_as_default=False) as client:
+        yield cluster, client
+
+
+def warm_workers(client) -> float:
+    """Seconds the workers' first import of khc takes (numpy, scipy: paid once per worker),
+    so that the timed compiles find them warm."""
+    client.gather(client.map(_noop, range(20), pure=False))
+    t0 = time.perf_counter()
+    client.run(_import_khc)
+    return time.perf_counter() - t0
+
+
+def scheduling_costs(client, tasks: int) -> tuple[float, float]:
+    """(seconds per task kept in flight: ``tasks`` trivial tasks submitted at once; the median
+    round trip of one task submitted and waited for, of 50)."""
+    t0 = time.perf_counter()
+    client.gather(client.map(_noop, range(tasks), pure=False))
+    per_task = (time.perf_counter() - t0) / tasks
+    trips = []
+    for i in range(50):
+        t0 = time.perf_counter()
+        client.submit(_noop, i, pure=False).result()
+        trips.append(time.perf_counter() - t0)
+    return per_task, statistics.median(trips)
+
+
+#: the worker counts the model is printed for
+MODEL_N = (1, 2, 4, 8, 16, 64)
+
+
+def measure_model(address: str, world: Path, per_task: float) -> dict:
+    """The costs the model for N workers is made of, measured in this process: one compile
+    through the cluster (its stages, the workers' compute time per task, the batches) and one
+    with every solve done in this process (the build's own work = its build stage less its
+    solving time). Seconds, as a dict (``print_model`` says what each is)."""
     from khc.hierarchy.cluster import Cluster
     from khc.hierarchy.compile import compile_world, options_from
 
@@ -125,14 +153,11 @@ def _model(address: str, world: Path, out: Path, per_task: float, trip: float,
         compiled = compile_world(world, options_from(), cache_dir=False, solvers=solvers)
         total = time.perf_counter() - t0
     s = made[0]
-    work = s.spent
     build = compiled.timings.stages["build"]
-    rest = total - build
-    print(f"in-process compile through the cluster: {total:.2f} s ({build:.2f} s build), "
-          f"{s.answered} tasks of {work / s.answered * 1e3:.1f} ms mean compute "
-          f"({work:.2f} s in all) in {s.batches} batches: {work / s.batches * 1e3:.0f} ms of "
-          f"work per batch, scheduling {s.batches * per_task / work * 100:.1f} % of it at "
-          f"{per_task * 1e3:.2f} ms a batch")
+    # the first hierarchy kept alive would slow the second compile (a 10k world's is ~4 GB: the
+    # collector walks it, the machine's memory fills): measured 3x slower solves at 10k
+    del compiled
+    gc.collect()
     # the build's own work (local POMDPs, numbering, keys, levels), apart from the solves:
     # one process that solves everything itself, its solving time taken off
     from khc.hierarchy.build import _Solving
@@ -144,18 +169,39 @@ def _model(address: str, world: Path, out: Path, per_task: float, trip: float,
         return alone[-1]
 
     one = compile_world(world, options_from(), cache_dir=False, solvers=inline)
-    client = one.timings.stages["build"] - alone[0].spent
-    sched = s.batches * per_task
-    print(f"one process: build {one.timings.stages['build']:.2f} s, of which solving "
-          f"{alone[0].spent:.2f} s and the build's own work {client:.2f} s")
-    print(f"model: T(N) ~ {rest:.2f} s (stages before the build) + {client:.2f} s (the build's "
-          f"own work, in the compiling process) + {work:.2f} s / N (the workers' solves) + "
-          f"{sched:.2f} s ({s.batches} batches x {per_task * 1e3:.2f} ms, the scheduler); the "
-          "process builds while the workers solve, so max(own work, solves / N) is the lower "
-          "figure")
-    for n in (1, 2, 4, 8, 16, 64):
-        lo = rest + max(client, work / n) + sched
-        print(f"  N={n:>2}: {lo:.2f} to {rest + client + work / n + sched:.2f} s")
+    return {"total_s": total, "build_s": build, "rest_s": total - build, "tasks": s.answered,
+            "solves_s": s.spent, "batches": s.batches, "per_task_s": per_task,
+            "sched_s": s.batches * per_task, "one_build_s": one.timings.stages["build"],
+            "one_solving_s": alone[0].spent,
+            "own_s": one.timings.stages["build"] - alone[0].spent}
+
+
+def model_bounds(m: dict, n: int) -> tuple[float, float]:
+    """T(N) for ``n`` worker threads: (lower, upper). Upper: the stages before the build + the
+    build's own work + the solves / N + the scheduler, one after the other; lower: the process
+    builds while the workers solve, so max(own work, solves / N) instead of their sum."""
+    lo = m["rest_s"] + max(m["own_s"], m["solves_s"] / n) + m["sched_s"]
+    return lo, m["rest_s"] + m["own_s"] + m["solves_s"] / n + m["sched_s"]
+
+
+def print_model(m: dict) -> None:
+    work = m["solves_s"]
+    print(f"in-process compile through the cluster: {m['total_s']:.2f} s ({m['build_s']:.2f} s "
+          f"build), {m['tasks']} tasks of {work / max(m['tasks'], 1) * 1e3:.1f} ms mean compute "
+          f"({work:.2f} s in all) in {m['batches']} batches: "
+          f"{work / max(m['batches'], 1) * 1e3:.0f} ms of work per batch, scheduling "
+          f"{m['sched_s'] / work * 100 if work else 0:.1f} % of it at "
+          f"{m['per_task_s'] * 1e3:.2f} ms a batch")
+    print(f"one process: build {m['one_build_s']:.2f} s, of which solving "
+          f"{m['one_solving_s']:.2f} s and the build's own work {m['own_s']:.2f} s")
+    print(f"model: T(N) ~ {m['rest_s']:.2f} s (stages before the build) + {m['own_s']:.2f} s "
+          f"(the build's own work, in the compiling process) + {work:.2f} s / N (the workers' "
+          f"solves) + {m['sched_s']:.2f} s ({m['batches']} batches x "
+          f"{m['per_task_s'] * 1e3:.2f} ms, the scheduler); the process builds while the "
+          "workers solve, so max(own work, solves / N) is the lower figure")
+    for n in MODEL_N:
+        lo, hi = model_bounds(m, n)
+        print(f"  N={n:>2}: {lo:.2f} to {hi:.2f} s")
 
 
 if __name__ == "__main__":
