@@ -154,8 +154,7 @@ def measure_model(address: str, world: Path, per_task: float) -> dict:
         total = time.perf_counter() - t0
     s = made[0]
     build = compiled.timings.stages["build"]
-    # the first hierarchy kept alive would slow the second compile (a 10k world's is ~4 GB: the
-    # collector walks it, the machine's memory fills): measured 3x slower solves at 10k
+    # the first hierarchy (a 10k world's is ~4 GB) need not stay alive through the second
     del compiled
     gc.collect()
     # the build's own work (local POMDPs, numbering, keys, levels), apart from the solves:

@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "bench"))
+sys.path[:0] = [str(ROOT / "bench"), str(ROOT)]
 
 from bench_dask import (MODEL_N, local_cluster, model_bounds, print_model,  # noqa: E402
                         scheduling_costs, warm_workers)
@@ -145,7 +145,14 @@ def _sample_tree(pid: int, done: threading.Event, peak: list) -> None:
 
 def measure(args: list[str], *, timeout: float, module: bool = True) -> Measured:
     """Run ``python -m khc ARGS`` (or ``python ARGS`` with ``module=False``) and measure it."""
+    from khc.cli.main import BLAS_THREADS
+
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # one BLAS thread unless the environment says otherwise, as the khc command sets it: the
+    # in-process parts (``--latency``, ``--model``) are not started through it, and with
+    # OpenBLAS's spinning threads on a loaded machine their solves took 2-3x as long
+    for k, v in BLAS_THREADS.items():
+        env.setdefault(k, v)
     cmd = [sys.executable, *(["-m", "khc"] if module else []), *args]
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         t0 = time.perf_counter()
@@ -333,7 +340,7 @@ def plot(rows: list[dict], path: Path) -> Path | None:
 
 HEADER = ("| size | cells | abstract actions (solved + shared) | compile wall | its stages | "
           "build | write | ms/cell | x 1458 | peak (largest process) | peak (all, PSS) | "
-          "artefact | run start-up | run peak | load | plan | step median | step p95 |")
+          "artefact | run start-up | run peak | khc.load | khc.plan | step median | step p95 |")
 
 
 def _fmt(v, spec: str, unit: str = "") -> str:
