@@ -40,6 +40,7 @@ import argparse
 import csv
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -187,7 +188,6 @@ def _checked(m: Measured, what: str, ok: tuple = (0,)) -> Measured:
 
 def latency(artefact: str, steps: int, seed: int) -> dict:
     """Decision times of a multi-step run in this process (see the module's docstring)."""
-    sys.path.insert(0, str(ROOT))
     import khc
     from khc.run.env import Simulator
     from khc.run.policy import load_compiled
@@ -215,8 +215,6 @@ def latency(artefact: str, steps: int, seed: int) -> dict:
             policy.act()
             decisions.append(time.perf_counter() - t)
         arrived += policy.failure is None and env.s == goal
-    import resource
-
     d = np.array(decisions) * 1e3
     return {"load_s": load_s, "requests": requests, "arrived": arrived,
             "plan_first_ms": plans[0] * 1e3, "plan_median_ms": statistics.median(plans) * 1e3,
@@ -231,8 +229,9 @@ def latency(artefact: str, steps: int, seed: int) -> dict:
 # -- the rows -------------------------------------------------------------------------------
 
 def _commit() -> str | None:
+    """The checkout's commit, ``-dirty`` when it has uncommitted changes (the script's own)."""
     try:
-        out = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+        out = subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"],
                              capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.TimeoutExpired):
         return None
@@ -503,7 +502,6 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(latency(args.latency, args.steps, args.seed)))
         return 0
     if args.model:
-        sys.path.insert(0, str(ROOT))
         from bench_dask import measure_model
 
         print(json.dumps(measure_model(args.scheduler, Path(args.model), args.per_task)))
@@ -520,7 +518,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"skipped (over --max-cells {args.max_cells:,}): {', '.join(skipped)}")
     if not sizes:
         ap.error("no size left to measure")
-    sys.path.insert(0, str(ROOT))
     from khc.cli._loops import build
 
     build()                                 # the compiled loops: built once, before any clock
