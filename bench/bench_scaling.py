@@ -229,13 +229,17 @@ def latency(artefact: str, steps: int, seed: int) -> dict:
 # -- the rows -------------------------------------------------------------------------------
 
 def _commit() -> str | None:
-    """The checkout's commit, ``-dirty`` when it has uncommitted changes (the script's own)."""
+    """The checkout's commit, ``-dirty`` when khc or bench/ has uncommitted changes (the rows
+    this script writes are not counted)."""
     try:
-        out = subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"],
-                             capture_output=True, text=True, timeout=10)
+        head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                              capture_output=True, text=True, timeout=10)
+        clean = subprocess.run(["git", "-C", str(ROOT), "diff", "--quiet", "HEAD", "--", "khc",
+                                "bench"], capture_output=True, timeout=10)
     except (OSError, subprocess.TimeoutExpired):
         return None
-    return out.stdout.strip() or None
+    name = head.stdout.strip()
+    return None if not name else name + ("" if clean.returncode == 0 else "-dirty")
 
 
 def _flat(row: dict) -> dict:
