@@ -162,32 +162,53 @@ def _signatures(level, below, below_model: LevelModel, children: list[np.ndarray
                 ) -> list[bytes]:
     """A cheap invariant of every abstract action's local POMDP of ``level``, in the build's
     order (by source, then by neighbour): the sizes of its blocks (children, other states,
-    goal states) and the sorted step counts of the level's actions that start at its states.
+    goal states), the sorted step counts of the level's actions that start at its states and,
+    over a level of abstract actions, what starts at each goal state (each action's step count
+    and the sorted probabilities of its outcomes among the local states, the rest summed).
     Two local POMDPs that are the same problem under a relabelling have the same signature, so
     one whose signature no other action of the level has is the same problem as none of them:
     it is keyed as numbered, without its canonical relabelling (which, with the relabelled
-    copy of its dense arrays, was most of building a 10,000-cell world's room level)."""
-    if (below_model.source < 0).all():          # concrete actions: all of them are candidates
-        by_node = None
-        all_steps = np.sort(below_model.steps).tobytes()
-    else:
-        order = np.argsort(below_model.source, kind="stable")
-        bounds = np.searchsorted(below_model.source[order], np.arange(len(below.names) + 1))
-        by_node = (order, bounds)
+    copy of its dense arrays, was most of building a 10,000-cell world's room level).
+    (A signature that separates less only costs a canonical relabelling.)"""
     out = []
+    if (below_model.source < 0).all():          # concrete actions: all of them are candidates
+        steps = np.sort(below_model.steps).tobytes()
+        for i in range(level.size):
+            inside = set(children[i].tolist())
+            states = inside | {int(n) for c in inside for n in below.neighbours[c]}
+            for j in level.neighbours[i]:
+                goal = sum(1 for c in children[int(j)].tolist() if c in states)
+                out.append(np.asarray([len(inside), len(states), goal], dtype=np.int64)
+                           .tobytes() + steps)
+        return out
+    source, outcomes = below_model.source, below_model.outcomes
+    order = np.argsort(source, kind="stable")
+    bounds = np.searchsorted(source[order], np.arange(len(below.names) + 1))
     for i in range(level.size):
         inside = set(children[i].tolist())
         states = inside | {int(n) for c in inside for n in below.neighbours[c]}
-        if by_node is None:
-            steps = all_steps
-        else:
-            order, bounds = by_node
-            acts = np.concatenate([order[bounds[s]:bounds[s + 1]] for s in sorted(states)])
-            steps = np.sort(below_model.steps[acts]).tobytes()
+        acts = np.concatenate([order[bounds[s]:bounds[s + 1]] for s in sorted(states)])
+        steps = np.sort(below_model.steps[acts]).tobytes()
+        starting: dict[int, tuple] = {}             # a local state's actions, as the goal's
+
+        def at(node: int) -> tuple:
+            got = starting.get(node)
+            if got is None:
+                rows = []
+                for a in order[bounds[node]:bounds[node + 1]].tolist():
+                    lo, hi = outcomes.indptr[a], outcomes.indptr[a + 1]
+                    cols, vals = outcomes.indices[lo:hi], outcomes.data[lo:hi]
+                    local = np.asarray([c in states for c in cols.tolist()], dtype=bool)
+                    rows.append((float(below_model.steps[a]),
+                                 tuple(sorted(vals[local].tolist())),
+                                 round(float(vals[~local].sum()), 9)))
+                got = starting[node] = tuple(sorted(rows))
+            return got
+
         for j in level.neighbours[i]:
-            goal = sum(1 for c in children[int(j)].tolist() if c in states)
-            out.append(np.asarray([len(inside), len(states), goal], dtype=np.int64).tobytes()
-                       + steps)
+            goal = [c for c in children[int(j)].tolist() if c in states]
+            out.append(np.asarray([len(inside), len(states), len(goal)], dtype=np.int64)
+                       .tobytes() + steps + repr(sorted(at(c) for c in goal)).encode())
     return out
 
 
