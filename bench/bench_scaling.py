@@ -3,13 +3,16 @@ docs/scaling.md).
 
     python bench/bench_scaling.py [--sizes 128,1458,10k,50k,100k,200k] [--max-cells N]
                                   [--skip-dask] [--dask-sizes 1458,10k] [--out DIR]
-                                  [--steps 200] [--repeat 3] [--jobs N] [--fresh]
+                                  [--steps 200] [--repeat 3] [--compile-repeat 3]
+                                  [--repeat-below 10000] [--jobs N] [--fresh]
 
 For every size, a world from ``khc gen`` (the ladder is :data:`SIZES`; a size can also be given
 as SECTIONxROOMxBUILDINGxBUILDINGS, e.g. ``4x5x10x5``), then, each in a fresh process:
 
 1. ``khc compile --no-cache --format json`` (default ``--jobs``: every core): wall time from
    process start to exit, the compile's own stage times, and peak memory two ways (below);
+   up to ``--repeat-below`` cells the compile runs ``--compile-repeat`` times and the one of
+   median wall time is kept (all walls are in the row);
 2. ``khc run W --goal C<last> --start C1 --max-steps 1``: start-up to exit, median of
    ``--repeat``, and its peak;
 3. a multi-step run in one process (``khc.load``, ``khc.plan``, ``act``/``observe`` against the
@@ -382,9 +385,13 @@ def measure_size(name: str, spec: tuple, folder: Path, args, save) -> dict:
     art = folder / f"w{name}.hpomdp"
     jobs = ["--jobs", str(args.jobs)] if args.jobs else []
     load = os.getloadavg()[0]
-    c = _checked(measure(["compile", str(world), "-o", str(art), "--no-cache", "--format",
-                          "json", "--seed", str(args.seed), *jobs], timeout=args.timeout),
-                 f"khc compile ({name})")
+    # cold compiles, the one of median wall time kept (a 2-core machine shared with others
+    # moves one compile by up to 2x; the ratio between sizes is what the issue asks for)
+    tries = [_checked(measure(["compile", str(world), "-o", str(art), "--no-cache", "--format",
+                               "json", "--seed", str(args.seed), *jobs], timeout=args.timeout),
+                      f"khc compile ({name})")
+             for _ in range(args.compile_repeat if cells <= args.repeat_below else 1)]
+    c = sorted(tries, key=lambda m: m.wall_s)[len(tries) // 2]
     summary = json.loads(c.stdout)
     row = {"size": name, "cells": cells, "section": spec[0], "room": spec[1],
            "building": spec[2], "buildings": spec[3],
@@ -394,6 +401,7 @@ def measure_size(name: str, spec: tuple, folder: Path, args, save) -> dict:
            "jobs": summary.get("jobs"), "abstract_actions": summary["abstract_actions"],
            "solved": summary["solved"], "shared": summary.get("shared", 0),
            "batches": summary.get("batches"), "compile_wall_s": c.wall_s,
+           "compile_walls_s": [round(m.wall_s, 3) for m in tries],
            "compile_time_s": summary["time_s"], "compile_build_s": summary["stages"].get("build"),
            "compile_peak_mb": c.peak_mb, "compile_tree_mb": c.tree_mb,
            "artefact_mb": art.stat().st_size / 1e6, "stages": summary["stages"]}
@@ -489,6 +497,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=200,
                     help="decisions of the multi-step run (0: none)")
     ap.add_argument("--repeat", type=int, default=3, help="one-step khc run starts per size")
+    ap.add_argument("--compile-repeat", type=int, default=3,
+                    help="cold compiles per size (the median kept), for sizes up to "
+                         "--repeat-below cells")
+    ap.add_argument("--repeat-below", type=int, default=10_000,
+                    help="the largest size compiled --compile-repeat times (default 10,000)")
     ap.add_argument("--tasks", type=int, default=400,
                     help="trivial tasks of the Dask scheduling measurement")
     ap.add_argument("--seed", type=int, default=0)
