@@ -225,9 +225,11 @@ REQUESTS = [
     # fixed by planning a split node of the state space tree as its parts (docs/hierarchy.md)
     ("box_split_siblings", "C3-box", "C1-nothing", "known", None),
     ("box_split_siblings", "C3-box", "C1-nothing", "uniform", None),
-    ("box_uniform_bounce", "C1-box", "C4-box", "uniform",
-     "from a uniform belief a split node's policy terminates where the level below asks for "
-     "help: control bounces"),
+    # bounced (a split node's policy terminated where the level below asked for help) until
+    # the compile keyed local POMDPs alone in their signature in their own numbering: their
+    # policies changed, and it now succeeds in 59 of 60 episodes over three seeds. The cause
+    # is not fixed by design (issue 21): kept as a regression that must succeed
+    ("box_uniform_bounce", "C1-box", "C4-box", "uniform", None),
 ]
 
 
