@@ -307,26 +307,23 @@ def plot(rows: list[dict], path: Path) -> Path | None:
     cells = np.array([r["cells"] for r in rows], dtype=float)
     span = np.array([cells.min() / 1.5, cells.max() * 1.5])
     fig, (ax_t, ax_m) = plt.subplots(1, 2, figsize=(11, 4.5))
-    series_t = (("compile_wall_s", "khc compile --no-cache (wall)", "o-"),
-                ("compile_build_s", "of which the build stage", "s--"),
-                ("run_wall_s", "khc run, one step (wall)", "^-"))
-    for key, label, style in series_t:
-        pts = [(r["cells"], r[key]) for r in rows if r.get(key) is not None]
-        if pts:
-            ax_t.plot(*zip(*pts), style, label=label)
-    ax_t.plot(span, base["compile_wall_s"] * span / base["cells"], ":", color="grey",
-              label=f"slope 1 (through {base['cells']:,} cells)")
-    ax_t.set_ylabel("seconds")
-    series_m = (("compile_peak_mb", "compile: largest process (ru_maxrss)", "o-"),
-                ("compile_tree_mb", "compile: all its processes (PSS, sampled)", "s--"),
-                ("run_peak_mb", "khc run, one step", "^-"))
-    for key, label, style in series_m:
-        pts = [(r["cells"], r[key]) for r in rows if r.get(key) is not None]
-        if pts:
-            ax_m.plot(*zip(*pts), style, label=label)
-    ax_m.plot(span, base["compile_peak_mb"] * span / base["cells"], ":", color="grey",
-              label=f"slope 1 (through {base['cells']:,} cells)")
-    ax_m.set_ylabel("peak memory (MB)")
+    panels = (
+        (ax_t, "compile_wall_s", "seconds",
+         (("compile_wall_s", "khc compile --no-cache (wall)", "o-"),
+          ("compile_build_s", "of which the build stage", "s--"),
+          ("run_wall_s", "khc run, one step (wall)", "^-"))),
+        (ax_m, "compile_peak_mb", "peak memory (MB)",
+         (("compile_peak_mb", "compile: largest process (ru_maxrss)", "o-"),
+          ("compile_tree_mb", "compile: all its processes (PSS, sampled)", "s--"),
+          ("run_peak_mb", "khc run, one step", "^-"))))
+    for ax, through, ylabel, series in panels:
+        for key, label, style in series:
+            pts = [(r["cells"], r[key]) for r in rows if r.get(key) is not None]
+            if pts:
+                ax.plot(*zip(*pts), style, label=label)
+        ax.plot(span, base[through] * span / base["cells"], ":", color="grey",
+                label=f"slope 1 (through {base['cells']:,} cells)")
+        ax.set_ylabel(ylabel)
     for ax in (ax_t, ax_m):
         ax.set_xscale("log")
         ax.set_yscale("log")
