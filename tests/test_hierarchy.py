@@ -1033,3 +1033,31 @@ def test_artefact_does_not_depend_on_where_it_was_built(tmp_path, run_khc) -> No
         text = b"".join(z.read(n) for n in z.namelist() if n.endswith(".json"))
     assert [s["path"] for s in m["sources"]] == ["paper12.kh", "stdlib:navigation"]
     assert str(tmp_path).encode() not in text and str(ROOT).encode() not in text
+
+
+@pytest.mark.parametrize("change,reason", [
+    (lambda m: m.update(run="import os"), "unknown field 'run'"),
+    (lambda m: m["options"].update(shell="rm -rf /"), "unknown option 'shell'"),
+    (lambda m: m["options"].update(simulations="100"), "option simulations is str"),
+    (lambda m: m["options"].update(simulations=True), "option simulations is bool"),
+    (lambda m: m["options"].update(discount=[0.9]), "option discount is list"),
+    (lambda m: m.update(sources=["/etc/passwd"]), "a source is not a path and a sha256"),
+    (lambda m: m.update(levels={"0": {}}), "levels is not a list"),
+    (lambda m: m["levels"][1].update(depth=7), "level 1 is not described as level 1"),
+    (lambda m: m["levels"][1].update(states=-3), "level 1's states is not an integer"),
+    (lambda m: m["levels"][2].update(code="x"), "unknown field 'code' in level 2"),
+    (lambda m: m["bottom"].pop("states"), "bottom is not"),
+    (lambda m: m.update(hierarchy_variable=None), "hierarchy_variable is not a string"),
+    (lambda m: m.update(members=[]), "members is not an object"),
+])
+def test_hostile_manifest_is_refused(compiled_p12, tmp_path, run_khc, change, reason) -> None:
+    """A manifest that passes every checksum (resealed) but holds an unknown field, an unknown
+    option, or a value of the wrong type is refused by name when opened, in one line (exit 2)."""
+    _, good = compiled_p12
+    bad = tmp_path / "hostile.hpomdp"
+    _rezip(good, bad, _manifest_edit(change))
+    code, _, err = run_khc("inspect", str(bad))
+    assert code == 2 and reason in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1
+    with pytest.raises(khc.errors.InputError, match="manifest"):
+        khc.load(bad)

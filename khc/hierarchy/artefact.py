@@ -414,6 +414,9 @@ def read(path: str | Path) -> Artefact:
                                  "sha256)", path=path)
     except OSError as exc:
         raise InputError(f"cannot read: {exc.strerror or exc}", path=path) from exc
+    problem = manifest_problem(manifest)
+    if problem:
+        raise InputError(f"damaged artefact (manifest: {problem})", path=path)
     table = manifest.get("members")
     if not isinstance(table, dict) or not all(
             isinstance(m, dict) and isinstance(m.get("size"), int) for m in table.values()):
@@ -476,6 +479,72 @@ def _manifest(z: zipfile.ZipFile, infos: list[zipfile.ZipInfo], path: str) -> di
     if odd:
         raise InputError(f"damaged artefact (unexpected member {odd[0]})", path=path)
     return manifest
+
+
+#: The manifest's fields and what each holds (format 3): anything else is refused.
+_INT, _STR = "an integer", "a string"
+_LEVEL_FIELDS = {"depth": _INT, "states": _INT, "abstract_actions": _INT,
+                 "solver_status": "an object of counts"}
+
+
+def _is(value, kind: str) -> bool:
+    if kind == _INT:
+        return type(value) is int and value >= 0
+    if kind == _STR:
+        return isinstance(value, str)
+    if kind == "an object of counts":
+        return isinstance(value, dict) and all(type(v) is int and v >= 0
+                                               for v in value.values())
+    raise AssertionError(kind)
+
+
+def manifest_problem(m: dict) -> str | None:
+    """What is wrong with a (format 3) manifest's fields, in words, or ``None``: every field
+    known, of its type (the options those of :class:`khc.hierarchy.build.Options`), the
+    levels numbered from the root. The values' meaning is checked where they are used."""
+    from dataclasses import fields
+
+    from khc.hierarchy.build import Options
+
+    top = {"format": _STR, "format_version": _INT, "khc_version": _STR, "sources": "a list",
+           "options": "an object", "hierarchy_variable": _STR, "bottom": "an object",
+           "levels": "a list", "members": "an object"}
+    for key in m:
+        if key not in top:
+            return f"unknown field {key!r}"
+    for key, kind in top.items():
+        value = m.get(key)
+        ok = isinstance(value, list) if kind == "a list" else \
+            isinstance(value, dict) if kind == "an object" else _is(value, kind)
+        if not ok:
+            return f"{key} is not {kind}"
+    for src in m["sources"]:
+        if not isinstance(src, dict) or set(src) != {"path", "sha256"} or \
+                not all(isinstance(v, str) for v in src.values()):
+            return "a source is not a path and a sha256"
+    known = {f.name: f.default for f in fields(Options)}
+    for key, value in m["options"].items():
+        if key not in known:
+            return f"unknown option {key!r}"
+        default = known[key]
+        want = (int, type(None)) if default is None else \
+            (int, float) if type(default) is float else type(default)
+        if not isinstance(value, want) or (type(default) is not bool and type(value) is bool):
+            return f"option {key} is {type(value).__name__}, not {type(default).__name__}"
+    if set(m["bottom"]) != {"states", "actions", "observations"} or \
+            not all(_is(v, _INT) for v in m["bottom"].values()):
+        return "bottom is not its states', actions' and observations' counts"
+    for d, entry in enumerate(m["levels"]):
+        if not isinstance(entry, dict):
+            return f"level {d} is not an object"
+        for key, value in entry.items():
+            if key not in _LEVEL_FIELDS:
+                return f"unknown field {key!r} in level {d}"
+            if not _is(value, _LEVEL_FIELDS[key]):
+                return f"level {d}'s {key} is not {_LEVEL_FIELDS[key]}"
+        if entry.get("depth") != d or "states" not in entry or "abstract_actions" not in entry:
+            return f"level {d} is not described as level {d}"
+    return None
 
 
 def _data_start(data, info: zipfile.ZipInfo, path: str) -> int:
