@@ -683,6 +683,16 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int,
         out.problems.append("compile: " + "; ".join(f"{d.code} {d.message}"
                                                     for d in exc.diagnostics if d.is_error))
         return
+    # every abstract action is what its digest says: the build takes digests, numberings and
+    # keys from earlier actions with the same inputs (a reader rebuilds and checks each one)
+    from khc.hierarchy.build import _problem, local_digest
+
+    for aa in h.actions:
+        local = aa.local
+        if local_digest(local, _problem(local, h.models[aa.level + 1].steps, None)[1]) != \
+                aa.digest:
+            out.problems.append(f"abstract action {aa.name}: its rebuilt local POMDP is not "
+                                "the one its digest records")
     model = h.bottom.model
     if tuple(model.states) != world.states:
         out.problems.append(f"states {list(model.states)} are not the drawing's "
