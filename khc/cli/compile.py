@@ -97,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
             print_diagnostics(list(exc.diagnostics), args.format)
             return 1
     print_diagnostics(list(compiled.diagnostics), "text")
+    _drop_report(out)
     write_artefact(compiled, out)
     h = compiled.hierarchy
     summary = {"output": out, "levels": len(h.sst.levels) - 1,
@@ -115,6 +116,24 @@ def run(args: argparse.Namespace) -> int:
               f"{summary['time_s']:.2f} s",
               file=sys.stderr)
     return 0
+
+
+def _drop_report(out: str) -> None:
+    """Remove the ``.compile.json`` report of the artefact ``out`` replaces before writing it:
+    the artefact and then its report are each written atomically, so a compile interrupted
+    between the two left the new artefact beside the old one's report. Now it leaves it with
+    none (or the old artefact with none, interrupted before the artefact's rename)."""
+    from khc.errors import InputError
+    from khc.hierarchy.artefact import report_path
+
+    report = report_path(out)
+    try:
+        os.unlink(report)
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise InputError(f"cannot replace the compile report: {exc.strerror or exc}",
+                         path=report) from exc
 
 
 def _executor(args: argparse.Namespace, stack: ExitStack):

@@ -7,15 +7,18 @@ are imported only when the command line names them, so ``khc lint`` never pays f
 ``khc --help`` and ``khc --version`` import none of them (they list each by its name and help).
 
 Exit codes (DESIGN.md): 0 done; 1 the input has errors or the job failed on its own terms;
-2 usage errors, unreadable or foreign files, unknown names. An unexpected exception is an
-internal error: it is reported as such, with where to report it, and exits 70.
+2 usage errors, unreadable or foreign files, unknown names; 130 interrupted (Ctrl-C, SIGINT:
+one line, no traceback). An unexpected exception is an internal error: it is reported as such,
+with where to report it, and exits 70.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
+import signal
 import sys
 import traceback
 from collections.abc import Sequence
@@ -51,6 +54,8 @@ EXIT_OK = 0
 EXIT_ERRORS = 1
 EXIT_USAGE = 2
 EXIT_INTERNAL = 70
+#: a Ctrl-C (SIGINT): 128 + the signal's number, as shells report a command it ended
+EXIT_INTERRUPTED = 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -76,21 +81,23 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser(argv)
-    args = parser.parse_args(argv)
-    run = getattr(args, "run", None)
-    if run is None:
-        parser.print_help(sys.stderr)
-        return EXIT_USAGE
+    """Run one command line; its exit code. A Ctrl-C (KeyboardInterrupt) anywhere in it, the
+    imports of the subcommand's modules included, is one line and exit code 130."""
     try:
+        argv = list(sys.argv[1:] if argv is None else argv)
+        parser = build_parser(argv)
+        args = parser.parse_args(argv)
+        run = getattr(args, "run", None)
+        if run is None:
+            parser.print_help(sys.stderr)
+            return EXIT_USAGE
         return int(run(args))
     except KhcError as exc:
         print(f"khc: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
-        print("khc: interrupted", file=sys.stderr)
-        return 130
+        _interrupted()
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         return EXIT_OK
     except Exception:  # an internal error: never blame the user for it
@@ -100,5 +107,44 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERNAL
 
 
+def entry() -> None:
+    """The ``khc`` program (the console script, and ``python -m khc``): :func:`main`, then
+    exit with its code.
+
+    Once :func:`main` has returned, the outcome is decided (an artefact written, or the work
+    abandoned and said so), so SIGINT is ignored from there on: a Ctrl-C during the
+    interpreter's shutdown (joining the process pool's threads, flushing) was a
+    ``KeyboardInterrupt`` there, and the process then died by the signal (exit -2) after
+    printing that it had written its output.
+
+    An interrupted command ends with ``os._exit(130)`` once its streams are flushed: CPython
+    remembers a ``KeyboardInterrupt`` that passed through some of its C layers even when khc
+    caught it, and ``python -m`` then re-raised SIGINT on itself at exit (exit -2 after
+    "khc: interrupted", for a Ctrl-C during the imports). Nothing is left to do by then: the
+    worker processes are stopped (:func:`khc.hierarchy.build.worker_pool`) and half-written
+    files removed (:func:`khc.fsutil.atomic_write_bytes`) on the way out of :func:`main`."""
+    # ``python -m khc`` installs a plain handler before it imports anything (khc/__main__.py);
+    # from here on a Ctrl-C is a KeyboardInterrupt, which main() reports
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        code = main()
+    except KeyboardInterrupt:            # between main's own handling and this line
+        _interrupted()
+        code = EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if code == EXIT_INTERRUPTED:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                stream.flush()
+        os._exit(EXIT_INTERRUPTED)
+    raise SystemExit(code)
+
+
+def _interrupted() -> None:
+    with contextlib.suppress(OSError, ValueError):   # stderr closed: the exit code says it
+        print("khc: interrupted", file=sys.stderr, flush=True)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    entry()

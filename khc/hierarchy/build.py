@@ -516,19 +516,30 @@ def start_method() -> str:
 @contextmanager
 def worker_pool(jobs: int, method: str | None = None):
     """A process pool whose workers use one BLAS/OpenMP thread each, started by ``method``
-    (default :func:`start_method`).
+    (default :func:`start_method`), and that never outlive the work they were started for.
 
     For spawned workers the limits must be in the environment when a worker imports numpy,
     which is when the pool starts it; the parent's own environment is restored afterwards.
+
+    Every worker runs :func:`_worker_init` first: it ignores SIGINT (a Ctrl-C at the terminal
+    reaches the whole process group, and each worker printed its own ``KeyboardInterrupt``
+    traceback; the parent is the one that stops) and dies with the parent (killed with SIGKILL
+    it left its workers running for ever, holding the terminal's pipes open). When the block
+    ends with an exception (Ctrl-C included) the workers are terminated at once rather than
+    waited for: their tasks are of no use any more, and a solve may take the whole time limit.
     """
     import multiprocessing
 
     method = method or start_method()
     saved = {k: os.environ.get(k) for k in _WORKER_THREADS}
     os.environ.update(_WORKER_THREADS)
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context(method))
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context(method),
+                               initializer=_worker_init, initargs=(os.getpid(),))
     try:
         yield pool
+    except BaseException:
+        _stop_workers(pool)
+        raise
     finally:
         pool.shutdown()
         for k, v in saved.items():
@@ -536,6 +547,86 @@ def worker_pool(jobs: int, method: str | None = None):
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+#: Linux's ``prctl`` option that sends the calling process a signal when its parent dies
+_PR_SET_PDEATHSIG = 1
+
+
+def _worker_init(parent: int) -> None:
+    """Run first in every worker process: Ctrl-C is the parent's to handle (it stops the
+    workers), and the worker dies with the parent."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # started with SIGINT blocked (:func:`sigint_deferred`), so that one arriving before this
+    # point was held rather than raised; ignored now, it is dropped
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    _die_with_parent(parent)
+
+
+def _die_with_parent(parent: int) -> None:
+    """Make this process end when ``parent`` does: the kernel's parent-death signal on Linux,
+    else a thread that polls the parent's id. (A worker waits on its task queue, whose write
+    end its siblings hold too, so it never sees the parent go.)"""
+    import signal
+
+    armed = False
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent:          # the parent died before the signal was armed
+        os._exit(1)
+    if armed:
+        return
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="khc-parent-watch", daemon=True).start()
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Terminate ``pool``'s workers now (the pool keeps them in ``_processes``, a private
+    attribute of :class:`ProcessPoolExecutor` stable since Python 3.8; without it there is
+    nothing to stop here and shutdown waits for them)."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        proc.terminate()
+    for proc in processes:
+        proc.join(timeout=2)
+        if proc.is_alive():
+            proc.kill()
+            proc.join()
+
+
+@contextmanager
+def sigint_deferred():
+    """Hold SIGINT back from this thread while the block starts worker processes: a process
+    starts with its parent's signal mask, so a worker is born with SIGINT blocked and
+    :func:`_worker_init` drops one that came in the meantime (a spawned worker takes ~0.3 s
+    to import numpy, scipy and khc before its initialiser runs; a Ctrl-C then printed its
+    traceback). The parent gets its ``KeyboardInterrupt`` when the block ends."""
+    import signal
+
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def warm_up() -> bool:
@@ -578,8 +669,11 @@ class _Solving:
         return f"{n} worker process{'es' if n > 1 else ''}"
 
     def _start(self) -> None:
-        self.pool = self.stack.enter_context(worker_pool(self.jobs - 1, self.method))
-        self.ready = [self.pool.submit(warm_up) for _ in range(self.jobs - 1)]
+        # the workers are started by the first submissions (all of them at the first when
+        # forked, one per submission when spawned)
+        with sigint_deferred():
+            self.pool = self.stack.enter_context(worker_pool(self.jobs - 1, self.method))
+            self.ready = [self.pool.submit(warm_up) for _ in range(self.jobs - 1)]
 
     def _workers(self) -> int:
         """How many workers may be handed tasks: every forked one at once (it is ready in
