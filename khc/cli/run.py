@@ -11,6 +11,7 @@ import numpy as np
 
 def register(sub) -> None:
     from khc.run import CONFIDENCE
+    from khc.run.env import REPLY_TIMEOUT
 
     p = sub.add_parser("run", help="plan and act on a task request with a compiled hierarchy",
                        description="Build the hierarchical policy for a goal (paper Algorithm 2) "
@@ -35,6 +36,9 @@ def register(sub) -> None:
                    f"{CONFIDENCE}; 0: end whenever the bottom policy terminates)")
     p.add_argument("--env", default="sim", help="'sim' (default), 'stdio' (JSON lines on "
                    "stdin/stdout), or a command to start an environment process")
+    p.add_argument("--env-timeout", type=float, default=None, metavar="S",
+                   help="seconds to wait for each reply of an external environment (default "
+                   f"{REPLY_TIMEOUT:g}); past it the run ends with an error naming the step")
     p.add_argument("--trace", metavar="FILE", help="write every step as JSON lines")
     p.add_argument("--format", choices=("text", "json"), default="text")
     p.set_defaults(run=run)
@@ -43,7 +47,7 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     import khc
     from khc.errors import UsageError
-    from khc.run.env import JsonLinesEnvironment
+    from khc.run.env import REPLY_TIMEOUT, EnvironmentFailure, JsonLinesEnvironment
     from khc.run.episodes import ShortestPaths, summarise
     from khc.run.policy import RunLimits, goal_index
     from khc.run.reachable import request_reach
@@ -51,6 +55,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise UsageError("--episodes must be at least 1")
+    timeout = REPLY_TIMEOUT if args.env_timeout is None else args.env_timeout
+    if args.env_timeout is not None and args.env == "sim":
+        raise UsageError("--env-timeout is for an external environment (--env stdio or "
+                         "--env COMMAND)")
+    if not timeout > 0:
+        raise UsageError("--env-timeout must be positive")
     h = khc.load(args.file)
     model = h.bottom.model
     goal = goal_index(h, args.goal)
@@ -76,7 +86,9 @@ def run(args: argparse.Namespace) -> int:
     from khc.run.planners import planner as make_planner
 
     try:
-        trace = open(args.trace, "w", encoding="utf-8") if args.trace else None  # noqa: SIM115
+        # line-buffered: every step is in the file once taken, whatever ends the run after it
+        trace = open(args.trace, "w", encoding="utf-8", buffering=1) \
+            if args.trace else None  # noqa: SIM115
     except OSError as exc:
         raise UsageError(f"cannot write the trace {args.trace}: {exc.strerror or exc}") from exc
     out = sys.stderr if args.env == "stdio" else sys.stdout
@@ -97,13 +109,21 @@ def run(args: argparse.Namespace) -> int:
                 start if start is not None else _sample_start(rng, reach.able, goal, paths)
             env = None
             if args.env == "stdio":
-                env = JsonLinesEnvironment.stdio(model)
+                env = JsonLinesEnvironment.stdio(model, timeout)
             elif args.env != "sim":
-                env = JsonLinesEnvironment.spawn(args.env, model)
+                env = JsonLinesEnvironment.spawn(args.env, model, timeout)
             step_fn = _stepper(h, out, trace, k, verbose)
-            ep, policy = run_episode(h, goal, s0, belief=belief, env=env, rng=rng,
-                                     limits=limits, cache=cache, paths=paths, on_step=step_fn,
-                                     planner=chosen)
+            try:
+                ep, policy = run_episode(h, goal, s0, belief=belief, env=env, rng=rng,
+                                         limits=limits, cache=cache, paths=paths,
+                                         on_step=step_fn, planner=chosen)
+            except EnvironmentFailure as exc:
+                # the episode's steps so far are in the trace already; its last line says why
+                # it stopped (docs/run.md, "External environments that misbehave")
+                if trace:
+                    trace.write(json.dumps({"episode": k, "outcome": "error", "step": exc.step,
+                                            "action": exc.action, "error": exc.reason}) + "\n")
+                raise exc.in_episode(k) if args.episodes > 1 else exc from None
             episodes.append(ep)
             if trace:
                 trace.write(json.dumps(_outcome(k, ep, model)) + "\n")
