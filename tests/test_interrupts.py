@@ -246,3 +246,32 @@ def test_many_interrupts(world, tmp_path, seed) -> None:
     """The same with more moments (12 a seed, SIGINT and SIGKILL mixed): ~20 s a seed."""
     plan = [(signal.SIGINT, True), (signal.SIGINT, False), (signal.SIGKILL, False)] * 4
     _run_trials(world, tmp_path, plan, seed=100 + seed)
+
+
+def _touch_then_sleep(path: str, seconds: float) -> None:
+    Path(path).touch()
+    time.sleep(seconds)
+
+
+@pytest.mark.parametrize("method", ["fork", "spawn"])
+def test_an_interrupted_pool_terminates_its_workers_rather_than_waiting(tmp_path,
+                                                                        method) -> None:
+    """A KeyboardInterrupt in a ``worker_pool`` block stops a worker in the middle of a long
+    task rather than waiting for it (here 20 s: a solve may take the whole time limit), and
+    the task never completes. (The pool of Python 3.11 already ended so: this pins it, with
+    forked and spawned workers, whatever the Python.)"""
+    from concurrent.futures import BrokenExecutor, CancelledError
+
+    from khc.hierarchy.build import worker_pool
+
+    started = tmp_path / "started"
+    with pytest.raises(KeyboardInterrupt):
+        with worker_pool(1, method) as pool:
+            future = pool.submit(_touch_then_sleep, str(started), 20)
+            processes = list(pool._processes.values())
+            while not started.exists():           # the worker is in the task
+                time.sleep(0.01)
+            raise KeyboardInterrupt
+    with pytest.raises((BrokenExecutor, CancelledError)):
+        future.result(timeout=30)
+    assert processes and not any(p.is_alive() for p in processes)

@@ -533,8 +533,10 @@ def worker_pool(jobs: int, method: str | None = None):
     method = method or start_method()
     saved = {k: os.environ.get(k) for k in _WORKER_THREADS}
     os.environ.update(_WORKER_THREADS)
+    # a forked or spawned worker's parent is this process (a forkserver's is the server)
+    parent = os.getpid() if method in ("fork", "spawn") else None
     pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context(method),
-                               initializer=_worker_init, initargs=(os.getpid(),))
+                               initializer=_worker_init, initargs=(parent,))
     try:
         yield pool
     except BaseException:
@@ -553,9 +555,9 @@ def worker_pool(jobs: int, method: str | None = None):
 _PR_SET_PDEATHSIG = 1
 
 
-def _worker_init(parent: int) -> None:
+def _worker_init(parent: int | None) -> None:
     """Run first in every worker process: Ctrl-C is the parent's to handle (it stops the
-    workers), and the worker dies with the parent."""
+    workers), and the worker dies with the parent (process ``parent``, when known)."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -563,13 +565,16 @@ def _worker_init(parent: int) -> None:
     # point was held rather than raised; ignored now, it is dropped
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    _die_with_parent(parent)
+    if parent is not None:
+        _die_with_parent(parent)
 
 
 def _die_with_parent(parent: int) -> None:
     """Make this process end when ``parent`` does: the kernel's parent-death signal on Linux,
     else a thread that polls the parent's id. (A worker waits on its task queue, whose write
-    end its siblings hold too, so it never sees the parent go.)"""
+    end its siblings hold too, so it never sees the parent go.) The kernel sends the signal when
+    the *thread* that started the worker ends: the pool starts its workers from the thread that
+    submits to it, the main one in khc, which ends with the process."""
     import signal
 
     armed = False
