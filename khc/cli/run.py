@@ -10,8 +10,7 @@ import numpy as np
 
 
 def register(sub) -> None:
-    from khc.run import CONFIDENCE
-    from khc.run.env import REPLY_TIMEOUT
+    from khc.run import CONFIDENCE, REPLY_TIMEOUT
 
     p = sub.add_parser("run", help="plan and act on a task request with a compiled hierarchy",
                        description="Build the hierarchical policy for a goal (paper Algorithm 2) "
@@ -47,7 +46,8 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     import khc
     from khc.errors import UsageError
-    from khc.run.env import REPLY_TIMEOUT, EnvironmentFailure, JsonLinesEnvironment
+    from khc.run import REPLY_TIMEOUT
+    from khc.run.env import EnvironmentFailure, JsonLinesEnvironment
     from khc.run.episodes import ShortestPaths, summarise
     from khc.run.policy import RunLimits, goal_index
     from khc.run.reachable import request_reach

@@ -3,6 +3,9 @@
 #: The belief at the goal a run must reach before it may end (docs/run.md, "Arriving"). Here,
 #: not in ``policy``, so that the CLI can show it without importing numpy.
 CONFIDENCE = 0.95
+#: seconds to wait for each reply of an external environment (``khc run --env-timeout``;
+#: :mod:`khc.run.env`, which the command line imports only when it runs)
+REPLY_TIMEOUT = 30.0
 
 #: Why an episode is unsuccessful (docs/run.md, "Why a run fails"): every unsuccessful episode
 #: counts under exactly one of these in ``failures`` (``khc run --format json``), and its trace

@@ -24,10 +24,9 @@ import scipy.sparse as sp
 
 from khc.errors import InputError, UsageError
 from khc.pomdp.model import POMDP
+from khc.run import REPLY_TIMEOUT
 from khc.solvers.belief import sample_index
 
-#: seconds to wait for an external environment's reply
-REPLY_TIMEOUT = 30.0
 
 
 class Environment(Protocol):
