@@ -243,7 +243,7 @@ def test_sigkill_at_random_moments(world, tmp_path) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(3))
 def test_many_interrupts(world, tmp_path, seed) -> None:
-    """The same with more moments (12 a seed, SIGINT and SIGKILL mixed): ~20 s a seed."""
+    """The same with more moments (12 a seed, SIGINT and SIGKILL mixed): ~25 s a seed."""
     plan = [(signal.SIGINT, True), (signal.SIGINT, False), (signal.SIGKILL, False)] * 4
     _run_trials(world, tmp_path, plan, seed=100 + seed)
 
