@@ -57,6 +57,7 @@ import os
 import re
 import struct
 import zipfile
+import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -407,7 +408,9 @@ def read(path: str | Path) -> Artefact:
                 infos = z.infolist()
                 manifest = _manifest(z, infos, path)
             except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError,
-                    EOFError) as exc:
+                    EOFError, zlib.error, NotImplementedError) as exc:
+                # (zlib: an older, deflated manifest that does not inflate; NotImplementedError:
+                # zipfile's answer to a version or method it does not know)
                 raise InputError(f"damaged artefact ({exc})", path=path) from exc
             if not sealed:                # (an older format was refused by _manifest)
                 raise InputError("damaged artefact (it does not end with its whole-file "
