@@ -271,6 +271,14 @@ CONFLICTING_LAWS = _register("KH907", "conflicting-laws", E,
                              "deterministic laws that give one variable two values at once")
 UNUSED_ENTRY = _register("KH908", "unused-entry", W,
                          "a table entry that weighs no transition or observation of the world")
+STATE_SPACE_TOO_LARGE = _register(
+    "KH909", "state-space-too-large", E,
+    "a world whose state space (the product of its variables' value counts) is larger than "
+    "khc enumerates",
+    "Checked before grounding, from the sorts alone, so a world that would not fit in memory "
+    "is refused in a moment with its computed size rather than after minutes of grounding or "
+    "an out-of-memory kill. The limit (50,000,000 states) is khc.weigh.MAX_PRODUCT; the "
+    "message gives the product and each variable's count.")
 
 del E, W
 

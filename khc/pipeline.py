@@ -73,6 +73,10 @@ def bottom_pomdp(path: str | Path, *, text: str | None = None, discount: float =
     from khc.weigh import weigh
 
     kb = checked.kb
+    too_large = state_space_refusal(kb)
+    if too_large is not None:
+        diags = tuple(sorted({*checked.diagnostics, too_large}, key=Diagnostic.sort_key))
+        return BottomResult(checked, None, diags, timings)
     with timings.stage("lower"):
         program = lower(kb)
     with timings.stage("ground"):
@@ -94,6 +98,26 @@ def bottom_pomdp(path: str | Path, *, text: str | None = None, discount: float =
     diags = sorted(set(diags), key=Diagnostic.sort_key)
     bottom = None if any(d.is_error for d in diags) else weighed.bottom
     return BottomResult(checked, bottom, tuple(diags), timings, parent)
+
+
+def state_space_refusal(kb) -> Diagnostic | None:
+    """KH909 when the product of the world's variables' value counts exceeds
+    :data:`khc.weigh.MAX_PRODUCT`: computed from the sorts (exact integers), before lowering and
+    grounding would spend minutes and memory on a world that cannot be enumerated."""
+    from khc.weigh import MAX_PRODUCT
+
+    counts = {v: len(kb.sorts[var.sort].values or ()) for v, var in kb.variables.items()
+              if var.sort in kb.sorts}
+    product = 1
+    for n in counts.values():
+        product *= n
+    if not counts or product <= MAX_PRODUCT:
+        return None
+    first = next(iter(kb.variables.values()))
+    each = " x ".join(f"{n:,} ({v})" for v, n in counts.items())
+    return Diagnostic.make(D.STATE_SPACE_TOO_LARGE, f"the state space has {product:,} states "
+                           f"({each}), more than khc enumerates ({MAX_PRODUCT:,})", first.span,
+                           hint="fewer values, or fewer variables")
 
 
 def _own(diags, root: str) -> list[Diagnostic]:

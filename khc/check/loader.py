@@ -127,13 +127,18 @@ def load(root: str | Path, text: str | None = None) -> Loaded:
 
 
 def _resolve(stmt: A.Import, importer: Path) -> Path | None:
-    if stmt.is_path:
-        candidate = (importer.parent / stmt.target).resolve()
-        return candidate if candidate.is_file() else None
-    for folder in (importer.parent, stdlib_dir()):
-        candidate = (folder / f"{stmt.target}.kh").resolve()
-        if candidate.is_file() and candidate != importer:
-            return candidate
+    """The file an import names, or ``None`` when there is none: a path no file system can
+    hold (a NUL byte, a name too long) is no file either, and gets the same KH120."""
+    try:
+        if stmt.is_path:
+            candidate = (importer.parent / stmt.target).resolve()
+            return candidate if candidate.is_file() else None
+        for folder in (importer.parent, stdlib_dir()):
+            candidate = (folder / f"{stmt.target}.kh").resolve()
+            if candidate.is_file() and candidate != importer:
+                return candidate
+    except (OSError, ValueError):
+        return None
     return None
 
 

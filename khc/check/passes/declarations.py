@@ -19,6 +19,9 @@ from khc.diagnostics import Note, Span
 from khc.syntax import ast as A
 
 _SUFFIX = re.compile(r"^(.*?)(\d+)$")
+#: at most this many values in one sort (ranges are written out value by value; a world's
+#: state space is refused later when the product of its variables' sorts is too large)
+MAX_SORT_VALUES = 1_000_000
 
 
 def declarations(ctx: Context) -> None:
@@ -148,6 +151,8 @@ def _expand(ctx: Context, items: Iterable[A.ValueItem]) -> list[tuple[str | int,
                 ctx.err(D.BAD_RANGE, f"the range {item.low}..{item.high} runs backwards",
                         item.span)
                 continue
+            if not _fits(ctx, item, item.high - item.low + 1, len(out)):
+                continue
             out.extend((v, item.span) for v in range(item.low, item.high + 1))
         else:
             lo, hi = _SUFFIX.match(item.low.text), _SUFFIX.match(item.high.text)
@@ -161,9 +166,23 @@ def _expand(ctx: Context, items: Iterable[A.ValueItem]) -> list[tuple[str | int,
                 ctx.err(D.BAD_RANGE, f"the range {item.low.text}..{item.high.text} runs "
                         "backwards", item.span)
                 continue
+            if not _fits(ctx, item, b - a + 1, len(out)):
+                continue
             prefix = lo.group(1)
             out.extend((f"{prefix}{i}", item.span) for i in range(a, b + 1))
     return out
+
+
+def _fits(ctx: Context, item, n: int, so_far: int) -> bool:
+    """Whether a range of ``n`` values can be written out after ``so_far`` others of its sort:
+    a sort of more than :data:`MAX_SORT_VALUES` values is refused here, before its values are
+    made (``C1..C99999999999999999999`` would exhaust memory, not just time)."""
+    if so_far + n <= MAX_SORT_VALUES:
+        return True
+    ctx.err(D.BAD_RANGE, f"this range has {n:,} values"
+            + (f" (after {so_far:,} others)" if so_far else "")
+            + f", more than khc allows in one sort ({MAX_SORT_VALUES:,})", item.span)
+    return False
 
 
 def _set_values(ctx: Context, sort: str, vs: A.ValueSet, span: Span) -> None:

@@ -16,6 +16,9 @@ from khc import kb as K
 from khc.check.context import Context
 from khc.diagnostics import Diagnostic, Note, Span, did_you_mean
 
+#: a KH604 for several values given in one place names this many of them
+ORPHANS_NAMED = 5
+
 
 def hierarchy(ctx: Context) -> None:
     """Check the world's hierarchy; explicit pairs now, derived ones after grounding.
@@ -91,10 +94,21 @@ def check_tree(variable: str, rel: str, concrete, abstract: dict[str, Span],
         parent[child] = par
         parent_span[child] = span
         children[par] += 1
+    # one diagnostic per place the orphans are given (a range of 10^6 values none of which
+    # has a parent is one problem, not 10^6 lines to read and sort)
+    orphans: dict[Span, list] = defaultdict(list)
     for v in concrete:
         if v not in parent and v not in rejected:
-            err(D.HIERARCHY_ORPHAN, f"value '{v}' of '{variable}' has no parent in "
-                     f"'{rel}'", value_span.get(v, default_span))
+            orphans[value_span.get(v, default_span)].append(v)
+    for span, vs in orphans.items():
+        if len(vs) == 1:
+            err(D.HIERARCHY_ORPHAN, f"value '{vs[0]}' of '{variable}' has no parent in "
+                     f"'{rel}'", span)
+        else:
+            shown = ", ".join(f"'{v}'" for v in vs[:ORPHANS_NAMED])
+            more = f" and {len(vs) - ORPHANS_NAMED:,} more" if len(vs) > ORPHANS_NAMED else ""
+            err(D.HIERARCHY_ORPHAN, f"{len(vs):,} values of '{variable}' given here have no "
+                     f"parent in '{rel}': {shown}{more}", span)
     for a, span in abstract.items():
         if children[a] == 0 and a not in rejected:
             err(D.HIERARCHY_UNUSED_ABSTRACT, f"abstract value '{a}' has no children",
