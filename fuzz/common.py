@@ -169,8 +169,8 @@ def known_hpomdp_crash(exc: BaseException) -> str | None:
     elsewhere, is fixed), or ``None`` for anything else. The fuzz runs count these and go on."""
     import zlib
 
-    if isinstance(exc, NotImplementedError) and str(exc).startswith("zip file version"):
-        return "zip-version"
+    if isinstance(exc, NotImplementedError):  # zipfile: a version, flag or method it lacks
+        return "zip-not-implemented"
     if isinstance(exc, zlib.error):
         return "format1-zlib-error"
     return None

@@ -165,6 +165,10 @@ HPOMDP_XFAIL = {
                           "('zip file version 7.5') out of a resealed artefact whose central "
                           "directory asks for a newer zip version: a traceback, not a one-line "
                           "refusal (khc/hierarchy is owned elsewhere)",
+    "zip-flag-bit-5.hpomdp": "khc/hierarchy/artefact._manifest lets zipfile's "
+                             "NotImplementedError ('compressed patched data (flag bit 5)') out "
+                             "of a resealed artefact whose manifest's local header sets that "
+                             "flag (khc/hierarchy is owned elsewhere)",
     "format1-zlib-error.hpomdp": "khc/hierarchy/artefact.read lets zlib.error out of a damaged "
                                  "format-1 artefact (deflated manifest.json): the manifest is "
                                  "decompressed before the old format is refused "

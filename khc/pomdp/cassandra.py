@@ -63,8 +63,18 @@ R_OBS_MAX_ENTRIES = 1 << 25
 START_RENORMALISE_ABOVE = 1e-10
 
 #: Largest count accepted in ``states:`` / ``actions:`` / ``observations:`` (a guard against
-#: a typo allocating gigabytes; the largest benchmark has 7681 states).
-MAX_ELEMENTS = 10_000_000
+#: a typo allocating gigabytes; the largest benchmark has 7681 states). 10^6 states read in
+#: ~1-2 s; 10^7, given by a count in a file of a few bytes, took ~100 s (found by fuzzing).
+MAX_ELEMENTS = 1_000_000
+
+#: Largest ``actions:`` accepted: a model holds one matrix per action, so each action costs
+#: Python objects, and 10^6 of them took ~45 s to read (the benchmarks have at most 6).
+MAX_ACTIONS = 10_000
+
+#: Most T or O entries one file may expand to (wildcards, ``uniform``, rows and matrices,
+#: before zeros are dropped): each held entry costs ~40 bytes until the matrices are built, so
+#: this is ~700 MB. ``states: 100000 ... T: * uniform`` (10^10 entries) is refused here.
+MAX_ENTRIES = 1 << 24
 
 RESERVED = frozenset(
     "discount values states actions observations T O R uniform identity reward cost start "
@@ -189,6 +199,34 @@ def _same_matrix(x: Matrix, y: Matrix) -> bool:
 # ---------------------------------------------------------------------------------------------
 # reader
 
+class _Numbered:
+    """The name → index map of a kind given by a count (``states: 1000000``): the indices'
+    decimal strings and ``*``, answered without building a dict of ``n`` entries (which took
+    ~3 s of a 4 s read at 10^6 states)."""
+
+    __slots__ = ("n",)
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def get(self, key: str, default=None):
+        if key == "*":
+            return -1
+        if key.isdigit() and key.isascii() and (key == "0" or key[0] != "0") \
+                and len(key) <= len(str(self.n)) and int(key) < self.n:
+            return int(key)
+        return default
+
+
+class _TooLarge(Exception):
+    """A T or O statement that would expand past :data:`MAX_ENTRIES` (made an
+    :class:`InputError` at that statement by the parser)."""
+
+    def __init__(self, label: str, total: int, tok: int) -> None:
+        super().__init__(label, total, tok)
+        self.label, self.total, self.tok = label, total, tok
+
+
 class _Sink:
     """T or O entries in file order, resolved at the end (the last write of an entry wins).
 
@@ -214,6 +252,11 @@ class _Sink:
         self.count = 0
         self.barriers: list[tuple[int, int, int, int]] = []
 
+    def _grow(self, n: int, tok: int) -> None:
+        """Count ``n`` more entries, refusing past :data:`MAX_ENTRIES`."""
+        if self.count + len(self.lv) + n > MAX_ENTRIES:
+            raise _TooLarge(self.label, self.count + len(self.lv) + n, tok)
+
     def _flush(self) -> None:
         if self.lv:
             self.count += len(self.lv)
@@ -229,8 +272,9 @@ class _Sink:
         acts = np.arange(n_actions) if a < 0 else np.array([a])
         rows = np.arange(self.n_rows) if r < 0 else np.array([r])
         cols = np.arange(self.n_cols) if c < 0 else np.array([c])
+        total = acts.size * rows.size * cols.size
+        self._grow(total, tok)
         full = np.broadcast_to(values, (acts.size, rows.size, cols.size))
-        total = full.size
         if total <= max(explicit_count, 1):
             keep = None  # no multiplication: write the zeros too, in file order
         else:
@@ -249,6 +293,19 @@ class _Sink:
                                 cols[ic].astype(np.int64), vv,
                                 np.full(vv.size, tok, dtype=np.int64)))
         self.count += vv.size
+
+    def identity(self, n_actions: int, a: int, tok: int) -> None:
+        """``T: a identity`` as its diagonal and a barrier (the zeros off it), never the dense
+        ``S x S`` block (10^10 entries at 10^5 states)."""
+        acts = np.arange(n_actions) if a < 0 else np.array([a])
+        n = self.n_rows
+        self._grow(acts.size * n, tok)
+        self._flush()
+        self.barriers.append((self.count, a, -1, -1))
+        diag = np.tile(np.arange(n, dtype=np.int64), acts.size)
+        self.chunks.append((np.repeat(acts.astype(np.int64), n), diag, diag.copy(),
+                            np.ones(diag.size), np.full(diag.size, tok, dtype=np.int64)))
+        self.count += diag.size
 
     def resolve(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(keys, values, statement tokens)`` of the winning writes, sorted by key
@@ -464,6 +521,13 @@ class _Parser:
 
     # -- file structure -------------------------------------------------------------------
     def parse(self) -> POMDP:
+        try:
+            return self._parse()
+        except _TooLarge as exc:
+            raise self.error(f"the {exc.label} entries expand to {exc.total:,}, more than khc "
+                             f"reads ({MAX_ENTRIES:,})", exc.tok) from None
+
+    def _parse(self) -> POMDP:
         i = self.preamble(0)
         if self.toks[i] == "start":
             self.start_seen = True
@@ -526,6 +590,9 @@ class _Parser:
             if n > MAX_ELEMENTS:
                 raise self.error(f"{n} {plural} is more than khc reads (at most {MAX_ELEMENTS})",
                                  j)
+            if kind == "action" and n > MAX_ACTIONS:
+                raise self.error(f"{n} actions is more than khc reads (at most {MAX_ACTIONS})",
+                                 j)
             names = tuple(str(x) for x in range(n))
             self.numbered[kind] = True
             j += 1
@@ -559,7 +626,13 @@ class _Parser:
                 raise self.unexpected(j, f"a count or a list of {kind} names after '{plural}:'")
             names = tuple(seen)
             self.numbered[kind] = False
+            if kind == "action" and len(names) > MAX_ACTIONS:
+                raise self.error(f"{len(names)} actions is more than khc reads (at most "
+                                 f"{MAX_ACTIONS})", i + 2)
         self.names[kind] = names
+        if self.numbered[kind]:
+            self.maps[kind] = _Numbered(len(names))
+            return j
         m = {str(x): x for x in range(len(names))}
         m.update({nm: x for x, nm in enumerate(names)})
         m["*"] = -1
@@ -706,7 +779,7 @@ class _Parser:
         if t == "identity":
             if label != "T":
                 raise self.error("the keyword 'identity' is allowed only for a T matrix", i + 3)
-            sink.block(nA, a, -1, -1, np.eye(nS), i, 0)
+            sink.identity(nA, a, i)
             return i + 4
         if t == "reset":
             raise self.error("the keyword 'reset' is allowed only in a T row "
