@@ -12,7 +12,9 @@ crash found by either is checked the same way.
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -100,7 +102,8 @@ class _Timer:
             raise PropertyFailed(f"{self.what}: {took:.2f} s for an input of {self.size} bytes")
 
 
-_WORK = Path(tempfile.mkdtemp(prefix="khc-fuzz-"))
+_WORK = Path(tempfile.mkdtemp(prefix="khc-fuzz-"))  # where inputs are written to be read
+atexit.register(shutil.rmtree, _WORK, True)
 
 
 def one_kh(text: str, *, ground: bool = True) -> tuple:
@@ -219,8 +222,13 @@ def main(name: str, test_one, seeds: list[bytes]) -> None:
     a corpus folder seeded with ``seeds`` is added unless one is given."""
     atheris = atheris_or_exit()
     args = list(sys.argv)
-    if not any(not a.startswith("-") for a in args[1:]):
+    folders = [a for a in args[1:] if not a.startswith("-")]
+    if not folders:
         args.append(corpus_dir(name, seeds))
+    for folder in map(Path, folders):  # an empty corpus folder given is seeded first
+        if folder.is_dir() and not any(folder.iterdir()):
+            for i, s in enumerate(seeds):
+                (folder / f"seed{i:04d}").write_bytes(s[:MAX_BYTES])
     if not any(a.startswith("-max_len=") for a in args):
         args.append(f"-max_len={MAX_BYTES}")
     if not any(a.startswith("-timeout=") for a in args):

@@ -4,8 +4,9 @@ inputs each tried and whether it found a crash.
     python fuzz/run_all.py --seconds 120 [--only kh_parser,pomdp_reader] [--out DIR]
 
 Each target runs as ``python fuzz/TARGET.py -max_total_time=S -workers=1`` (libFuzzer through
-atheris) with its seed corpus; a crashing input is written to ``DIR/TARGET/crash-*`` and the
-run of that target stops there (rerun it to go on). Exit status 1 when any target crashed.
+atheris) on the corpus ``DIR/TARGET/corpus`` (seeded from the repository when empty, kept
+between runs); a crashing input is written to ``DIR/TARGET/crash-*`` and the run of that
+target stops there (rerun it to go on). Exit status 1 when any target crashed.
 """
 
 from __future__ import annotations
@@ -23,11 +24,12 @@ TARGETS = ("kh_parser", "kh_pipeline", "pomdp_reader", "hpomdp_reader", "lsp_ser
 
 def run(target: str, seconds: int, out: Path) -> tuple[int, bool, float, str]:
     folder = out / target
-    folder.mkdir(parents=True, exist_ok=True)
+    corpus = folder / "corpus"  # kept: a later run goes on from what this one found
+    corpus.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, str(HERE / f"{target}.py"), f"-max_total_time={seconds}",
-         "-workers=1", "-print_final_stats=1", f"-artifact_prefix={folder}/"],
+         "-workers=1", "-print_final_stats=1", f"-artifact_prefix={folder}/", str(corpus)],
         capture_output=True, text=True, cwd=HERE.parent)
     took = time.perf_counter() - t0
     log = proc.stdout + proc.stderr
