@@ -274,4 +274,9 @@ def test_an_interrupted_pool_terminates_its_workers_rather_than_waiting(tmp_path
             raise KeyboardInterrupt
     with pytest.raises((BrokenExecutor, CancelledError)):
         future.result(timeout=30)
+    # gone well before the task's 20 s (polled: under a loaded full run the pool's own
+    # bookkeeping may still hold the process object a moment after it was killed)
+    deadline = time.monotonic() + 8
+    while any(p.is_alive() for p in processes) and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert processes and not any(p.is_alive() for p in processes)
