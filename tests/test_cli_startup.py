@@ -57,3 +57,25 @@ def test_help_lists_every_subcommand_with_its_modules_help(capsys) -> None:
 def test_a_named_subcommand_is_registered_in_full() -> None:
     args = build_parser(["lint", "x.kh"]).parse_args(["lint", "x.kh"])
     assert callable(args.run)
+
+
+def test_inspect_reads_an_artefact_without_scipy(tmp_path) -> None:
+    """``khc inspect`` opens the artefact and checks its manifest (its options against
+    :class:`khc.hierarchy.options.Options`) without importing the builder or scipy: what
+    keeps it at a fraction of a second whatever the world's size."""
+    import khc
+    from khc.hierarchy import artefact
+
+    art = tmp_path / "p12.hpomdp"
+    world = ROOT / "examples" / "paper12.kh"
+    artefact.write(khc.compile_file(world, cache_dir=False, simulations=10), art, [str(world)])
+    code = (
+        "import json, sys\n"
+        "from khc.cli.main import main\n"
+        f"assert main(['inspect', {str(art)!r}]) == 0\n"
+        "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'\n"
+        "                        or m == 'khc.hierarchy.build')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True, timeout=300).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == []

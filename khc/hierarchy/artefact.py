@@ -503,11 +503,11 @@ def _is(value, kind: str) -> bool:
 
 def manifest_problem(m: dict) -> str | None:
     """What is wrong with a (format 3) manifest's fields, in words, or ``None``: every field
-    known, of its type (the options those of :class:`khc.hierarchy.build.Options`), the
+    known, of its type (the options those of :class:`khc.hierarchy.options.Options`), the
     levels numbered from the root. The values' meaning is checked where they are used."""
     from dataclasses import fields
 
-    from khc.hierarchy.build import Options
+    from khc.hierarchy.options import Options
 
     top = {"format": _STR, "format_version": _INT, "khc_version": _STR, "sources": "a list",
            "options": "an object", "hierarchy_variable": _STR, "bottom": "an object",

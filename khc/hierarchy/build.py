@@ -40,6 +40,7 @@ import scipy.sparse as sp
 from khc import __version__
 from khc.fsutil import atomic_write_bytes, user_cache_dir
 from khc.hierarchy.canon import Relabelling, canonical
+from khc.hierarchy.options import Options
 from khc.hierarchy.local import LevelModel, LocalPOMDP, LocalSkeleton, Rewards, \
     local_skeleton
 from khc.hierarchy.sst import SST
@@ -47,43 +48,6 @@ from khc.weigh import Bottom
 
 #: Bump when what a cache entry means changes (its key or its content).
 CACHE_FORMAT = 3
-
-
-@dataclass(frozen=True, slots=True)
-class Options:
-    """Compile options; every field is recorded in the artefact (docs/hierarchy.md)."""
-
-    solver: str = "dense"
-    time_limit: float = 2.0
-    precision: float = 5.0
-    belief_points: int | None = None
-    max_iterations: int | None = None
-    r_plus: float = 100.0
-    r_minus: float = -100.0
-    step_cost: float = -1.0
-    discount: float = 0.95
-    simulations: int = 100
-    max_steps: int = 50
-    seed: int = 0
-    nonexec_penalty: bool = True
-    absb_ng_reward: float = 0.0
-
-    def settings(self):
-        """The solver settings of every local POMDP (abstract actions and local policies)."""
-        from khc.solvers.result import Settings
-
-        return Settings(time_limit=self.time_limit, precision=self.precision,
-                        belief_points=self.belief_points, max_iterations=self.max_iterations,
-                        seed=self.seed)
-
-    def rewards(self) -> Rewards:
-        return Rewards(self.r_plus, self.r_minus, self.step_cost, self.nonexec_penalty,
-                       self.absb_ng_reward)
-
-    def solve_key(self) -> dict:
-        """What a solved-and-simulated abstract action depends on besides its local POMDP."""
-        d = asdict(self)
-        return d
 
 
 @dataclass(frozen=True, eq=False, slots=True)

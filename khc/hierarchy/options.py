@@ -1,0 +1,50 @@
+"""The compile options (:class:`Options`), in a module of their own: reading an artefact's
+manifest checks its options against them (``khc inspect``), without importing the builder and
+scipy."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from khc.hierarchy.local import Rewards
+
+
+@dataclass(frozen=True, slots=True)
+class Options:
+    """Compile options; every field is recorded in the artefact (docs/hierarchy.md)."""
+
+    solver: str = "dense"
+    time_limit: float = 2.0
+    precision: float = 5.0
+    belief_points: int | None = None
+    max_iterations: int | None = None
+    r_plus: float = 100.0
+    r_minus: float = -100.0
+    step_cost: float = -1.0
+    discount: float = 0.95
+    simulations: int = 100
+    max_steps: int = 50
+    seed: int = 0
+    nonexec_penalty: bool = True
+    absb_ng_reward: float = 0.0
+
+    def settings(self):
+        """The solver settings of every local POMDP (abstract actions and local policies)."""
+        from khc.solvers.result import Settings
+
+        return Settings(time_limit=self.time_limit, precision=self.precision,
+                        belief_points=self.belief_points, max_iterations=self.max_iterations,
+                        seed=self.seed)
+
+    def rewards(self) -> Rewards:
+        from khc.hierarchy.local import Rewards
+
+        return Rewards(self.r_plus, self.r_minus, self.step_cost, self.nonexec_penalty,
+                       self.absb_ng_reward)
+
+    def solve_key(self) -> dict:
+        """What a solved-and-simulated abstract action depends on besides its local POMDP."""
+        d = asdict(self)
+        return d
