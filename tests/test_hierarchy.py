@@ -960,7 +960,7 @@ def test_every_abstract_action_is_what_its_digest_says(world, tmp_path) -> None:
     each one's local POMDP, rebuilt, must be what its digest says (a reader refuses it
     otherwise), and its key the one its own problem gets."""
     import khc.cli.main
-    from khc.hierarchy.build import _problem, local_digest
+    from khc.hierarchy.build import local_digest
 
     if world == "paper12":
         path = PAPER12
@@ -972,7 +972,7 @@ def test_every_abstract_action_is_what_its_digest_says(world, tmp_path) -> None:
     for aa in h.actions:
         local = aa.local
         steps = h.models[aa.level + 1].steps
-        assert local_digest(local, _problem(local, steps, None)[1]) == aa.digest, aa.name
+        assert local_digest(local, steps) == aa.digest, aa.name
         by_key.setdefault(aa.digest, aa.key)
         assert by_key[aa.digest] == aa.key          # equal problems as numbered: one key
     if world != "paper12":      # a generated world's sections repeat

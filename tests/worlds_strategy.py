@@ -685,12 +685,10 @@ def _try(world: DrawnWorld, path: Path, out: Outcome, episodes: int, seed: int,
         return
     # every abstract action is what its digest says: the build takes digests, numberings and
     # keys from earlier actions with the same inputs (a reader rebuilds and checks each one)
-    from khc.hierarchy.build import _problem, local_digest
+    from khc.hierarchy.build import local_digest
 
     for aa in h.actions:
-        local = aa.local
-        if local_digest(local, _problem(local, h.models[aa.level + 1].steps, None)[1]) != \
-                aa.digest:
+        if local_digest(aa.local, h.models[aa.level + 1].steps) != aa.digest:
             out.problems.append(f"abstract action {aa.name}: its rebuilt local POMDP is not "
                                 "the one its digest records")
     model = h.bottom.model

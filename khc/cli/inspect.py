@@ -33,10 +33,10 @@ def summary(path: str, *, actions: bool = True, verify: bool = False) -> dict:
     art = artefact.read(path)
     if verify:
         art.verify()
-        from khc.hierarchy.load import load
+        from khc.hierarchy.load import from_artefact
 
         # every abstract action's local POMDP, rebuilt by this khc, is the one solved
-        load(path).actions.check_all()
+        from_artefact(art).actions.check_all()
     m = art.manifest
     bottom = m.get("bottom")
     try:

@@ -114,12 +114,14 @@ def problem_digest(m, steps: np.ndarray, n_children: int, n_inside: int) -> str:
     return h.hexdigest()
 
 
-def local_digest(local: LocalPOMDP, steps: np.ndarray) -> str:
-    """:func:`problem_digest` of ``local`` as numbered, not of which level nodes its states are.
+def local_digest(local: LocalPOMDP, level_steps: np.ndarray) -> str:
+    """:func:`problem_digest` of ``local`` as numbered (its actions' step counts from
+    ``level_steps``, the level's), not of which level nodes its states are.
     Equal digests, equal problems in the same numbering: the build relabels and keys one of
     them only; a reader checks that the local POMDP it rebuilds is the one the compile
     solved."""
-    return problem_digest(local.model, steps, local.n_children, len(local.states))
+    return problem_digest(local.model, _problem(local, level_steps, None)[1], local.n_children,
+                          len(local.states))
 
 
 def _signatures(level, below, below_model: LevelModel, children: list[np.ndarray]
@@ -781,7 +783,7 @@ def build_hierarchy(bottom: Bottom, sst: SST, options: Options, *, jobs: int = 1
                         continue
                     local = skeleton.with_goal(set(goal), rewards, names)
                     steps = _problem(local, below_model.steps, None)[1]
-                    digest = local_digest(local, steps)
+                    digest = local_digest(local, below_model.steps)
                     got = seen.get(digest)
                     if got is None and alone[len(specs)]:
                         # the same problem as no other abstract action of the level: keyed as

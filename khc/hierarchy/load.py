@@ -18,8 +18,8 @@ import numpy as np
 
 from khc.errors import InputError
 from khc.hierarchy import artefact
-from khc.hierarchy.build import AbstractAction, Hierarchy, Options, _problem, abstract_level, \
-    bottom_level, local_digest, rebuild_local
+from khc.hierarchy.build import AbstractAction, Hierarchy, Options, abstract_level, bottom_level, \
+    local_digest, rebuild_local
 from khc.hierarchy.sst import SST, Level
 from khc.pomdp.model import POMDP
 from khc.weigh import Bottom
@@ -90,9 +90,13 @@ class LazyActions(Sequence):
 
 
 def load(path: str | Path) -> Hierarchy:
-    art = artefact.read(path)
+    return from_artefact(artefact.read(path))
+
+
+def from_artefact(art: artefact.Artefact) -> Hierarchy:
+    """The hierarchy of an artefact already opened (:func:`artefact.read`)."""
     m = art.manifest
-    path = str(path)
+    path = art.path
     try:
         bottom = _bottom(art)
         levels = []
@@ -160,7 +164,7 @@ def _action(art: artefact.Artefact, s: ActionSummary, sst: SST, models: list,
                               options.rewards(), (level.names[s.source], level.names[s.target]))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise InputError(f"damaged artefact ({label}: {exc})", path=art.path) from exc
-    if local_digest(local, _problem(local, below_model.steps, None)[1]) != s.digest:
+    if local_digest(local, below_model.steps) != s.digest:
         raise InputError(f"{label}: its local POMDP, rebuilt by this khc, is not the one the "
                          "compile solved (damaged, or compiled by another khc): recompile the "
                          "world with this khc", path=art.path)
