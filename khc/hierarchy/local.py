@@ -113,9 +113,21 @@ class LevelModel:
                 np.concatenate([np.ones(len(rest)), v])[order])
 
 
-class _AbstractT(Sequence):
-    """An abstract level's ``T``: action ``a``'s matrix, the identity but for its source's row,
-    built when asked for (:meth:`LevelModel.abstract`)."""
+class _Matrices(Sequence):
+    """A level's per-action matrices, each built when asked for (:meth:`_build`)."""
+
+    def __getitem__(self, a):
+        if isinstance(a, slice):
+            return [self[x] for x in range(*a.indices(len(self)))]
+        return self._build(range(len(self))[a])
+
+    def _build(self, a: int) -> sp.csr_array:
+        raise NotImplementedError
+
+
+class _AbstractT(_Matrices):
+    """An abstract level's ``T``: action ``a``'s matrix, the identity but for its source's row
+    (:meth:`LevelModel.abstract`)."""
 
     def __init__(self, source: np.ndarray, outcomes: sp.csr_array) -> None:
         self.source, self.outcomes = source, outcomes
@@ -123,10 +135,7 @@ class _AbstractT(Sequence):
     def __len__(self) -> int:
         return len(self.source)
 
-    def __getitem__(self, a):
-        if isinstance(a, slice):
-            return [self[x] for x in range(*a.indices(len(self)))]
-        a = range(len(self))[a]
+    def _build(self, a: int) -> sp.csr_array:
         n, s = self.outcomes.shape[1], int(self.source[a])
         lo, hi = self.outcomes.indptr[a], self.outcomes.indptr[a + 1]
         cols, vals = self.outcomes.indices[lo:hi], self.outcomes.data[lo:hi]
@@ -137,9 +146,8 @@ class _AbstractT(Sequence):
                             shape=(n, n))
 
 
-class _Identities(Sequence):
-    """``count`` identity matrices of side ``n`` (an abstract level's ``Z``), one built when
-    asked for."""
+class _Identities(_Matrices):
+    """``count`` identity matrices of side ``n`` (an abstract level's ``Z``)."""
 
     def __init__(self, count: int, n: int) -> None:
         self.count, self.n = count, n
@@ -147,10 +155,7 @@ class _Identities(Sequence):
     def __len__(self) -> int:
         return self.count
 
-    def __getitem__(self, a):
-        if isinstance(a, slice):
-            return [self[x] for x in range(*a.indices(len(self)))]
-        range(self.count)[a]
+    def _build(self, a: int) -> sp.csr_array:
         return sp.identity(self.n, format="csr")
 
 
