@@ -42,7 +42,7 @@ from khc.fsutil import atomic_write_bytes, user_cache_dir
 from khc.hierarchy.canon import Relabelling, canonical
 from khc.hierarchy.options import Options
 from khc.hierarchy.local import LevelModel, LocalPOMDP, LocalSkeleton, Rewards, \
-    local_skeleton
+    local_nodes, local_skeleton
 from khc.hierarchy.sst import SST
 from khc.weigh import Bottom
 
@@ -140,8 +140,7 @@ def _signatures(level, below, below_model: LevelModel, children: list[np.ndarray
     if (below_model.source < 0).all():          # concrete actions: all of them are candidates
         steps = np.sort(below_model.steps).tobytes()
         for i in range(level.size):
-            inside = set(children[i].tolist())
-            states = inside | {int(n) for c in inside for n in below.neighbours[c]}
+            inside, states = local_nodes(children[i], below.neighbours)
             for j in level.neighbours[i]:
                 goal = sum(1 for c in children[int(j)].tolist() if c in states)
                 out.append(np.asarray([len(inside), len(states), goal], dtype=np.int64)
@@ -151,8 +150,7 @@ def _signatures(level, below, below_model: LevelModel, children: list[np.ndarray
     order = np.argsort(source, kind="stable")
     bounds = np.searchsorted(source[order], np.arange(len(below.names) + 1))
     for i in range(level.size):
-        inside = set(children[i].tolist())
-        states = inside | {int(n) for c in inside for n in below.neighbours[c]}
+        inside, states = local_nodes(children[i], below.neighbours)
         acts = np.concatenate([order[bounds[s]:bounds[s + 1]] for s in sorted(states)])
         steps = np.sort(below_model.steps[acts]).tobytes()
         starting: dict[int, tuple] = {}             # a local state's actions, as the goal's

@@ -340,14 +340,21 @@ class LocalSkeleton:
         return got
 
 
+def local_nodes(children_i, neighbours: tuple[np.ndarray, ...]) -> tuple[set[int], set[int]]:
+    """The level nodes of a local POMDP over ``children_i``: those children, and they with
+    every neighbour of one of them (its non-special states, :func:`local_skeleton`)."""
+    inside = {int(c) for c in children_i}
+    return inside, inside | {int(n) for c in inside for n in neighbours[c]}
+
+
 def local_skeleton(level: LevelModel, children_i: np.ndarray,
                    neighbours: tuple[np.ndarray, ...], discount: float, *,
                    with_help: bool = False) -> LocalSkeleton:
     """What every local POMDP over ``children_i`` shares, whatever its goal
     (:class:`LocalSkeleton`)."""
     inside_children = np.sort(np.asarray(children_i, dtype=np.int64))
-    child_set = set(inside_children.tolist())
-    periph = sorted({int(n) for c in inside_children for n in neighbours[c]} - child_set)
+    child_set, around = local_nodes(inside_children, neighbours)
+    periph = sorted(around - child_set)
     states = np.concatenate([inside_children, np.asarray(periph, dtype=np.int64)])
     n = len(states)
     nS = n + 3
