@@ -1061,3 +1061,32 @@ def test_hostile_manifest_is_refused(compiled_p12, tmp_path, run_khc, change, re
     assert len(err.strip().splitlines()) == 1
     with pytest.raises(khc.errors.InputError, match="manifest"):
         khc.load(bad)
+
+
+def test_a_killed_writes_temporary_file_is_removed_by_the_next_write(tmp_path) -> None:
+    """A SIGKILL mid-write leaves ``.NAME.khc-HOST-PID-XXXX.tmp``; the next write of the same
+    target removes it once its process is gone, and leaves a live process's, another target's
+    and another host's alone."""
+    import os
+    import subprocess
+    import sys
+
+    from khc import fsutil
+
+    target = tmp_path / "w.hpomdp"
+    prefix = fsutil._temp_prefix(str(target))
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    dead_pid = int(dead.stdout)                       # exited: its pid names no process
+    stale = tmp_path / f"{prefix}{dead_pid}-abcd1234.tmp"
+    live = tmp_path / f"{prefix}{os.getppid()}-efgh5678.tmp"
+    other_target = tmp_path / f"{fsutil._temp_prefix(str(tmp_path / 'v.hpomdp'))}{dead_pid}-x.tmp"
+    other_host = tmp_path / f".w.hpomdp.khc-elsewhere-{dead_pid}-y.tmp"
+    for f in (stale, live, other_target, other_host):
+        f.write_bytes(b"half")
+    fsutil.atomic_write_bytes(target, b"whole")
+    assert target.read_bytes() == b"whole"
+    assert not stale.exists()
+    assert live.exists() and other_target.exists() and other_host.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        p.name for p in (target, live, other_target, other_host))

@@ -207,6 +207,9 @@ def _trial(world: World, folder: Path, sig: signal.Signals, to_group: bool, dela
         f"{what}; {entries} entries in the cache, then {summary['solved']} solved"
     assert out.read_bytes() == world.reference, what
     assert json.loads(report.read_text())["cached"] == summary["cached"], what
+    # and it removed the temporary files the killed compile left (their process is gone)
+    left = [f for f in folder.iterdir() if f.name.endswith(".tmp")] + _cache_entries(cache)[1]
+    assert not left, f"{what}; then left: {left}"
     return f"{what}, {entries} of {world.solved} in the cache"
 
 
