@@ -50,6 +50,9 @@ for step, line in enumerate(sys.stdin, 1):
         print(json.dumps({"observation": "C99"}), flush=True)
     elif mode == "wrong-type":
         print(json.dumps({"observation": 7}), flush=True)
+    elif mode == "endless":
+        sys.stdout.buffer.write(b"x" * (2 << 20))          # a line with no end in sight
+        sys.stdout.flush()
     elif mode == "unknown-state":
         print(json.dumps({"observation": "C1", "state": ["C1"]}), flush=True)
 '''
@@ -64,6 +67,8 @@ CASES = {
                            "has 12: C1, C2, C3, C4, C5, ...)",
     "wrong-type": "the environment replied with unknown observation 7 (a number, not a name)",
     "unknown-state": "the environment replied with unknown state ['C1'] (an array, not a name)",
+    "endless": "the environment sent a reply line longer than 1,048,576 bytes: b'"
+               + "x" * 75 + "...",
 }
 
 
@@ -162,7 +167,9 @@ def test_stdio_environment_that_stops_replying(p12, tmp_path) -> None:
     reason = "the environment closed its output before replying"
     assert done.returncode == 2, done.stderr
     _one_line(done.stderr, "step 3", reason)
-    assert [json.loads(x)["action"] for x in done.stdout.splitlines()] == \
+    sent = [json.loads(x) for x in done.stdout.splitlines()]
+    assert sent[-1] == {"done": True}            # told the episode is over, as a process is
+    assert [x["action"] for x in sent[:-1]] == \
         [json.loads(x)["action"] for x in trace.read_text().splitlines()[:2]] + \
         [json.loads(trace.read_text().splitlines()[-1])["action"]]
     _check_trace(trace, 2, reason)
@@ -181,3 +188,72 @@ def test_env_timeout_needs_an_external_environment(p12, run_khc) -> None:
     code, _, err = run_khc("run", str(artefact), "--goal", "C12", "--start", "C1",
                            "--env-timeout", "5")
     assert code == 2 and "--env-timeout is for an external environment" in err
+
+
+def test_stdio_environment_is_told_done(p12, tmp_path) -> None:
+    """``--env stdio`` with a robot that answers every step (examples/env_corridor.py, wired to
+    khc's stdin and stdout): the run reaches the goal and the robot is sent ``{"done": true}``
+    after the last action, on khc's stdout, as a spawned environment is."""
+    _, artefact = p12
+    log = tmp_path / "robot-heard.jsonl"
+    # the robot: the example environment, with what it hears from khc copied to a file
+    tee = tmp_path / "robot.py"
+    tee.write_text(
+        "import subprocess, sys\n"
+        f"log = open({str(log)!r}, 'w')\n"
+        f"env = subprocess.Popen([sys.executable, {str(ROOT / 'examples' / 'env_corridor.py')!r},"
+        f" {str(artefact)!r}, 'C1'], stdin=subprocess.PIPE, stdout=sys.stdout, text=True)\n"
+        "for line in sys.stdin:\n"
+        "    log.write(line); log.flush()\n"
+        "    env.stdin.write(line); env.stdin.flush()\n"
+        "env.stdin.close(); sys.exit(env.wait())\n", encoding="utf-8")
+    robot = subprocess.Popen([sys.executable, str(tee)], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE)
+    try:
+        done = subprocess.run([sys.executable, "-m", "khc", "run", str(artefact), "--goal",
+                               "C12", "--start", "C1", "--env", "stdio", "--format", "json"],
+                              env=dict(os.environ, PYTHONPATH=str(ROOT)), stdin=robot.stdout,
+                              stdout=robot.stdin, stderr=subprocess.PIPE, text=True,
+                              timeout=120)
+        robot.stdin.close()
+        assert robot.wait(timeout=30) == 0
+    finally:
+        robot.kill()
+    assert done.returncode == 0, done.stderr
+    heard = [json.loads(x) for x in log.read_text().splitlines()]
+    assert heard[-1] == {"done": True}
+    assert all("action" in x for x in heard[:-1]) and len(heard) > 1
+    summary = json.loads(done.stderr.strip().splitlines()[-1])
+    assert summary["success_ratio"] == 1.0 and summary["steps_mean"] == len(heard) - 1
+
+
+@pytest.mark.parametrize("how", ["pipe", "text"])
+def test_a_reply_line_is_read_up_to_the_limit(how) -> None:
+    """Both readers (a file descriptor's, split here; a text stream's ``readline``) give the
+    lines under :data:`khc.run.env.MAX_REPLY` and stop at the first one as long."""
+    import io
+
+    from khc.run import env as E
+
+    lines = [b'{"observation": "C1"}\n', b"y" * (E.MAX_REPLY - 1) + b"\n",
+             b"z" * E.MAX_REPLY + b"\n", b"never read\n"]
+    if how == "pipe":
+        r, w = os.pipe()
+        writer = subprocess.Popen([sys.executable, "-c",
+                                   "import os, sys; os.write(1, sys.stdin.buffer.read())"],
+                                  stdin=subprocess.PIPE, stdout=w)
+        os.close(w)
+        writer.stdin.write(b"".join(lines))
+        writer.stdin.close()
+        reader = os.fdopen(r, "rb")
+    else:
+        reader = io.StringIO(b"".join(lines).decode())
+    got = E._Lines(reader)
+    first, second, third = (got.get(timeout=30) for _ in range(3))
+    assert first in (lines[0], lines[0].decode()) and len(second) == E.MAX_REPLY
+    assert isinstance(third, E.ReplyTooLong) and "longer than 1,048,576" in str(third)
+    got.thread.join(timeout=30)
+    assert not got.thread.is_alive() and got.queue.empty()
+    if how == "pipe":
+        writer.wait(timeout=30)
+        reader.close()

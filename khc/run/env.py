@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import queue
 import shlex
 import subprocess
@@ -107,6 +108,18 @@ KILL_TIMEOUT = 1.0
 CLOSE_TIMEOUT = 5.0
 #: how much of a bad reply an error message quotes
 QUOTE = 80
+#: the longest reply line read (bytes or characters): a reply is an observation's name and
+#: perhaps a state's; an environment that sends a line without end is refused at this length
+#: rather than read into memory for ever
+MAX_REPLY = 1 << 20
+
+
+class ReplyTooLong(ValueError):
+    """A line from the environment longer than :data:`MAX_REPLY` (the reading stops there)."""
+
+    def __init__(self, start) -> None:
+        self.start = start
+        super().__init__(f"a reply line longer than {MAX_REPLY:,} bytes")
 
 
 class _Lines:
@@ -114,17 +127,52 @@ class _Lines:
     (a timeout) rather than waited on. Each item is a line (bytes or str, as the stream
     gives), ``None`` at the end of the stream, or the exception that ended the reading (a
     text stream's decoding error: it used to kill the thread with a traceback, and khc then
-    waited the whole timeout for a reply already refused)."""
+    waited the whole timeout for a reply already refused; :class:`ReplyTooLong`).
+
+    A stream with a file descriptor is read from it with ``os.read``, and split into lines
+    here: the thread then holds no lock of Python's file objects while it waits. A thread
+    waiting in ``sys.stdin.buffer.readline`` made the interpreter abort at exit ("could not
+    acquire lock for <stdin> at interpreter shutdown") whenever the robot that started khc
+    kept its pipe open after the run."""
 
     def __init__(self, reader: IO) -> None:
         self.queue: queue.Queue = queue.Queue()
-        self.thread = threading.Thread(target=self._pump, args=(reader,), daemon=True,
-                                       name="khc-env-reader")
+        try:
+            fd = reader.fileno()
+        except (AttributeError, OSError, ValueError):  # io.StringIO and the like
+            fd = None
+        pump = self._pump if fd is None else self._pump_fd
+        self.thread = threading.Thread(target=pump, args=(reader if fd is None else fd,),
+                                       daemon=True, name="khc-env-reader")
         self.thread.start()
+
+    def _pump_fd(self, fd: int) -> None:
+        pending = b""
+        try:
+            while chunk := os.read(fd, 1 << 16):
+                pending += chunk
+                *lines, pending = pending.split(b"\n")
+                for line in lines:
+                    if len(line) >= MAX_REPLY:
+                        self.queue.put(ReplyTooLong(line[:QUOTE]))
+                        return
+                    self.queue.put(line + b"\n")
+                if len(pending) > MAX_REPLY:
+                    self.queue.put(ReplyTooLong(pending[:QUOTE]))
+                    return
+        except OSError as exc:
+            self.queue.put(exc)
+            return
+        if pending:                                     # a last line without its newline
+            self.queue.put(pending)
+        self.queue.put(None)
 
     def _pump(self, reader: IO) -> None:
         try:
-            for line in reader:
+            while line := reader.readline(MAX_REPLY + 1):
+                if len(line) > MAX_REPLY:
+                    self.queue.put(ReplyTooLong(line[:QUOTE]))
+                    return
                 self.queue.put(line)
         except (OSError, ValueError) as exc:     # UnicodeDecodeError is a ValueError
             self.queue.put(exc)
@@ -240,6 +288,8 @@ class JsonLinesEnvironment:
         except queue.Empty:
             raise self._fail(f"the environment sent no reply within {self.timeout:g} s "
                              "(--env-timeout)", action, "silent") from None
+        if isinstance(line, ReplyTooLong):
+            raise self._fail(f"the environment sent {line}: {_quote(line.start)}", action)
         if isinstance(line, Exception):
             raise self._fail(f"the environment's output cannot be read: {line}", action)
         if line is None:
@@ -276,8 +326,13 @@ class JsonLinesEnvironment:
     def close(self) -> None:
         """Tell the environment the episode is over and wait for it (:data:`CLOSE_TIMEOUT`);
         one that misbehaved is told too (a malformed reply does not make it deaf) but given
-        :data:`KILL_TIMEOUT`, and one that did not reply is stopped at once."""
+        :data:`KILL_TIMEOUT`, and one that did not reply is stopped at once. Over ``--env
+        stdio`` (no process) the robot is sent ``{"done": true}`` too, khc's streams are left
+        open (the next episode speaks over them), and a robot that no longer reads is not an
+        error at the end."""
         if self.process is None:
+            with contextlib.suppress(InputError):
+                self.send({"done": True})
             return
         silent = self.failed == "silent"
         if not silent:
