@@ -314,7 +314,8 @@ def test_cli_single_run_trace(p12, run_khc, tmp_path) -> None:
     rows = [json.loads(line) for line in trace.read_text().splitlines()]
     assert rows[-2]["state"] == "C12" and rows[0]["control"][0] == "LP1:B2"
     assert rows[-1] == {"episode": 0, "outcome": "success", "failure": None, "detail": None,
-                        "steps": rows[-2]["step"], "goal": "C12", "final": "C12"}
+                        "steps": rows[-2]["step"], "start": "C1", "goal": "C12",
+                        "final": "C12"}
 
 
 def test_cli_episodes_json(p12, run_khc) -> None:

@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     from khc.errors import UsageError
     from khc.run import REPLY_TIMEOUT
     from khc.run.env import EnvironmentFailure, JsonLinesEnvironment
-    from khc.run.episodes import ShortestPaths, summarise
+    from khc.run.episodes import ShortestPaths, outcome_record, summarise
     from khc.run.policy import RunLimits, goal_index
     from khc.run.reachable import request_reach
     from khc.run.runner import run_episode
@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
                 raise exc.in_episode(k) if args.episodes > 1 else exc from None
             episodes.append(ep)
             if trace:
-                trace.write(json.dumps(_outcome(k, ep, model)) + "\n")
+                trace.write(json.dumps(outcome_record(k, ep, model)) + "\n")
             if verbose:
                 verdict = "reached the goal" if ep.success else \
                     f"failed ({ep.failure}: {ep.detail})"
@@ -152,16 +152,15 @@ def _announce(model, goal: int, s0: int, belief, out) -> None:
 
 
 def _stepper(h, out, trace, episode: int, verbose: bool):
+    from khc.run.episodes import step_record
+
     depth = h.sst.depth
     shown = [0]
 
     def on_step(policy, stack, action, obs, state) -> None:
         if trace:
-            trace.write(json.dumps({
-                "episode": episode, "step": policy.steps, "action": action, "observation": obs,
-                "state": state, "control": stack,
-                "most_likely": {str(d): _argmax_name(policy, d) for d in range(1, depth + 1)},
-            }) + "\n")
+            trace.write(json.dumps(step_record(episode, policy, stack, action, obs, state))
+                        + "\n")
         if verbose:
             likely = " ".join(_argmax_name(policy, d) for d in range(1, depth + 1))
             print(f"{policy.steps:>4}  {' > '.join(stack):<46} {action:<8} obs {obs:<7} "
@@ -180,13 +179,6 @@ def _stepper(h, out, trace, episode: int, verbose: bool):
             shown[0] = len(policy.trace)
 
     return on_step
-
-
-def _outcome(episode: int, ep, model) -> dict:
-    """The trace's last line for an episode: how it ended (docs/run.md, "Why a run fails")."""
-    return {"episode": episode, "outcome": "success" if ep.success else "failure",
-            "failure": ep.failure, "detail": ep.detail, "steps": ep.steps,
-            "goal": model.states[ep.goal], "final": model.states[ep.final]}
 
 
 def _argmax_name(policy, level: int) -> str:

@@ -142,3 +142,26 @@ class Timer:
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
+
+
+# ------------------------------------------------------------------------- the trace's lines
+def step_record(episode: int, policy, stack: list[str], action: str, observation: str,
+                state: str | None) -> dict:
+    """One step's line of a ``--trace`` file (docs/run.md): the action, the observation, the
+    true state (``None`` where the environment does not say), the policies in control
+    (outermost first) and the most likely node of every level after the step."""
+    sst = policy.h.sst
+    likely = {str(d): sst.levels[d].names[int(np.argmax(policy.level_belief(d)))]
+              for d in range(1, sst.depth + 1)}
+    return {"episode": episode, "step": policy.steps, "action": action,
+            "observation": observation, "state": state, "control": stack,
+            "most_likely": likely}
+
+
+def outcome_record(episode: int, ep: Episode, model: POMDP) -> dict:
+    """An episode's last line of a ``--trace`` file: how it ended (docs/run.md, "Why a run
+    fails"), from where to where."""
+    return {"episode": episode, "outcome": "success" if ep.success else "failure",
+            "failure": ep.failure, "detail": ep.detail, "steps": ep.steps,
+            "start": model.states[ep.start], "goal": model.states[ep.goal],
+            "final": model.states[ep.final]}

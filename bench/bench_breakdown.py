@@ -1,0 +1,248 @@
+"""Where a planner's steps go beyond the shortest path (issue 21), from ``khc run --trace``
+files.
+
+    python bench/bench_breakdown.py ARTEFACT TRACE [TRACE ...]
+    python bench/bench_breakdown.py --generate DIR [--sigmas 0.5,1.0] [--runs 60]
+        [--planners hp,fp] [--config 2x2x2] [--seed 0] [--confidence 0.95]
+
+The first form reads traces of runs on the world of ARTEFACT (the true state must be in them:
+the simulator's, or an external environment's ``"state"``) and prints one row per trace. The
+second generates the bench's world for each σ (``khc gen --config``, seed), compiles it, runs
+each planner on the bench's start/goal pairs (``khc.experiments.draw_pairs``, known start),
+writes ``DIR/<planner>-<sigma>.jsonl`` (the lines ``khc run --trace`` writes) and prints the
+breakdown of each.
+
+Every step beyond the shortest path is put under one cause (docs/experiments.md, "Where the
+steps go"). With ``d`` the true distance to the goal (``khc.run.episodes.ShortestPaths``), a
+step costs ``1 - (d_before - d_after)`` extra steps (0 for a step along a shortest path, 1 for
+one that leaves the distance as it was, 2 for one that increases it on a grid). Steps after the
+robot first stood on the goal are **dwell** (waiting for the arrival confidence, or leaving the
+goal and coming back). A costly step before that is
+
+* **slip**: the action was right where the robot truly was (its most likely successor there is
+  nearer the goal) and the transition's noise took the robot elsewhere;
+* **misbelief**: the action was wrong where the robot was but right where the filter believed
+  it was (the most likely bottom state before the step);
+* **choice**: the action was right for neither: the planner's own decision (a detour of the
+  hierarchy, an abstract action making sure of its target, a local policy's poor choice).
+
+An episode that never reached the goal has its steps' causes add up to its steps beyond the
+shortest path plus the distance it had still to go (**left**). Choices are also split by the
+request policy in control (``LP1`` … ``LPn``: which level of the
+request was running, with its abstract actions below it), where the steps are lost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+CAUSES = ("dwell", "slip", "misbelief", "choice")
+
+
+@dataclass
+class Breakdown:
+    """The extra steps of a set of episodes, by cause (sums over the episodes)."""
+
+    label: str
+    episodes: int = 0
+    successes: int = 0
+    steps: int = 0
+    shortest: float = 0.0
+    extra: Counter = field(default_factory=Counter)
+    #: the extra steps of ``choice``, by the request policy in control (its level)
+    choice_by_level: Counter = field(default_factory=Counter)
+    #: the distance still to go at the end of the episodes that never reached the goal: their
+    #: causes add up to their steps beyond the shortest path *plus* this
+    left: float = 0.0
+
+    def row(self, levels: int) -> list[str]:
+        n = max(self.episodes, 1)
+        per = [f"{self.extra[c] / n:.2f}" for c in CAUSES]
+        by = [f"{self.choice_by_level[k] / n:.2f}" for k in range(1, levels + 1)]
+        return [self.label, str(self.episodes), f"{self.successes / n:.3f}",
+                f"{self.steps / n:.2f}", f"{self.shortest / n:.2f}",
+                f"{(self.steps - self.shortest) / n:.2f}", *per, f"{self.left / n:.2f}", *by]
+
+
+class World:
+    """What the breakdown needs of a compiled world: distances to each goal and every
+    action's most likely successor of every state."""
+
+    def __init__(self, h) -> None:
+        from khc.run.episodes import ShortestPaths
+
+        model = h.bottom.model
+        self.depth = h.sst.depth
+        self.states = model.states
+        self.index = {s: i for i, s in enumerate(model.states)}
+        self.actions = {a: i for i, a in enumerate(model.actions)}
+        self.paths = ShortestPaths(model)
+        # next_of[a][s]: the most likely successor of s under a
+        self.next_of = []
+        for T in model.T:
+            dense = T.toarray() if hasattr(T, "toarray") else np.asarray(T)
+            self.next_of.append(dense.argmax(axis=1))
+
+    def distance(self, s: int, goal: int) -> float:
+        return self.paths(s, goal)
+
+    def right(self, action: int, s: int, goal: int) -> bool:
+        """Whether ``action`` taken in ``s`` most likely brings the robot nearer ``goal``."""
+        return self.distance(int(self.next_of[action][s]), goal) < self.distance(s, goal)
+
+
+def episodes_of(lines: list[dict]) -> list[tuple[dict, list[dict]]]:
+    """The trace's episodes: each outcome line with the step lines before it."""
+    out, steps = [], []
+    for line in lines:
+        if "outcome" in line:
+            out.append((line, steps))
+            steps = []
+        else:
+            steps.append(line)
+    return out
+
+
+def breakdown(world: World, lines: list[dict], label: str) -> Breakdown:
+    """:class:`Breakdown` of every episode in ``lines`` (a trace's JSON objects)."""
+    b = Breakdown(label)
+    for end, steps in episodes_of(lines):
+        if end["outcome"] == "error":
+            continue                       # stopped by an environment that misbehaved
+        if "start" not in end:
+            raise ValueError("the trace has no start state in its outcome lines (written by "
+                             "a khc before issue 21): run it again")
+        start, goal = world.index[end["start"]], world.index[end["goal"]]
+        b.episodes += 1
+        b.successes += end["outcome"] == "success"
+        b.steps += len(steps)
+        b.shortest += world.distance(start, goal)
+        here, believed, arrived = start, start, start == goal
+        for line in steps:
+            if line["state"] is None:
+                raise ValueError(f"step {line['step']} of episode {line['episode']} has no "
+                                 "true state: the breakdown needs the simulator's or an "
+                                 "environment's \"state\"")
+            there = world.index[line["state"]]
+            cost = 1.0 - (world.distance(here, goal) - world.distance(there, goal))
+            a = world.actions[line["action"]]
+            if arrived:
+                b.extra["dwell"] += 1.0            # every step once the goal was reached
+            elif cost > 0:
+                if world.right(a, here, goal):
+                    cause = "slip"
+                elif believed != here and world.right(a, believed, goal):
+                    cause = "misbelief"
+                else:
+                    cause = "choice"
+                    level = int(line["control"][0].split(":")[0][2:]) \
+                        if line["control"] and line["control"][0].startswith("LP") else 0
+                    b.choice_by_level[level] += cost
+                b.extra[cause] += cost
+            else:
+                b.extra["toward"] += cost          # negative only where d is not a grid's
+            here = there
+            believed = world.index[line["most_likely"][str(world.depth)]]
+            arrived = arrived or here == goal
+        if not arrived:
+            b.left += world.distance(here, goal)
+    return b
+
+
+def table(rows: list[Breakdown], levels: int) -> str:
+    head = ["trace", "episodes", "success", "steps", "shortest", "extra", *CAUSES, "left",
+            *(f"choice LP{k}" for k in range(1, levels + 1))]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(r.row(levels)) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def read_trace(path: Path) -> list[dict]:
+    with open(path, encoding="utf-8") as f:
+        return [json.loads(x) for x in f if x.strip()]
+
+
+def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], config: str,
+             seed: int, confidence: float) -> list[tuple[str, World, Path]]:
+    """Bench-style runs written as traces (see the module's doc); returns (label, world,
+    trace) for each."""
+    import khc
+    from khc.experiments import draw_pairs, seed_of
+    from khc.gen import PRESETS
+    from khc.run.episodes import outcome_record, step_record
+    from khc.run.planners import planner as make_planner
+    from khc.run.policy import RunLimits
+    from khc.run.runner import run_episode
+
+    preset = PRESETS[config]
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for sigma in sigmas:
+        kh = folder / f"world-{sigma}.kh"
+        subprocess.run([sys.executable, "-m", "khc", "gen", "--config", config, "--sigma",
+                        sigma, "--seed", str(seed), "-o", str(kh)], check=True,
+                       stdout=subprocess.DEVNULL)
+        h = khc.compile_file(kh, cache_dir=False, seed=seed)
+        world = World(h)
+        key = (preset.section, preset.room, preset.building, float(sigma))
+        pairs = draw_pairs(h, runs, seed, key)
+        for kind in planners:
+            chosen = make_planner(kind, h)
+            rng = np.random.default_rng(seed_of(seed, *key, "known", kind))
+            path = folder / f"{kind}-{sigma}.jsonl"
+            with open(path, "w", encoding="utf-8") as f:
+                for k, (start, goal) in enumerate(pairs):
+                    def on_step(policy, stack, action, obs, state, k=k):
+                        f.write(json.dumps(step_record(k, policy, stack, action, obs, state))
+                                + "\n")
+                    ep, _ = run_episode(h, goal, start, rng=rng, planner=chosen,
+                                        limits=RunLimits(confidence=confidence),
+                                        paths=world.paths, on_step=on_step)
+                    f.write(json.dumps(outcome_record(k, ep, h.bottom.model)) + "\n")
+            out.append((f"{kind} σ={sigma}", world, path))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    sys.path.insert(0, str(ROOT))
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("files", nargs="*", help="ARTEFACT TRACE [TRACE ...]")
+    ap.add_argument("--generate", metavar="DIR", help="run the bench's pairs, write traces")
+    ap.add_argument("--sigmas", default="0.5,1.0")
+    ap.add_argument("--runs", type=int, default=60)
+    ap.add_argument("--planners", default="hp,fp")
+    ap.add_argument("--config", default="2x2x2")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--confidence", type=float, default=0.95)
+    args = ap.parse_args(argv)
+    if args.generate:
+        made = generate(Path(args.generate), args.sigmas.split(","), args.runs,
+                        args.planners.split(","), args.config, args.seed, args.confidence)
+        rows = [breakdown(w, read_trace(p), label) for label, w, p in made]
+        levels = made[0][1].depth if made else 0
+    else:
+        if len(args.files) < 2:
+            ap.error("give an artefact and at least one trace (or --generate DIR)")
+        import khc
+
+        world = World(khc.load(args.files[0]))
+        rows = [breakdown(world, read_trace(Path(p)), Path(p).stem) for p in args.files[1:]]
+        levels = world.depth
+    print("extra steps per episode, by cause (bench/bench_breakdown.py; docs/experiments.md)")
+    print(table(rows, levels))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,134 @@
+"""``bench/bench_breakdown.py`` (issue 21, docs/experiments.md "Where the steps go"): every step
+beyond the shortest path is put under exactly one cause, as its docstring defines them, read
+from the lines ``khc run --trace`` writes."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+
+import bench_breakdown as B  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def p12(compiled_artefact):
+    return compiled_artefact(ROOT / "examples" / "paper12.kh")
+
+
+def _line(world, k, step, action, state, believed, control=("LP4:C12",)) -> dict:
+    return {"episode": k, "step": step, "action": action, "observation": state,
+            "state": state, "control": list(control),
+            "most_likely": {str(world.depth): believed}}
+
+
+def _outcome(k, steps, start, goal, final) -> dict:
+    return {"episode": k, "outcome": "success" if final == goal else "failure",
+            "failure": None if final == goal else "step_bound", "detail": None,
+            "steps": steps, "start": start, "goal": goal, "final": final}
+
+
+def _action(world, s: str, goal: str, right: bool) -> str:
+    """An action that most likely brings ``s`` nearer ``goal`` (``right``) or does not."""
+    g = world.index[goal]
+    for name, a in world.actions.items():
+        if world.right(a, world.index[s], g) == right:
+            return name
+    raise AssertionError(f"no such action at {s}")
+
+
+def _successor(world, s: str, action: str) -> str:
+    return world.states[int(world.next_of[world.actions[action]][world.index[s]])]
+
+
+def test_each_cause_as_defined(p12) -> None:
+    """A hand-written episode on paper12: a slip, a misbelief and a choice en route, then
+    along a shortest path, then two steps at the goal; each cause gets exactly its steps."""
+    h, _ = p12
+    w = B.World(h)
+    # a start, a goal and a cell the filter may believe in, with an action right there and
+    # wrong at the start (the misbelief)
+    start, goal, believed_cell, wrong_here = next(
+        (s, g, c, a) for g in w.states for s in w.states if w.distance(w.index[s], w.index[g]) >= 3
+        for c in w.states for a, i in w.actions.items()
+        if not w.right(i, w.index[s], w.index[g]) and w.right(i, w.index[c], w.index[g]))
+    lines, here, step = [], start, 0
+
+    def go(action, there, believe, control=("LP1:B2", "B1_to_B2")):
+        nonlocal here, step
+        step += 1
+        lines.append(_line(w, 0, step, action, there, believe, control))
+        here = there
+
+    # a slip: the right action, but the robot stays where it was (cost 1); the filter now
+    # believes it is in believed_cell
+    go(_action(w, start, goal, True), start, believed_cell)
+    # the misbelief: right where it is believed to be, wrong where it is; it stays (cost 1)
+    go(wrong_here, start, start)
+    # a choice: wrong for where it is and for what it believes (cost 1 or 2)
+    bad = _action(w, start, goal, False)
+    there = _successor(w, start, bad)
+    choice_cost = 1.0 - (w.distance(w.index[start], w.index[goal])
+                         - w.distance(w.index[there], w.index[goal]))
+    go(bad, there, there, control=("LP2:R3", "S1_to_S3"))
+    while here != goal:                         # then along a shortest path to the goal
+        a = _action(w, here, goal, True)
+        go(a, _successor(w, here, a), _successor(w, here, a))
+    go(bad, goal, goal)                         # two steps at the goal: dwell
+    go(bad, goal, goal)
+    lines.append(_outcome(0, step, start, goal, goal))
+
+    got = B.breakdown(w, lines, "hand")
+    assert got.episodes == 1 and got.successes == 1 and got.left == 0
+    assert got.extra["slip"] == 1 and got.extra["misbelief"] == 1
+    assert got.extra["choice"] == choice_cost > 0 and got.choice_by_level == {2: choice_cost}
+    assert got.extra["dwell"] == 2
+    assert got.steps - got.shortest == sum(got.extra[c] for c in B.CAUSES)
+
+
+def test_the_causes_add_up_to_the_extra_steps_of_real_runs(p12, run_khc, tmp_path) -> None:
+    """Traces written by ``khc run`` (HP and FP, noisy runs, several episodes): the causes of
+    every trace sum to its steps beyond the shortest paths, and the table has a row each."""
+    _, artefact = p12
+    rows = []
+    for planner in ("hp", "fp"):
+        trace = tmp_path / f"{planner}.jsonl"
+        code, _, err = run_khc("run", str(artefact), "--goal", "C12", "--episodes", "6",
+                               "--seed", "3", "--planner", planner, "--trace", str(trace))
+        assert code in (0, 1), err
+        lines = B.read_trace(trace)
+        assert all("start" in x for x in lines if "outcome" in x)
+        b = B.breakdown(B.World(p12[0]), lines, planner)
+        assert b.episodes == 6
+        assert b.steps - b.shortest + b.left == pytest.approx(
+            sum(b.extra[c] for c in B.CAUSES) + b.extra["toward"])
+        rows.append(b)
+    text = B.table(rows, p12[0].sst.depth)
+    assert text.splitlines()[0].startswith("| trace | episodes | success |")
+    assert len(text.splitlines()) == 4
+
+
+def test_a_trace_without_true_states_is_refused(p12) -> None:
+    w = B.World(p12[0])
+    lines = [_line(w, 0, 1, "right", None, "C2"), _outcome(0, 1, "C1", "C12", "C2")]
+    with pytest.raises(ValueError, match="no true state"):
+        B.breakdown(w, lines, "x")
+    old = [_line(w, 0, 1, "right", "C2", "C2"), {**_outcome(0, 1, "C1", "C12", "C2")}]
+    del old[-1]["start"]
+    with pytest.raises(ValueError, match="no start state"):
+        B.breakdown(w, old, "x")
+
+
+def test_the_command_line_reads_an_artefact_and_traces(p12, run_khc, tmp_path, capsys) -> None:
+    _, artefact = p12
+    trace = tmp_path / "t.jsonl"
+    code, _, _ = run_khc("run", str(artefact), "--goal", "C12", "--start", "C1", "--trace",
+                         str(trace))
+    assert code == 0
+    assert B.main([str(artefact), str(trace)]) == 0
+    out = capsys.readouterr().out
+    assert "| t | 1 | 1.000 |" in out
