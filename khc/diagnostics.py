@@ -312,8 +312,11 @@ class Diagnostic:
 
 
 def did_you_mean(name: str, candidates, cutoff: float = 0.6) -> str | None:
-    """A hint naming the closest candidate, or None (difflib's ratio, at least ``cutoff``)."""
+    """A hint naming the closest candidate, or None (difflib's ratio, at least ``cutoff``).
+    Candidates may be integers (a sort's values: ``sort load = 25;``); they are compared as
+    written."""
     import difflib
 
-    close = difflib.get_close_matches(name, sorted(set(candidates)), n=1, cutoff=cutoff)
+    close = difflib.get_close_matches(str(name), sorted({str(c) for c in candidates}), n=1,
+                                      cutoff=cutoff)
     return f"did you mean '{close[0]}'?" if close else None

@@ -150,6 +150,15 @@ def test_kh_regressions(path):
     C.one_kh(path.read_bytes().decode("utf-8", "replace"), ground=True)
 
 
+def test_an_unknown_value_where_a_sort_has_integer_values_is_kh105() -> None:
+    """kh_pipeline's crash (tests/data/fuzz/kh/did-you-mean-integer-values.kh): the "did you
+    mean" hint compared the unknown name with a sort's integer values (``TypeError`` out of
+    difflib, a traceback from ``khc lint``)."""
+    diags = C.one_kh("sort load = 25;\nrelation gets(load, load);\n"
+                     "pairs gets = {(nothing, box)};\n", ground=False)
+    assert [d.code for d in diags if d.code == "KH105"] == ["KH105", "KH105"]
+
+
 @pytest.mark.parametrize("path", _cases("pomdp"), ids=lambda p: p.name)
 def test_pomdp_regressions(path):
     C.one_pomdp(path.read_bytes())
