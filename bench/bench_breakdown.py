@@ -23,8 +23,11 @@ goal and coming back). A costly step before that is
   nearer the goal) and the transition's noise took the robot elsewhere;
 * **misbelief**: the action was wrong where the robot was but right where the filter believed
   it was (the most likely bottom state before the step);
-* **choice**: the action was right for neither: the planner's own decision (a detour of the
-  hierarchy, an abstract action making sure of its target, a local policy's poor choice).
+* **choice**: the action was right for neither: the planner's own decision. It is a
+  **detour** when the action was right for the target of the policy that chose it (the
+  abstract action's target node, or the request policy's goal node: the hierarchy's way there
+  is not a shortest way to the goal), and **local** when it was not right for that either (an
+  abstract action making sure of its target, a local policy's poor choice at that belief).
 
 An episode that never reached the goal has its steps' causes add up to its steps beyond the
 shortest path plus the distance it had still to go (**left**). Choices are also split by the
@@ -62,6 +65,8 @@ class Breakdown:
     extra: Counter = field(default_factory=Counter)
     #: the extra steps of ``choice``, by the request policy in control (its level)
     choice_by_level: Counter = field(default_factory=Counter)
+    #: the extra steps of ``choice``: "detour" and "local"
+    choice_kind: Counter = field(default_factory=Counter)
     #: the distance still to go at the end of the episodes that never reached the goal: their
     #: causes add up to their steps beyond the shortest path *plus* this
     left: float = 0.0
@@ -69,6 +74,7 @@ class Breakdown:
     def row(self, levels: int) -> list[str]:
         n = max(self.episodes, 1)
         per = [f"{self.extra[c] / n:.2f}" for c in CAUSES]
+        per += [f"{self.choice_kind[c] / n:.2f}" for c in ("detour", "local")]
         by = [f"{self.choice_by_level[k] / n:.2f}" for k in range(1, levels + 1)]
         return [self.label, str(self.episodes), f"{self.successes / n:.3f}",
                 f"{self.steps / n:.2f}", f"{self.shortest / n:.2f}",
@@ -88,6 +94,10 @@ class World:
         self.index = {s: i for i, s in enumerate(model.states)}
         self.actions = {a: i for i, a in enumerate(model.actions)}
         self.paths = ShortestPaths(model)
+        self.sst = h.sst
+        #: each abstract action's target node (level, index), by name
+        self.aa_targets = {a.name: (a.level, a.target) for a in h.actions}
+        self._to_node: dict[tuple[int, int], np.ndarray] = {}
         # next_of[a][s]: the most likely successor of s under a
         self.next_of = []
         for T in model.T:
@@ -100,6 +110,28 @@ class World:
     def right(self, action: int, s: int, goal: int) -> bool:
         """Whether ``action`` taken in ``s`` most likely brings the robot nearer ``goal``."""
         return self.distance(int(self.next_of[action][s]), goal) < self.distance(s, goal)
+
+    def target_of(self, policy: str) -> tuple[int, int]:
+        """The node a policy in a trace's ``control`` heads for: an abstract action's target,
+        or a request policy's node (``LP3:S6``)."""
+        if policy in self.aa_targets:
+            return self.aa_targets[policy]
+        prefix, _, node = policy.partition(":")
+        level = int(prefix[2:])
+        return level, self.sst.levels[level].names.index(node)
+
+    def right_for_node(self, action: int, s: int, node: tuple[int, int]) -> bool:
+        """Whether ``action`` in ``s`` most likely brings the robot nearer the bottom states
+        under ``node``."""
+        d = self._to_node.get(node)
+        if d is None:
+            from scipy.sparse.csgraph import shortest_path
+
+            level, k = node
+            cells = np.flatnonzero(self.sst.ancestor_map(level) == k)
+            d = shortest_path(self.paths.graph.T, unweighted=True, indices=cells)
+            d = self._to_node[node] = d.min(axis=0) if d.ndim == 2 else d
+        return d[int(self.next_of[action][s])] < d[s]
 
 
 def episodes_of(lines: list[dict]) -> list[tuple[dict, list[dict]]]:
@@ -146,9 +178,13 @@ def breakdown(world: World, lines: list[dict], label: str) -> Breakdown:
                     cause = "misbelief"
                 else:
                     cause = "choice"
-                    level = int(line["control"][0].split(":")[0][2:]) \
-                        if line["control"] and line["control"][0].startswith("LP") else 0
+                    control = line["control"]
+                    level = int(control[0].split(":")[0][2:]) \
+                        if control and control[0].startswith("LP") else 0
                     b.choice_by_level[level] += cost
+                    kind = "detour" if control and world.right_for_node(
+                        a, here, world.target_of(control[-1])) else "local"
+                    b.choice_kind[kind] += cost
                 b.extra[cause] += cost
             else:
                 b.extra["toward"] += cost          # negative only where d is not a grid's
@@ -161,7 +197,8 @@ def breakdown(world: World, lines: list[dict], label: str) -> Breakdown:
 
 
 def table(rows: list[Breakdown], levels: int) -> str:
-    head = ["trace", "episodes", "success", "steps", "shortest", "extra", *CAUSES, "left",
+    head = ["trace", "episodes", "success", "steps", "shortest", "extra", *CAUSES,
+            "detour", "local", "left",
             *(f"choice LP{k}" for k in range(1, levels + 1))]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     out += ["| " + " | ".join(r.row(levels)) + " |" for r in rows]

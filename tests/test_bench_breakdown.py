@@ -74,7 +74,8 @@ def test_each_cause_as_defined(p12) -> None:
     there = _successor(w, start, bad)
     choice_cost = 1.0 - (w.distance(w.index[start], w.index[goal])
                          - w.distance(w.index[there], w.index[goal]))
-    go(bad, there, there, control=("LP2:R3", "S1_to_S3"))
+    aa = h.actions[0]                           # the policy that chose it: any will do
+    go(bad, there, there, control=("LP2:R3", aa.name))
     while here != goal:                         # then along a shortest path to the goal
         a = _action(w, here, goal, True)
         go(a, _successor(w, here, a), _successor(w, here, a))
@@ -86,8 +87,28 @@ def test_each_cause_as_defined(p12) -> None:
     assert got.episodes == 1 and got.successes == 1 and got.left == 0
     assert got.extra["slip"] == 1 and got.extra["misbelief"] == 1
     assert got.extra["choice"] == choice_cost > 0 and got.choice_by_level == {2: choice_cost}
+    detour = w.right_for_node(w.actions[bad], w.index[start], (aa.level, aa.target))
+    assert got.choice_kind == {"detour" if detour else "local": choice_cost}
     assert got.extra["dwell"] == 2
     assert got.steps - got.shortest == sum(got.extra[c] for c in B.CAUSES)
+
+
+def test_a_policys_target(p12) -> None:
+    """An abstract action heads for its target node, a request policy for its own node; an
+    action is right for a node when it most likely brings the robot nearer any of its cells."""
+    h, _ = p12
+    w = B.World(h)
+    aa = next(a for a in h.actions if a.level == h.sst.depth - 1)
+    assert w.target_of(aa.name) == (aa.level, aa.target)
+    assert w.target_of("LP4:C12") == (4, h.sst.levels[4].names.index("C12"))
+    cells = {w.states[i] for i in range(len(w.states))
+             if h.sst.ancestor_map(aa.level)[i] == aa.target}
+    for s in range(len(w.states)):
+        for name, a in w.actions.items():
+            nearer = w.right_for_node(a, s, (aa.level, aa.target))
+            d = [min(w.distance(x, w.index[c]) for c in cells)
+                 for x in (s, int(w.next_of[a][s]))]
+            assert nearer == (d[1] < d[0]), (w.states[s], name)
 
 
 def test_the_causes_add_up_to_the_extra_steps_of_real_runs(p12, run_khc, tmp_path) -> None:
