@@ -4,13 +4,15 @@ files.
     python bench/bench_breakdown.py ARTEFACT TRACE [TRACE ...]
     python bench/bench_breakdown.py --generate DIR [--sigmas 0.5,1.0] [--runs 60]
         [--planners hp,fp] [--config 2x2x2] [--seed 0] [--confidence 0.95]
+        [--variant both|paper|interrupt|arrival]
 
 The first form reads traces of runs on the world of ARTEFACT (the true state must be in them:
 the simulator's, or an external environment's ``"state"``) and prints one row per trace. The
 second generates the bench's world for each σ (``khc gen --config``, seed), compiles it, runs
 each planner on the bench's start/goal pairs (``khc.experiments.draw_pairs``, known start),
 writes ``DIR/<planner>-<sigma>.jsonl`` (the lines ``khc run --trace`` writes) and prints the
-breakdown of each.
+breakdown of each; ``--variant`` is how HP ends its abstract actions (``bench_ablation.py``'s
+variants: ``paper`` is Algorithm 4 as written, ``both`` the default).
 
 Every step beyond the shortest path is put under one cause (docs/experiments.md, "Where the
 steps go"). With ``d`` the true distance to the goal (``khc.run.episodes.ShortestPaths``), a
@@ -211,7 +213,8 @@ def read_trace(path: Path) -> list[dict]:
 
 
 def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], config: str,
-             seed: int, confidence: float) -> list[tuple[str, World, Path]]:
+             seed: int, confidence: float, variant: str = "both"
+             ) -> list[tuple[str, World, Path]]:
     """Bench-style runs written as traces (see the module's doc); returns (label, world,
     trace) for each."""
     import khc
@@ -221,7 +224,9 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
     from khc.run.planners import planner as make_planner
     from khc.run.policy import RunLimits
     from khc.run.runner import run_episode
+    from bench_ablation import VARIANTS
 
+    limits = RunLimits(confidence=confidence, **VARIANTS[variant])
     preset = PRESETS[config]
     folder.mkdir(parents=True, exist_ok=True)
     out = []
@@ -244,7 +249,7 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
                         f.write(json.dumps(step_record(k, policy, stack, action, obs, state))
                                 + "\n")
                     ep, _ = run_episode(h, goal, start, rng=rng, planner=chosen,
-                                        limits=RunLimits(confidence=confidence),
+                                        limits=limits,
                                         paths=world.paths, on_step=on_step)
                     f.write(json.dumps(outcome_record(k, ep, h.bottom.model)) + "\n")
             out.append((f"{kind} σ={sigma}", world, path))
@@ -262,10 +267,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", default="2x2x2")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--confidence", type=float, default=0.95)
+    ap.add_argument("--variant", default="both", help="how HP ends abstract actions: paper, "
+                    "interrupt, arrival or both (the default)")
     args = ap.parse_args(argv)
     if args.generate:
         made = generate(Path(args.generate), args.sigmas.split(","), args.runs,
-                        args.planners.split(","), args.config, args.seed, args.confidence)
+                        args.planners.split(","), args.config, args.seed, args.confidence,
+                        args.variant)
         rows = [breakdown(w, read_trace(p), label) for label, w, p in made]
         levels = made[0][1].depth if made else 0
     else:

@@ -89,17 +89,22 @@ def _check_spans(diags, texts: dict[str, str]) -> None:
 
 
 class _Timer:
+    """The 2 s bound on one input, in CPU time of this process: a shared machine's load
+    stretches wall time (an input of 0.22 s idle took 2.07 s wall with six processes on two
+    cores, and stopped a fuzz run); a hang, which uses no CPU, is libFuzzer's ``-timeout``."""
+
     def __init__(self, what: str, size: int) -> None:
         self.what, self.size = what, size
 
     def __enter__(self):
-        self.t0 = time.perf_counter()
+        self.t0 = time.process_time()
         return self
 
     def __exit__(self, *exc) -> None:
-        took = time.perf_counter() - self.t0
+        took = time.process_time() - self.t0
         if exc[0] is None and took > MAX_SECONDS and os.environ.get("KHC_FUZZ_NO_TIMER") != "1":
-            raise PropertyFailed(f"{self.what}: {took:.2f} s for an input of {self.size} bytes")
+            raise PropertyFailed(f"{self.what}: {took:.2f} s of CPU for an input of {self.size} "
+                                 "bytes")
 
 
 _WORK = Path(tempfile.mkdtemp(prefix="khc-fuzz-"))  # where inputs are written to be read

@@ -24,14 +24,16 @@ def load(path):
     return _load(path)
 
 
-def plan(h, goal, *, start=None, belief=None, max_steps=None, confidence=None, cache=None):
+def plan(h, goal, *, start=None, belief=None, max_steps=None, confidence=None, cache=None,
+         **execution):
     """A hierarchical policy for ``goal`` in the hierarchy ``h`` (from :func:`load` or
     :func:`compile_file`): ``act()``, ``observe(o)``, ``done``; the keywords are those of
-    :func:`khc.run.policy.request`, which this is.
+    :func:`khc.run.policy.request`, which this is (``interrupt``, ``abstract_arrival``: how
+    abstract actions end).
 
     >>> # policy = khc.plan(khc.load("world.hpomdp"), "C12", start="C1")
     """
     from khc.run.policy import request as _request
 
     return _request(h, goal, start=start, belief=belief, max_steps=max_steps,
-                    confidence=confidence, cache=cache)
+                    confidence=confidence, cache=cache, **execution)

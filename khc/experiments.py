@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from khc.errors import UsageError
+from khc.run import ABSTRACT_ARRIVAL, CONFIDENCE
 
 SETS = (1, 2, 3)
 SIGMAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
@@ -131,10 +132,25 @@ class BenchOptions:
     solver: str = "dense"
     time_limit: float = 2.0
     precision: float = 5.0
+    #: how runs end (:class:`khc.run.policy.RunLimits`): the arrival confidence of every
+    #: planner, and how HP's abstract actions end
+    confidence: float = CONFIDENCE
+    interrupt: bool = True
+    abstract_arrival: float | None = ABSTRACT_ARRIVAL
 
     def compile_options(self) -> dict:
         return {"solver": self.solver, "time_limit": self.time_limit,
                 "precision": self.precision, "seed": self.seed}
+
+    def run_options(self) -> dict:
+        return {"confidence": self.confidence, "interrupt": self.interrupt,
+                "abstract_arrival": self.abstract_arrival}
+
+    def limits(self):
+        from khc.run.policy import RunLimits
+
+        return RunLimits(confidence=self.confidence, interrupt=self.interrupt,
+                         abstract_arrival=self.abstract_arrival)
 
 
 def seed_of(*parts) -> list[int]:
@@ -203,13 +219,14 @@ def run_unit(unit: Unit, opts: BenchOptions, tick: Tick | None = None) -> list[d
     paths = ShortestPaths(h.bottom.model)
     pairs = draw_pairs(h, opts.runs, opts.seed, unit.world)
     rows = []
+    limits = opts.limits()
     for c in unit.configs:
         rng = np.random.default_rng(seed_of(opts.seed, *c.key(unit.planner)))
         episodes = []
         t0 = time.perf_counter()
         for start, goal in pairs:
             ep, _ = run_episode(h, goal, start, belief=c.belief, rng=rng, paths=paths,
-                                cache=cache, planner=planner)
+                                cache=cache, planner=planner, limits=limits)
             episodes.append(ep)
             if tick:
                 tick(1)
@@ -228,7 +245,8 @@ def run_unit(unit: Unit, opts: BenchOptions, tick: Tick | None = None) -> list[d
                "planning_time_s_median": s["planning_time_s_median"],
                "steps_mean": s["steps_mean"], "wall_s": time.perf_counter() - t0,
                "khc_version": __version__, "seed": opts.seed,
-               "options": json.dumps(opts.compile_options(), sort_keys=True),
+               "options": json.dumps({**opts.compile_options(), **opts.run_options()},
+                                     sort_keys=True),
                "failures": s["failures"]}
         rows.append(row)
     return rows

@@ -208,6 +208,85 @@ def test_leaving_a_section_makes_control_go_up_then_down(p12) -> None:
     assert policy.failure is None and env.state == "C12"
 
 
+def _first_abstract_step(h, **execution):
+    """A run from C1 to C12 up to its first concrete step chosen by an abstract action."""
+    policy = khc.plan(h, "C12", start="C1", **execution)
+    policy.act()
+    assert len(policy.stack) >= 2, policy.stack
+    return policy
+
+
+@pytest.mark.parametrize("interrupt", [True, False])
+def test_an_abstract_action_ends_once_its_target_holds_the_belief(p12, interrupt) -> None:
+    """``abstract_arrival``: an abstract action's policy terminates once its target holds that
+    much of its level's belief, whatever its own alpha vectors say; below it, they decide."""
+    h, _ = p12
+    policy = _first_abstract_step(h, interrupt=interrupt)
+    aa = policy._aa_policy(*_running_action(policy))
+    level_names = h.sst.levels[aa.level - 1].names
+    under = np.flatnonzero(h.sst.ancestor_map(aa.level - 1) == aa.target)
+    source = np.flatnonzero(h.sst.ancestor_map(aa.level - 1) != aa.target)
+    for share in (0.6, 0.5):
+        b = np.zeros(h.bottom.model.n_states)
+        b[under] = share / len(under)
+        b[source[0]] += 1.0 - share
+        policy.bottom_belief = b
+        assert policy._choose(aa, set()) == aa.local.terminate, (level_names[aa.target], share)
+    off = _first_abstract_step(h, interrupt=interrupt, abstract_arrival=None)
+    aa_off = off._aa_policy(*_running_action(off))
+    b = np.zeros(h.bottom.model.n_states)
+    b[under] = 0.55 / len(under)
+    b[source[0]] = 0.45
+    off.bottom_belief = b
+    policy.bottom_belief = b
+    # off: the alpha vectors decide (here: not to terminate at 0.55); on: it terminates
+    assert off._choose(aa_off, set()) != aa_off.local.terminate
+    assert policy._choose(aa, set()) == aa.local.terminate
+
+
+def _running_action(policy):
+    """(level, index) of the innermost abstract action in control of ``policy``."""
+    h = policy.h
+    name = policy.stack[-1]
+    for level in range(1, h.sst.depth):
+        for k, idx in enumerate(h.level_actions(level)):
+            if h.actions[idx].name == name:
+                return level, k
+    raise AssertionError(name)
+
+
+def test_interrupted_abstract_actions_follow_the_parent_each_step(p12, monkeypatch) -> None:
+    """With ``interrupt`` every level decides again at each concrete step: when the top
+    policy's choice changes after the first step (here: it terminates, as if the belief said
+    the robot had crossed into the goal's building), it terminates before the next concrete
+    step; without it the abstract action first chosen keeps control until it ends, and the top
+    policy is not asked."""
+    from khc.run.policy import HierarchicalPolicy
+
+    h, _ = p12
+    original = HierarchicalPolicy._choose
+    tops = {}
+    for interrupt in (True, False):
+        policy = khc.plan(h, "C12", start="C1", interrupt=interrupt, abstract_arrival=None)
+        top = policy.policies[0]
+
+        def choose(self, pol, exclude, top=top):
+            if pol is top and self.steps >= 1:
+                return top.local.terminate
+            return original(self, pol, exclude)
+
+        monkeypatch.setattr(HierarchicalPolicy, "_choose", choose)
+        assert policy.stack[0] == top.name and len(policy.stack) >= 2
+        policy.observe(h.bottom.model.observations[int(np.argmax(policy.bottom_belief))])
+        tops[interrupt] = [(e.kind, e.policy) for e in policy.trace
+                           if e.step == 1 and e.kind in ("terminate", "help")]
+        if not interrupt:
+            assert policy.stack[0] == top.name and not policy.done
+        monkeypatch.setattr(HierarchicalPolicy, "_choose", original)
+    assert tops[True][:1] == [("terminate", top.name)], tops
+    assert tops[False] == [], tops
+
+
 def test_every_run_ends(p12) -> None:
     h, _ = p12
     policy = khc.plan(h, "C12", start="C1", max_steps=5)
@@ -316,6 +395,21 @@ def test_cli_single_run_trace(p12, run_khc, tmp_path) -> None:
     assert rows[-1] == {"episode": 0, "outcome": "success", "failure": None, "detail": None,
                         "steps": rows[-2]["step"], "start": "C1", "goal": "C12",
                         "final": "C12"}
+
+
+def test_cli_execution_options(p12, run_khc) -> None:
+    """``--no-interrupt`` and ``--abstract-arrival off`` (Algorithm 4 as written) still reach the
+    goal; a bad ``--abstract-arrival`` is a usage error."""
+    _, out = p12
+    for extra in (["--no-interrupt"], ["--abstract-arrival", "off"],
+                  ["--no-interrupt", "--abstract-arrival", "0.8"]):
+        code, text, err = run_khc("run", str(out), "--goal", "C12", "--start", "C1",
+                                  "--format", "json", *extra)
+        assert code == 0 and json.loads(text)["success_ratio"] == 1.0, (extra, err)
+    for bad in ("0", "1.5", "half"):
+        code, _, err = run_khc("run", str(out), "--goal", "C12", "--start", "C1",
+                               "--abstract-arrival", bad)
+        assert code == 2 and "--abstract-arrival is a probability" in err, err
 
 
 def test_cli_episodes_json(p12, run_khc) -> None:

@@ -12,6 +12,8 @@ from pathlib import Path
 
 
 def register(sub) -> None:
+    from khc.run import ABSTRACT_ARRIVAL, CONFIDENCE
+
     p = sub.add_parser("bench", help="run the paper's experiments: HP against FP and TLP",
                        description="Generate each configuration of the paper's table, compile "
                        "it, run the planners its set compares on random start/goal pairs, and "
@@ -31,6 +33,14 @@ def register(sub) -> None:
     p.add_argument("--solver", default="dense", help="backend of every planner (default dense)")
     p.add_argument("--time-limit", type=float, default=2.0,
                    help="seconds per local POMDP solve, for every planner (default 2)")
+    p.add_argument("--confidence", type=float, default=CONFIDENCE, metavar="P",
+                   help="belief at the goal every planner's run must reach before it may end "
+                   f"(default {CONFIDENCE}; 0: the paper's letter)")
+    p.add_argument("--no-interrupt", dest="interrupt", action="store_false",
+                   help="HP: run each abstract action until its own policy terminates")
+    p.add_argument("--abstract-arrival", default=str(ABSTRACT_ARRIVAL), metavar="P",
+                   help="HP: an abstract action ends once its target holds this much of its "
+                   f"level's belief (default {ABSTRACT_ARRIVAL}; 'off')")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(run=run)
 
@@ -183,8 +193,14 @@ def run(args: argparse.Namespace) -> int:
                              _sizes(args.sizes))
     if not configs:
         raise UsageError("no configuration matches --set, --sigmas and --sizes")
+    from khc.cli.run import abstract_arrival_arg
+
+    if not 0.0 <= args.confidence <= 1.0:
+        raise UsageError(f"--confidence is a probability, not {args.confidence}")
     opts = BenchOptions(runs=args.runs, seed=args.seed, solver=args.solver,
-                        time_limit=args.time_limit)
+                        time_limit=args.time_limit, confidence=args.confidence,
+                        interrupt=args.interrupt,
+                        abstract_arrival=abstract_arrival_arg(args.abstract_arrival))
     out = Path(args.output)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -199,7 +215,8 @@ def run(args: argparse.Namespace) -> int:
         rows, meta = [], {}
     if rows:
         old = meta.get("options", {})
-        mine = {"runs": opts.runs, "seed": opts.seed, **opts.compile_options()}
+        mine = {"runs": opts.runs, "seed": opts.seed, **opts.compile_options(),
+                **opts.run_options()}
         if {k: old.get(k) for k in mine} != mine:
             raise UsageError(f"{out} holds results made with other options "
                              f"({', '.join(f'{k}={old.get(k)}' for k in mine)}); resume with "
@@ -214,7 +231,8 @@ def run(args: argparse.Namespace) -> int:
     command = "khc " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
         if Path(sys.argv[0]).name in ("khc", "__main__.py") else "khc bench …"
     meta = {"khc_version": __version__, "machine": _machine(), "compiled": _compiled(),
-            "options": {"runs": opts.runs, "seed": opts.seed, **opts.compile_options()},
+            "options": {"runs": opts.runs, "seed": opts.seed, **opts.compile_options(),
+                        **opts.run_options()},
             "commands": meta.get("commands", []) + [command],
             "elapsed_s": float(meta.get("elapsed_s", 0.0))}
     t_start = time.perf_counter()

@@ -10,7 +10,7 @@ import numpy as np
 
 
 def register(sub) -> None:
-    from khc.run import CONFIDENCE, REPLY_TIMEOUT
+    from khc.run import ABSTRACT_ARRIVAL, CONFIDENCE, REPLY_TIMEOUT
 
     p = sub.add_parser("run", help="plan and act on a task request with a compiled hierarchy",
                        description="Build the hierarchical policy for a goal (paper Algorithm 2) "
@@ -33,6 +33,14 @@ def register(sub) -> None:
     p.add_argument("--confidence", type=float, default=CONFIDENCE, metavar="P",
                    help="belief at the goal a run must reach before it may end (default "
                    f"{CONFIDENCE}; 0: end whenever the bottom policy terminates)")
+    p.add_argument("--no-interrupt", dest="interrupt", action="store_false",
+                   help="HP: run each abstract action until its own policy terminates "
+                   "(Algorithm 4 as written) rather than deciding every level again at each "
+                   "step")
+    p.add_argument("--abstract-arrival", default=str(ABSTRACT_ARRIVAL), metavar="P",
+                   help="HP: an abstract action ends once its target holds this much of its "
+                   f"level's belief (default {ABSTRACT_ARRIVAL}; 'off': only when its own "
+                   "policy terminates)")
     p.add_argument("--env", default="sim", help="'sim' (default), 'stdio' (JSON lines on "
                    "stdin/stdout), or a command to start an environment process")
     p.add_argument("--env-timeout", type=float, default=None, metavar="S",
@@ -78,7 +86,9 @@ def run(args: argparse.Namespace) -> int:
     reach = request_reach(model, goal, start=start, belief=vector)
     if reach.warning:
         print(f"khc: warning: {reach.warning}", file=sys.stderr)
-    limits = RunLimits(max_steps=args.max_steps or 0, confidence=args.confidence)
+    limits = RunLimits(max_steps=args.max_steps or 0, confidence=args.confidence,
+                       interrupt=args.interrupt,
+                       abstract_arrival=abstract_arrival_arg(args.abstract_arrival))
     rng = np.random.default_rng(args.seed)
     paths = ShortestPaths(model)
     cache: dict = {}
@@ -179,6 +189,22 @@ def _stepper(h, out, trace, episode: int, verbose: bool):
             shown[0] = len(policy.trace)
 
     return on_step
+
+
+def abstract_arrival_arg(text: str) -> float | None:
+    """``--abstract-arrival`` (of ``khc run`` and ``khc bench``): a probability in (0, 1], or
+    ``off``."""
+    from khc.errors import UsageError
+
+    if text.strip().lower() == "off":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"--abstract-arrival is a probability or 'off', not {text!r}") from None
+    if not 0.0 < value <= 1.0:
+        raise UsageError(f"--abstract-arrival is a probability above 0 (or 'off'), not {text}")
+    return value
 
 
 def _argmax_name(policy, level: int) -> str:

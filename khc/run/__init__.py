@@ -3,6 +3,9 @@
 #: The belief at the goal a run must reach before it may end (docs/run.md, "Arriving"). Here,
 #: not in ``policy``, so that the CLI can show it without importing numpy.
 CONFIDENCE = 0.95
+#: HP's abstract actions end once their target holds this much of their level's belief
+#: (docs/run.md, "Executing a policy"; ``khc run --abstract-arrival``)
+ABSTRACT_ARRIVAL = 0.5
 #: seconds to wait for each reply of an external environment (``khc run --env-timeout``;
 #: :mod:`khc.run.env`, which the command line imports only when it runs)
 REPLY_TIMEOUT = 30.0

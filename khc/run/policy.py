@@ -27,7 +27,7 @@ from khc.diagnostics import did_you_mean
 from khc.errors import UsageError
 from khc.hierarchy.build import Hierarchy, Options
 from khc.hierarchy.local import LocalPOMDP
-from khc.run import BOUNCING, CONFIDENCE, STEP_BOUND
+from khc.run import ABSTRACT_ARRIVAL, BOUNCING, CONFIDENCE, STEP_BOUND
 from khc.run.reachable import warn_unreachable
 
 
@@ -44,6 +44,9 @@ class Policy:
     local: LocalPOMDP
     alphas: np.ndarray
     alpha_actions: np.ndarray
+    #: an abstract action's target node (an index of level ``level - 1``); ``None`` for a
+    #: request's policy
+    target: int | None = None
 
     @property
     def extra(self) -> int:
@@ -52,17 +55,28 @@ class Policy:
 
 @dataclass(frozen=True, slots=True)
 class RunLimits:
-    """How a run may end. ``max_steps`` 0: 2 x the bottom states + 20. ``confidence``: the
-    bottom-level policy's ``terminate`` ends the run only once the belief at the goal is at
-    least this (0: whenever it chooses terminate, the paper's letter)."""
+    """How a run, and HP's abstract actions in it, end (docs/run.md, "How a run goes").
+
+    ``max_steps`` 0: 2 x the bottom states + 20. ``confidence``: the bottom-level policy's
+    ``terminate`` ends the run only once the belief at the goal is at least this (0: whenever
+    it chooses terminate, the paper's letter). ``interrupt``: HP's levels all decide again
+    at every concrete step, so an abstract action ends as soon as the policy that chose it
+    would choose another (False: it runs until its own policy terminates, Algorithm 4 as
+    written). ``abstract_arrival``: an abstract action also ends once its target holds at least
+    this much of its level's belief (``None``: only when its own policy terminates)."""
 
     max_steps: int = 0
     bounce: int = 0  # 0: 4 x the number of levels
     confidence: float = CONFIDENCE
+    interrupt: bool = True
+    abstract_arrival: float | None = ABSTRACT_ARRIVAL
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.confidence <= 1.0:
             raise UsageError(f"the arrival confidence is a probability, not {self.confidence}")
+        if self.abstract_arrival is not None and not 0.0 < self.abstract_arrival <= 1.0:
+            raise UsageError(f"the abstract actions' arrival is a probability above 0, not "
+                             f"{self.abstract_arrival}")
         if self.max_steps < 0:
             raise UsageError(f"the step bound must be positive, not {self.max_steps}")
 
@@ -465,7 +479,7 @@ class PolicyRun:
         if key not in self._aa_policies:
             aa = self.h.actions[self._by_level[level][k]]
             self._aa_policies[key] = Policy(aa.name, level + 1, aa.local, aa.alphas,
-                                            aa.alpha_actions)
+                                            aa.alpha_actions, aa.target)
         return self._aa_policies[key]
 
     def _check_bounces(self) -> None:
@@ -485,6 +499,35 @@ class PolicyRun:
         finally:
             self.stack.pop()
 
+    def _choose(self, pol: Policy, exclude: set[int]) -> int:
+        """Algorithms 4-5 for one decision: the local action ``pol`` takes at the current
+        belief (its best alpha vector's, on the entropy-weighted vectors), none of
+        ``exclude`` (abstract actions that returned without a concrete step at this belief).
+        An abstract action's policy terminates once its target holds
+        ``limits.abstract_arrival`` of its level's belief; the final policy's terminate is
+        overruled below the arrival confidence (docs/run.md, "Arriving")."""
+        local = pol.local
+        term, helper = local.terminate, local.help
+        level_b = self.level_belief(pol.level)
+        arrival = self.limits.abstract_arrival
+        if pol.target is not None and arrival is not None and \
+                self.level_belief(pol.level - 1)[pol.target] >= arrival:
+            return term
+        b = local_belief(level_b, local.states, local.model.n_states)
+        outside = np.delete(level_b, local.states)
+        alphas = entropy_weighted(pol.alphas, local.extra, outside)
+        values = alphas @ b
+        if exclude:
+            values = np.where(np.isin(pol.alpha_actions, list(exclude)), -np.inf, values)
+        a = term if not np.isfinite(values).any() else \
+            int(pol.alpha_actions[int(np.argmax(values))])
+        if a == term and pol is self.final and \
+                self.bottom_belief[self.goal] < self.limits.confidence:
+            # not yet sure enough of having arrived: act on (docs/run.md, "Arriving")
+            a = lookahead(local.model, b, alphas, exclude={term, helper} | exclude)
+            a = term if a < 0 else a
+        return a
+
     def _loop(self, pol: Policy, local: LocalPOMDP, term: int, helper: int | None,
               depth: int) -> Generator[int, int, str]:
         # Local actions (abstract actions) that returned without a concrete step since the
@@ -492,33 +535,14 @@ class PolicyRun:
         # so the policy takes its best other action (docs/run.md, "Executing a policy").
         idle: set[int] = set()
         while True:
-            level_b = self.level_belief(pol.level)
-            b = local_belief(level_b, local.states, local.model.n_states)
-            outside = np.delete(level_b, local.states)
-            alphas = entropy_weighted(pol.alphas, local.extra, outside)
-            values = alphas @ b
-            if idle:
-                values = np.where(np.isin(pol.alpha_actions, list(idle)), -np.inf, values)
-            a = term if not np.isfinite(values).any() else \
-                int(pol.alpha_actions[int(np.argmax(values))])
-            if a == term and pol is self.final and \
-                    self.bottom_belief[self.goal] < self.limits.confidence:
-                # not yet sure enough of having arrived: act on (docs/run.md, "Arriving")
-                a = lookahead(local.model, b, alphas, exclude={term, helper} | idle)
-                a = term if a < 0 else a
+            a = self._choose(pol, idle)
             if a == term:
                 return "terminate"
             if helper is not None and a == helper:
                 return "help"
             level_action = int(local.actions[a])
             if pol.level == depth:
-                if self.steps >= self.max_steps:
-                    raise RunFailure(STEP_BOUND, f"no goal after {self.steps} steps (the step "
-                                     "bound)")
-                name = self.h.bottom.model.actions[level_action]
-                obs = yield level_action
-                self.trace.append(Event(self.steps, "action", pol.level, pol.name, name,
-                                        self.h.bottom.model.observations[obs]))
+                yield from self._step(pol, level_action)
                 idle.clear()
                 continue
             steps_before = self.steps
@@ -527,6 +551,15 @@ class PolicyRun:
                 idle.clear()
             else:
                 idle.add(a)
+
+    def _step(self, pol: Policy, level_action: int) -> Generator[int, int, None]:
+        """One concrete action, chosen by ``pol``: yielded, and its observation traced."""
+        if self.steps >= self.max_steps:
+            raise RunFailure(STEP_BOUND, f"no goal after {self.steps} steps (the step bound)")
+        obs = yield level_action
+        self.trace.append(Event(self.steps, "action", pol.level, pol.name,
+                                self.h.bottom.model.actions[level_action],
+                                self.h.bottom.model.observations[obs]))
 
 
 class HierarchicalPolicy(PolicyRun):
@@ -543,7 +576,10 @@ class HierarchicalPolicy(PolicyRun):
         up."""
         i = 0
         while i < len(self.policies):
-            outcome = yield from self._execute(self.policies[i])
+            if self.limits.interrupt:
+                outcome = yield from self._interrupting(self.policies[i])
+            else:
+                outcome = yield from self._execute(self.policies[i])
             self.trace.append(Event(self.steps, outcome, self.policies[i].level,
                                     self.policies[i].name))
             if outcome == "terminate":
@@ -554,9 +590,44 @@ class HierarchicalPolicy(PolicyRun):
         self.trace.append(Event(self.steps, "done", self.h.sst.depth, self.policies[-1].name))
 
 
+    def _interrupting(self, top: Policy) -> Generator[int, int, str]:
+        """Run the request's policy ``top`` with its abstract actions interrupted: at every
+        concrete step the chain of decisions is made again from ``top`` down (``top``
+        chooses an action; an abstract action's policy chooses one of its own; ... down to a
+        concrete action), so an abstract action lasts while the policy that chose it would
+        choose it again. Within one decision, an abstract action whose own policy terminates
+        (or asks for help) is left out and its parent chooses again, as
+        :meth:`_loop` does for one that returned without a step. Returns ``top``'s
+        ``terminate`` or ``help``."""
+        depth = self.h.sst.depth
+        while True:
+            chain, chosen, exclude = [top], [], [set()]
+            while True:
+                pol = chain[-1]
+                a = self._choose(pol, exclude[-1])
+                local = pol.local
+                if a == local.terminate or (local.help is not None and a == local.help):
+                    if len(chain) == 1:
+                        self.stack[:] = []
+                        return "terminate" if a == local.terminate else "help"
+                    chain.pop()
+                    exclude.pop()
+                    exclude[-1].add(chosen.pop())
+                    continue
+                level_action = int(local.actions[a])
+                if pol.level == depth:
+                    break
+                chosen.append(a)
+                chain.append(self._aa_policy(pol.level, level_action))
+                exclude.append(set())
+            self.stack[:] = [p.name for p in chain]
+            yield from self._step(chain[-1], level_action)
+
+
 def request(h: Hierarchy, goal: str | int, *, start: str | int | None = None,
             belief=None, max_steps: int | None = None, confidence: float | None = None,
-            cache: dict | None = None) -> HierarchicalPolicy:
+            cache: dict | None = None, interrupt: bool = True,
+            abstract_arrival: float | None = ABSTRACT_ARRIVAL) -> HierarchicalPolicy:
     """A :class:`HierarchicalPolicy` for ``goal`` (a state name, or ``var=value,...``):
     ``act()``, ``observe(o)``, ``belief(level)``, ``done``. The Python API's one entry for a
     request (``khc.plan`` is this function).
@@ -564,6 +635,7 @@ def request(h: Hierarchy, goal: str | int, *, start: str | int | None = None,
     ``start`` (a state) gives a point-mass initial belief; ``belief`` a vector over the
     bottom states (default: uniform). ``confidence``: the belief at the goal the run must
     reach before it ends (default :data:`khc.run.CONFIDENCE`; 0 for the paper's letter).
+    ``interrupt`` and ``abstract_arrival``: how abstract actions end (:class:`RunLimits`).
 
     Raises :class:`khc.errors.UnreachableGoal` when the start (or every state the belief
     holds) cannot reach the goal, and warns (``UserWarning``) when only part of the
@@ -584,5 +656,6 @@ def request(h: Hierarchy, goal: str | int, *, start: str | int | None = None,
     warn_unreachable(h.bottom.model, goal, start=s0,
                      belief=np.full(n, 1.0 / n) if b0 is None else b0)
     limits = RunLimits(max_steps=max_steps or 0,
-                       confidence=CONFIDENCE if confidence is None else confidence)
+                       confidence=CONFIDENCE if confidence is None else confidence,
+                       interrupt=interrupt, abstract_arrival=abstract_arrival)
     return HierarchicalPolicy(h, goal, start=b0, limits=limits, cache=cache)
