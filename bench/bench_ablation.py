@@ -7,12 +7,13 @@ committed bench.
 
 Variants (``khc run`` / ``khc bench`` options, docs/run.md "Executing a policy"):
 
-* ``paper``: ``--no-interrupt --abstract-arrival off``, Algorithm 4 as written (each abstract
-  action runs until its own policy terminates);
-* ``interrupt``: every level decides again at each step (``--abstract-arrival off``);
-* ``arrival``: an abstract action ends once its target holds half of its level's belief
-  (``--no-interrupt``);
-* ``both``: the default.
+* ``paper``: ``--abstract-arrival off``, Algorithm 4 as written (each abstract action runs
+  until its own policy terminates);
+* ``interrupt``: every level decides again at each step (``--interrupt --abstract-arrival
+  off``);
+* ``arrival``: an abstract action ends once its target holds more than half of its level's
+  belief (the default);
+* ``both``: ``--interrupt``.
 
 Each row: HP's success, path relative cost (mean over successful runs, ± the half-width of
 its 95 % interval, 1.96 s/√n), median planning time per request, and where ``--fp`` names a

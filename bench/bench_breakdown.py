@@ -4,15 +4,16 @@ files.
     python bench/bench_breakdown.py ARTEFACT TRACE [TRACE ...]
     python bench/bench_breakdown.py --generate DIR [--sigmas 0.5,1.0] [--runs 60]
         [--planners hp,fp] [--config 2x2x2] [--seed 0] [--confidence 0.95]
-        [--variant both|paper|interrupt|arrival]
+        [--variant both|paper|interrupt|arrival] [--belief known|uniform]
 
 The first form reads traces of runs on the world of ARTEFACT (the true state must be in them:
 the simulator's, or an external environment's ``"state"``) and prints one row per trace. The
 second generates the bench's world for each σ (``khc gen --config``, seed), compiles it, runs
-each planner on the bench's start/goal pairs (``khc.experiments.draw_pairs``, known start),
+each planner on the bench's start/goal pairs (``khc.experiments.draw_pairs``; a known start,
+or ``--belief uniform`` as set 2),
 writes ``DIR/<planner>-<sigma>.jsonl`` (the lines ``khc run --trace`` writes) and prints the
 breakdown of each; ``--variant`` is how HP ends its abstract actions (``bench_ablation.py``'s
-variants: ``paper`` is Algorithm 4 as written, ``both`` the default).
+variants: ``paper`` is Algorithm 4 as written, ``arrival`` the default).
 
 Every step beyond the shortest path is put under one cause (docs/experiments.md, "Where the
 steps go"). With ``d`` the true distance to the goal (``khc.run.episodes.ShortestPaths``), a
@@ -213,7 +214,7 @@ def read_trace(path: Path) -> list[dict]:
 
 
 def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], config: str,
-             seed: int, confidence: float, variant: str = "both"
+             seed: int, confidence: float, variant: str = "arrival", belief: str = "known"
              ) -> list[tuple[str, World, Path]]:
     """Bench-style runs written as traces (see the module's doc); returns (label, world,
     trace) for each."""
@@ -241,14 +242,14 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
         pairs = draw_pairs(h, runs, seed, key)
         for kind in planners:
             chosen = make_planner(kind, h)
-            rng = np.random.default_rng(seed_of(seed, *key, "known", kind))
+            rng = np.random.default_rng(seed_of(seed, *key, belief, kind))
             path = folder / f"{kind}-{sigma}.jsonl"
             with open(path, "w", encoding="utf-8") as f:
                 for k, (start, goal) in enumerate(pairs):
                     def on_step(policy, stack, action, obs, state, k=k):
                         f.write(json.dumps(step_record(k, policy, stack, action, obs, state))
                                 + "\n")
-                    ep, _ = run_episode(h, goal, start, rng=rng, planner=chosen,
+                    ep, _ = run_episode(h, goal, start, belief=belief, rng=rng, planner=chosen,
                                         limits=limits,
                                         paths=world.paths, on_step=on_step)
                     f.write(json.dumps(outcome_record(k, ep, h.bottom.model)) + "\n")
@@ -267,13 +268,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", default="2x2x2")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--confidence", type=float, default=0.95)
-    ap.add_argument("--variant", default="both", help="how HP ends abstract actions: paper, "
-                    "interrupt, arrival or both (the default)")
+    ap.add_argument("--belief", default="known", choices=("known", "uniform"))
+    ap.add_argument("--variant", default="arrival", help="how HP ends abstract actions: "
+                    "paper, interrupt, arrival (the default) or both")
     args = ap.parse_args(argv)
     if args.generate:
         made = generate(Path(args.generate), args.sigmas.split(","), args.runs,
                         args.planners.split(","), args.config, args.seed, args.confidence,
-                        args.variant)
+                        args.variant, args.belief)
         rows = [breakdown(w, read_trace(p), label) for label, w, p in made]
         levels = made[0][1].depth if made else 0
     else:

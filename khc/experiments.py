@@ -135,7 +135,7 @@ class BenchOptions:
     #: how runs end (:class:`khc.run.policy.RunLimits`): the arrival confidence of every
     #: planner, and how HP's abstract actions end
     confidence: float = CONFIDENCE
-    interrupt: bool = True
+    interrupt: bool = False
     abstract_arrival: float | None = ABSTRACT_ARRIVAL
 
     def compile_options(self) -> dict:

@@ -156,11 +156,12 @@ def test_the_command_line_reads_an_artefact_and_traces(p12, run_khc, tmp_path, c
 
 
 def test_generate_writes_the_traces_of_bench_runs(tmp_path) -> None:
-    """``--generate``: the bench's world and pairs, HP as Algorithm 4 is written and as khc
-    runs it by default, a trace each that the breakdown reads back."""
+    """``--generate``: the bench's world and pairs, HP as Algorithm 4 is written, interrupted,
+    and as khc runs it by default, a trace each that the breakdown reads back."""
     made = B.generate(tmp_path, ["0.2"], 3, ["hp"], "2x2x2", 0, 0.95, "paper")
     made += B.generate(tmp_path / "both", ["0.2"], 3, ["hp"], "2x2x2", 0, 0.95, "both")
-    assert [label for label, _, _ in made] == ["hp σ=0.2", "hp σ=0.2"]
+    made += B.generate(tmp_path / "arrival", ["0.2"], 3, ["hp"], "2x2x2", 0, 0.95)
+    assert [label for label, _, _ in made] == ["hp σ=0.2"] * 3
     for _, world, path in made:
         got = B.breakdown(world, B.read_trace(path), "x")
         assert got.episodes == 3 and got.successes == 3

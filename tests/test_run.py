@@ -218,15 +218,16 @@ def _first_abstract_step(h, **execution):
 
 @pytest.mark.parametrize("interrupt", [True, False])
 def test_an_abstract_action_ends_once_its_target_holds_the_belief(p12, interrupt) -> None:
-    """``abstract_arrival``: an abstract action's policy terminates once its target holds that
-    much of its level's belief, whatever its own alpha vectors say; below it, they decide."""
+    """``abstract_arrival``: an abstract action's policy terminates once its target holds more
+    than that much of its level's belief, whatever its own alpha vectors say; at or below it
+    (a uniform belief over two buildings holds exactly half), they decide."""
     h, _ = p12
     policy = _first_abstract_step(h, interrupt=interrupt)
     aa = policy._aa_policy(*_running_action(policy))
     level_names = h.sst.levels[aa.level - 1].names
     under = np.flatnonzero(h.sst.ancestor_map(aa.level - 1) == aa.target)
     source = np.flatnonzero(h.sst.ancestor_map(aa.level - 1) != aa.target)
-    for share in (0.6, 0.5):
+    for share in (0.6, 0.51):
         b = np.zeros(h.bottom.model.n_states)
         b[under] = share / len(under)
         b[source[0]] += 1.0 - share
@@ -398,11 +399,11 @@ def test_cli_single_run_trace(p12, run_khc, tmp_path) -> None:
 
 
 def test_cli_execution_options(p12, run_khc) -> None:
-    """``--no-interrupt`` and ``--abstract-arrival off`` (Algorithm 4 as written) still reach the
+    """``--interrupt`` and ``--abstract-arrival off`` (Algorithm 4 as written) still reach the
     goal; a bad ``--abstract-arrival`` is a usage error."""
     _, out = p12
-    for extra in (["--no-interrupt"], ["--abstract-arrival", "off"],
-                  ["--no-interrupt", "--abstract-arrival", "0.8"]):
+    for extra in (["--interrupt"], ["--abstract-arrival", "off"],
+                  ["--interrupt", "--abstract-arrival", "0.8"]):
         code, text, err = run_khc("run", str(out), "--goal", "C12", "--start", "C1",
                                   "--format", "json", *extra)
         assert code == 0 and json.loads(text)["success_ratio"] == 1.0, (extra, err)

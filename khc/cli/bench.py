@@ -36,10 +36,11 @@ def register(sub) -> None:
     p.add_argument("--confidence", type=float, default=CONFIDENCE, metavar="P",
                    help="belief at the goal every planner's run must reach before it may end "
                    f"(default {CONFIDENCE}; 0: the paper's letter)")
-    p.add_argument("--no-interrupt", dest="interrupt", action="store_false",
-                   help="HP: run each abstract action until its own policy terminates")
+    p.add_argument("--interrupt", action="store_true",
+                   help="HP: every level decides again at each step (interrupting abstract "
+                   "actions)")
     p.add_argument("--abstract-arrival", default=str(ABSTRACT_ARRIVAL), metavar="P",
-                   help="HP: an abstract action ends once its target holds this much of its "
+                   help="HP: an abstract action ends once its target holds more than this of its "
                    f"level's belief (default {ABSTRACT_ARRIVAL}; 'off')")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(run=run)

@@ -33,12 +33,12 @@ def register(sub) -> None:
     p.add_argument("--confidence", type=float, default=CONFIDENCE, metavar="P",
                    help="belief at the goal a run must reach before it may end (default "
                    f"{CONFIDENCE}; 0: end whenever the bottom policy terminates)")
-    p.add_argument("--no-interrupt", dest="interrupt", action="store_false",
-                   help="HP: run each abstract action until its own policy terminates "
-                   "(Algorithm 4 as written) rather than deciding every level again at each "
-                   "step")
+    p.add_argument("--interrupt", action="store_true",
+                   help="HP: every level decides again at each step, so an abstract action "
+                   "ends as soon as the policy that chose it would choose another (default: it "
+                   "runs until its own policy terminates, Algorithm 4)")
     p.add_argument("--abstract-arrival", default=str(ABSTRACT_ARRIVAL), metavar="P",
-                   help="HP: an abstract action ends once its target holds this much of its "
+                   help="HP: an abstract action ends once its target holds more than this of its "
                    f"level's belief (default {ABSTRACT_ARRIVAL}; 'off': only when its own "
                    "policy terminates)")
     p.add_argument("--env", default="sim", help="'sim' (default), 'stdio' (JSON lines on "

@@ -3,7 +3,8 @@
 #: The belief at the goal a run must reach before it may end (docs/run.md, "Arriving"). Here,
 #: not in ``policy``, so that the CLI can show it without importing numpy.
 CONFIDENCE = 0.95
-#: HP's abstract actions end once their target holds this much of their level's belief
+#: HP's abstract actions end once their target holds more than this share of their level's
+#: belief
 #: (docs/run.md, "Executing a policy"; ``khc run --abstract-arrival``)
 ABSTRACT_ARRIVAL = 0.5
 #: seconds to wait for each reply of an external environment (``khc run --env-timeout``;

@@ -61,14 +61,14 @@ class RunLimits:
     ``terminate`` ends the run only once the belief at the goal is at least this (0: whenever
     it chooses terminate, the paper's letter). ``interrupt``: HP's levels all decide again
     at every concrete step, so an abstract action ends as soon as the policy that chose it
-    would choose another (False: it runs until its own policy terminates, Algorithm 4 as
-    written). ``abstract_arrival``: an abstract action also ends once its target holds at least
-    this much of its level's belief (``None``: only when its own policy terminates)."""
+    would choose another (False, the default: it runs until its own policy terminates,
+    Algorithm 4 as written). ``abstract_arrival``: an abstract action also ends once its target holds more
+    than this share of its level's belief (``None``: only when its own policy terminates)."""
 
     max_steps: int = 0
     bounce: int = 0  # 0: 4 x the number of levels
     confidence: float = CONFIDENCE
-    interrupt: bool = True
+    interrupt: bool = False
     abstract_arrival: float | None = ABSTRACT_ARRIVAL
 
     def __post_init__(self) -> None:
@@ -503,7 +503,7 @@ class PolicyRun:
         """Algorithms 4-5 for one decision: the local action ``pol`` takes at the current
         belief (its best alpha vector's, on the entropy-weighted vectors), none of
         ``exclude`` (abstract actions that returned without a concrete step at this belief).
-        An abstract action's policy terminates once its target holds
+        An abstract action's policy terminates once its target holds more than
         ``limits.abstract_arrival`` of its level's belief; the final policy's terminate is
         overruled below the arrival confidence (docs/run.md, "Arriving")."""
         local = pol.local
@@ -511,7 +511,7 @@ class PolicyRun:
         level_b = self.level_belief(pol.level)
         arrival = self.limits.abstract_arrival
         if pol.target is not None and arrival is not None and \
-                self.level_belief(pol.level - 1)[pol.target] >= arrival:
+                self.level_belief(pol.level - 1)[pol.target] > arrival:
             return term
         b = local_belief(level_b, local.states, local.model.n_states)
         outside = np.delete(level_b, local.states)
@@ -626,7 +626,7 @@ class HierarchicalPolicy(PolicyRun):
 
 def request(h: Hierarchy, goal: str | int, *, start: str | int | None = None,
             belief=None, max_steps: int | None = None, confidence: float | None = None,
-            cache: dict | None = None, interrupt: bool = True,
+            cache: dict | None = None, interrupt: bool = False,
             abstract_arrival: float | None = ABSTRACT_ARRIVAL) -> HierarchicalPolicy:
     """A :class:`HierarchicalPolicy` for ``goal`` (a state name, or ``var=value,...``):
     ``act()``, ``observe(o)``, ``belief(level)``, ``done``. The Python API's one entry for a
