@@ -116,12 +116,19 @@ class World:
 
     def target_of(self, policy: str) -> tuple[int, int]:
         """The node a policy in a trace's ``control`` heads for: an abstract action's target,
-        or a request policy's node (``LP3:S6``)."""
+        a request policy's node (``LP3:S6``; FP's and TLP's final ``FP:C12``), or a TLP leg's
+        building (``TLP:B1->B2``)."""
         if policy in self.aa_targets:
             return self.aa_targets[policy]
         prefix, _, node = policy.partition(":")
-        level = int(prefix[2:])
-        return level, self.sst.levels[level].names.index(node)
+        node = node.rpartition("->")[2]
+        if prefix.startswith("LP") and prefix[2:].isdigit():
+            level = int(prefix[2:])
+            return level, self.sst.levels[level].names.index(node)
+        for level in range(self.depth, 0, -1):       # the deepest level naming it
+            if node in self.sst.levels[level].names:
+                return level, self.sst.levels[level].names.index(node)
+        raise ValueError(f"no node {node!r} for policy {policy!r} in this world")
 
     def right_for_node(self, action: int, s: int, node: tuple[int, int]) -> bool:
         """Whether ``action`` in ``s`` most likely brings the robot nearer the bottom states

@@ -101,6 +101,8 @@ def test_a_policys_target(p12) -> None:
     aa = next(a for a in h.actions if a.level == h.sst.depth - 1)
     assert w.target_of(aa.name) == (aa.level, aa.target)
     assert w.target_of("LP4:C12") == (4, h.sst.levels[4].names.index("C12"))
+    assert w.target_of("FP:C12") == (4, h.sst.levels[4].names.index("C12"))
+    assert w.target_of("TLP:B1->B2") == (1, h.sst.levels[1].names.index("B2"))
     cells = {w.states[i] for i in range(len(w.states))
              if h.sst.ancestor_map(aa.level)[i] == aa.target}
     for s in range(len(w.states)):

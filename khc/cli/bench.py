@@ -337,7 +337,13 @@ def report(rows: list[dict], meta: dict, figures: list[str]) -> str:
         "and its request skeletons; TLP's is solving its building-to-building legs and its "
         "final policies' skeletons. FP has none.",
         "* The same executor and run rules for all: exact Bayes filter, the arrival confidence "
-        "0.95, at most 2 × cells + 20 concrete steps.",
+        f"{o.get('confidence', 0.95):g}, at most 2 × cells + 20 concrete steps. HP's abstract "
+        "actions end when their own policy terminates"
+        + ("" if o.get("abstract_arrival", 0.5) is None else
+           f" or once their target holds more than {o.get('abstract_arrival', 0.5):g} of "
+           "their level's belief")
+        + ("; every level decides again at each step (--interrupt)" if o.get("interrupt")
+           else "") + " (docs/run.md, \"Executing a policy\").",
         "",
         "## Targets",
         "",
