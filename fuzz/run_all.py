@@ -1,7 +1,8 @@
 """Run every fuzz target for a given time, one after the other on one core, and print the
 inputs each tried and whether it found a crash.
 
-    python fuzz/run_all.py --seconds 120 [--runs N] [--only kh_parser,pomdp_reader] [--out DIR]
+    python fuzz/run_all.py --seconds 120 [--runs N] [--max-len BYTES] [--only kh_parser,...]
+        [--out DIR]
 
 Each target runs as ``python fuzz/TARGET.py -max_total_time=S -workers=1`` (libFuzzer through
 atheris; with ``--runs N`` it also stops after N inputs, ``-runs=N``) on the corpus ``DIR/TARGET/corpus`` (seeded from the repository when empty, kept
@@ -22,7 +23,8 @@ HERE = Path(__file__).resolve().parent
 TARGETS = ("kh_parser", "kh_pipeline", "pomdp_reader", "hpomdp_reader", "lsp_server")
 
 
-def run(target: str, seconds: int, out: Path, runs: int = 0) -> tuple[int, bool, float, str]:
+def run(target: str, seconds: int, out: Path, runs: int = 0,
+        max_len: int = 0) -> tuple[int, bool, float, str]:
     folder = out / target
     corpus = folder / "corpus"  # kept: a later run goes on from what this one found
     corpus.mkdir(parents=True, exist_ok=True)
@@ -30,7 +32,8 @@ def run(target: str, seconds: int, out: Path, runs: int = 0) -> tuple[int, bool,
     proc = subprocess.run(
         [sys.executable, str(HERE / f"{target}.py"), f"-max_total_time={seconds}",
          "-workers=1", "-print_final_stats=1", f"-artifact_prefix={folder}/", str(corpus)]
-        + ([f"-runs={runs}"] if runs > 0 else []),
+        + ([f"-runs={runs}"] if runs > 0 else [])
+        + ([f"-max_len={max_len}"] if max_len > 0 else []),
         capture_output=True, text=True, cwd=HERE.parent)
     took = time.perf_counter() - t0
     log = proc.stdout + proc.stderr
@@ -50,6 +53,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=int, default=60, help="time per target (default 60)")
     ap.add_argument("--runs", type=int, default=0,
                     help="also stop each target after this many inputs (default: time only)")
+    ap.add_argument("--max-len", type=int, default=0,
+                    help="longest input in bytes (default: 64 KiB, fuzz/common.py MAX_BYTES)")
     ap.add_argument("--only", default="", help="comma-separated targets (default: all)")
     ap.add_argument("--out", default="fuzz-out", help="where logs and crashes go")
     args = ap.parse_args()
@@ -62,7 +67,7 @@ def main() -> int:
     any_crash = False
     print(f"{'target':<15} {'inputs tried':>12} {'seconds':>8} {'per s':>7}  result")
     for t in targets:
-        n, crashed, took, note = run(t, args.seconds, out, args.runs)
+        n, crashed, took, note = run(t, args.seconds, out, args.runs, args.max_len)
         any_crash |= crashed
         print(f"{t:<15} {n:>12,} {took:>8.0f} {n / max(took, 1e-9):>7.0f}  "
               f"{note or 'no crash'}", flush=True)
