@@ -5,8 +5,8 @@ inputs each tried and whether it found a crash.
         [--out DIR]
 
 Each target runs as ``python fuzz/TARGET.py -max_total_time=S -workers=1`` (libFuzzer through
-atheris; with ``--runs N`` it also stops after N inputs, ``-runs=N``) on the corpus ``DIR/TARGET/corpus`` (seeded from the repository when empty, kept
-between runs); a crashing input is written to ``DIR/TARGET/crash-*`` and the run of that
+atheris; with ``--runs N`` it also stops after N inputs, ``-runs=N``) on the corpus
+``DIR/TARGET/corpus`` (seeded from the repository when empty, kept between runs); a crashing input is written to ``DIR/TARGET/crash-*`` and the run of that
 target stops there (rerun it to go on). Exit status 1 when any target crashed.
 """
 

@@ -62,8 +62,9 @@ class RunLimits:
     it chooses terminate, the paper's letter). ``interrupt``: HP's levels all decide again
     at every concrete step, so an abstract action ends as soon as the policy that chose it
     would choose another (False, the default: it runs until its own policy terminates,
-    Algorithm 4 as written). ``abstract_arrival``: an abstract action also ends once its target holds more
-    than this share of its level's belief (``None``: only when its own policy terminates)."""
+    Algorithm 4 as written). ``abstract_arrival``: an abstract action also ends once its
+    target holds more than this share of its level's belief (``None``: only when its own
+    policy terminates)."""
 
     max_steps: int = 0
     bounce: int = 0  # 0: 4 x the number of levels
@@ -508,11 +509,11 @@ class PolicyRun:
         overruled below the arrival confidence (docs/run.md, "Arriving")."""
         local = pol.local
         term, helper = local.terminate, local.help
-        level_b = self.level_belief(pol.level)
         arrival = self.limits.abstract_arrival
         if pol.target is not None and arrival is not None and \
                 self.level_belief(pol.level - 1)[pol.target] > arrival:
             return term
+        level_b = self.level_belief(pol.level)
         b = local_belief(level_b, local.states, local.model.n_states)
         outside = np.delete(level_b, local.states)
         alphas = entropy_weighted(pol.alphas, local.extra, outside)
@@ -588,7 +589,6 @@ class HierarchicalPolicy(PolicyRun):
                 i = max(i - 1, 0)
             self._check_bounces()
         self.trace.append(Event(self.steps, "done", self.h.sst.depth, self.policies[-1].name))
-
 
     def _interrupting(self, top: Policy) -> Generator[int, int, str]:
         """Run the request's policy ``top`` with its abstract actions interrupted: at every
