@@ -112,6 +112,8 @@ QUOTE = 80
 #: perhaps a state's; an environment that sends a line without end is refused at this length
 #: rather than read into memory for ever
 MAX_REPLY = 1 << 20
+#: how much an environment's output is read at a time
+_CHUNK = 1 << 16
 
 
 class ReplyTooLong(ValueError):
@@ -129,11 +131,11 @@ class _Lines:
     text stream's decoding error: it used to kill the thread with a traceback, and khc then
     waited the whole timeout for a reply already refused; :class:`ReplyTooLong`).
 
-    A stream with a file descriptor is read from it with ``os.read``, and split into lines
-    here: the thread then holds no lock of Python's file objects while it waits. A thread
-    waiting in ``sys.stdin.buffer.readline`` made the interpreter abort at exit ("could not
-    acquire lock for <stdin> at interpreter shutdown") whenever the robot that started khc
-    kept its pipe open after the run."""
+    Both kinds of stream are read in chunks and split into lines here; one with a file
+    descriptor is read from it with ``os.read``, so that the thread holds no lock of Python's
+    file objects while it waits. A thread waiting in ``sys.stdin.buffer.readline`` made the
+    interpreter abort at exit ("could not acquire lock for <stdin> at interpreter shutdown")
+    whenever the robot that started khc kept its pipe open after the run."""
 
     def __init__(self, reader: IO) -> None:
         self.queue: queue.Queue = queue.Queue()
@@ -141,42 +143,33 @@ class _Lines:
             fd = reader.fileno()
         except (AttributeError, OSError, ValueError):  # io.StringIO and the like
             fd = None
-        pump = self._pump if fd is None else self._pump_fd
-        self.thread = threading.Thread(target=pump, args=(reader if fd is None else fd,),
-                                       daemon=True, name="khc-env-reader")
+        read = (lambda: reader.read(_CHUNK)) if fd is None else (lambda: os.read(fd, _CHUNK))
+        self.thread = threading.Thread(target=self._pump, args=(read,), daemon=True,
+                                       name="khc-env-reader")
         self.thread.start()
 
-    def _pump_fd(self, fd: int) -> None:
-        pending = b""
+    def _pump(self, read) -> None:
+        """Read chunks with ``read`` (bytes from a file descriptor, or a stream's text) until
+        the end, and queue the lines, at most :data:`MAX_REPLY` long each."""
+        pending = None
         try:
-            while chunk := os.read(fd, 1 << 16):
-                pending += chunk
-                *lines, pending = pending.split(b"\n")
+            while chunk := read():
+                newline = b"\n" if isinstance(chunk, bytes) else "\n"
+                pending = chunk if pending is None else pending + chunk
+                *lines, pending = pending.split(newline)
                 for line in lines:
                     if len(line) >= MAX_REPLY:
                         self.queue.put(ReplyTooLong(line[:QUOTE]))
                         return
-                    self.queue.put(line + b"\n")
+                    self.queue.put(line + newline)
                 if len(pending) > MAX_REPLY:
                     self.queue.put(ReplyTooLong(pending[:QUOTE]))
                     return
-        except OSError as exc:
+        except (OSError, ValueError) as exc:     # UnicodeDecodeError is a ValueError
             self.queue.put(exc)
             return
         if pending:                                     # a last line without its newline
             self.queue.put(pending)
-        self.queue.put(None)
-
-    def _pump(self, reader: IO) -> None:
-        try:
-            while line := reader.readline(MAX_REPLY + 1):
-                if len(line) > MAX_REPLY:
-                    self.queue.put(ReplyTooLong(line[:QUOTE]))
-                    return
-                self.queue.put(line)
-        except (OSError, ValueError) as exc:     # UnicodeDecodeError is a ValueError
-            self.queue.put(exc)
-            return
         self.queue.put(None)
 
     def get(self, timeout: float):
