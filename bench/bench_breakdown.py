@@ -88,7 +88,7 @@ class World:
     action's most likely successor of every state."""
 
     def __init__(self, h) -> None:
-        from khc.run.episodes import ShortestPaths
+        from khc.run.episodes import ShortestPaths, most_likely_successors
 
         model = h.bottom.model
         self.depth = h.sst.depth
@@ -100,11 +100,9 @@ class World:
         #: each abstract action's target node (level, index), by name
         self.aa_targets = {a.name: (a.level, a.target) for a in h.actions}
         self._to_node: dict[tuple[int, int], np.ndarray] = {}
-        # next_of[a][s]: the most likely successor of s under a
-        self.next_of = []
-        for T in model.T:
-            dense = T.toarray() if hasattr(T, "toarray") else np.asarray(T)
-            self.next_of.append(dense.argmax(axis=1))
+        #: next_of[a][s]: the most likely successor of s under a (what the shortest paths
+        #: count as a step)
+        self.next_of = [most_likely_successors(T) for T in model.T]
 
     def distance(self, s: int, goal: int) -> float:
         return self.paths(s, goal)

@@ -19,29 +19,39 @@ from khc.pomdp.model import POMDP
 from khc.run import FAILURES
 
 
+def most_likely_successors(t) -> np.ndarray:
+    """Each state's most likely successor under one action's transition matrix ``t`` (the
+    first of equally likely ones, in the row's stored order, as ``np.argmax`` chooses); the
+    state itself where its row is empty. Vectorised over the rows: a Python loop over the
+    states took ~0.3 s at 10,000 cells, before any request."""
+    m = sp.csr_array(t)
+    n = m.shape[0]
+    out = np.arange(n, dtype=np.int64)
+    counts = np.diff(m.indptr)
+    owned = np.flatnonzero(counts > 0)                 # the states with a successor
+    if not len(owned):
+        return out
+    row_of = np.repeat(np.arange(n), counts)
+    best = np.maximum.reduceat(m.data, m.indptr[owned])
+    top = np.zeros(n)
+    top[owned] = best
+    # the first stored entry of each row equal to the row's maximum
+    at = np.flatnonzero(m.data == top[row_of])
+    first = at[np.unique(row_of[at], return_index=True)[1]]
+    out[owned] = m.indices[first]
+    return out
+
+
 def most_likely_graph(model: POMDP) -> sp.csr_array:
-    """One edge from each state to each action's most likely successor, where that is another
-    state (the first of equally likely ones, in the row's stored order). Vectorised over the
-    rows of every action: a Python loop over the states took ~0.3 s at 10,000 cells, before
-    any request."""
+    """One edge from each state to each action's most likely successor
+    (:func:`most_likely_successors`), where that is another state."""
     n = model.n_states
+    states = np.arange(n, dtype=np.int64)
     rows, cols = [], []
     for t in model.T:
-        m = sp.csr_array(t)
-        counts = np.diff(m.indptr)
-        owned = np.flatnonzero(counts > 0)                 # the states with a successor
-        if not len(owned):
-            continue
-        row_of = np.repeat(np.arange(n), counts)
-        best = np.maximum.reduceat(m.data, m.indptr[owned])
-        top = np.zeros(n)
-        top[owned] = best
-        # the first stored entry of each row equal to the row's maximum (np.argmax's choice)
-        at = np.flatnonzero(m.data == top[row_of])
-        first = at[np.unique(row_of[at], return_index=True)[1]]
-        j = m.indices[first].astype(np.int64)
-        keep = j != owned
-        rows.append(owned[keep])
+        j = most_likely_successors(t)
+        keep = j != states
+        rows.append(states[keep])
         cols.append(j[keep])
     r = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
     c = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
