@@ -12,7 +12,8 @@ from pathlib import Path
 
 
 def register(sub) -> None:
-    from khc.run import ABSTRACT_ARRIVAL, CONFIDENCE
+    from khc.cli.run import add_abstract_action_args
+    from khc.run import CONFIDENCE
 
     p = sub.add_parser("bench", help="run the paper's experiments: HP against FP and TLP",
                        description="Generate each configuration of the paper's table, compile "
@@ -36,12 +37,7 @@ def register(sub) -> None:
     p.add_argument("--confidence", type=float, default=CONFIDENCE, metavar="P",
                    help="belief at the goal every planner's run must reach before it may end "
                    f"(default {CONFIDENCE}; 0: the paper's letter)")
-    p.add_argument("--interrupt", action="store_true",
-                   help="HP: every level decides again at each step (interrupting abstract "
-                   "actions)")
-    p.add_argument("--abstract-arrival", default=str(ABSTRACT_ARRIVAL), metavar="P",
-                   help="HP: an abstract action ends once its target holds more than this of its "
-                   f"level's belief (default {ABSTRACT_ARRIVAL}; 'off')")
+    add_abstract_action_args(p)
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(run=run)
 

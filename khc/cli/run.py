@@ -10,7 +10,7 @@ import numpy as np
 
 
 def register(sub) -> None:
-    from khc.run import ABSTRACT_ARRIVAL, CONFIDENCE, REPLY_TIMEOUT
+    from khc.run import CONFIDENCE, REPLY_TIMEOUT
 
     p = sub.add_parser("run", help="plan and act on a task request with a compiled hierarchy",
                        description="Build the hierarchical policy for a goal (paper Algorithm 2) "
@@ -33,14 +33,7 @@ def register(sub) -> None:
     p.add_argument("--confidence", type=float, default=CONFIDENCE, metavar="P",
                    help="belief at the goal a run must reach before it may end (default "
                    f"{CONFIDENCE}; 0: end whenever the bottom policy terminates)")
-    p.add_argument("--interrupt", action="store_true",
-                   help="HP: every level decides again at each step, so an abstract action "
-                   "ends as soon as the policy that chose it would choose another (default: it "
-                   "runs until its own policy terminates, Algorithm 4)")
-    p.add_argument("--abstract-arrival", default=str(ABSTRACT_ARRIVAL), metavar="P",
-                   help="HP: an abstract action ends once its target holds more than this of its "
-                   f"level's belief (default {ABSTRACT_ARRIVAL}; 'off': only when its own "
-                   "policy terminates)")
+    add_abstract_action_args(p)
     p.add_argument("--env", default="sim", help="'sim' (default), 'stdio' (JSON lines on "
                    "stdin/stdout), or a command to start an environment process")
     p.add_argument("--env-timeout", type=float, default=None, metavar="S",
@@ -189,6 +182,21 @@ def _stepper(h, out, trace, episode: int, verbose: bool):
             shown[0] = len(policy.trace)
 
     return on_step
+
+
+def add_abstract_action_args(p) -> None:
+    """``--interrupt`` and ``--abstract-arrival``: how HP's abstract actions end (``khc run``
+    and ``khc bench``; :class:`khc.run.policy.RunLimits`)."""
+    from khc.run import ABSTRACT_ARRIVAL
+
+    p.add_argument("--interrupt", action="store_true",
+                   help="HP: every level decides again at each step, so an abstract action "
+                   "ends as soon as the policy that chose it would choose another (default: it "
+                   "runs until its own policy terminates, Algorithm 4)")
+    p.add_argument("--abstract-arrival", default=str(ABSTRACT_ARRIVAL), metavar="P",
+                   help="HP: an abstract action ends once its target holds more than this of its "
+                   f"level's belief (default {ABSTRACT_ARRIVAL}; 'off': only when its own "
+                   "policy terminates)")
 
 
 def abstract_arrival_arg(text: str) -> float | None:
