@@ -7,6 +7,7 @@ fails early never pays for clingo or scipy.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -108,9 +109,7 @@ def state_space_refusal(kb) -> Diagnostic | None:
 
     counts = {v: len(kb.sorts[var.sort].values or ()) for v, var in kb.variables.items()
               if var.sort in kb.sorts}
-    product = 1
-    for n in counts.values():
-        product *= n
+    product = math.prod(counts.values())
     if not counts or product <= MAX_PRODUCT:
         return None
     first = next(iter(kb.variables.values()))

@@ -71,8 +71,9 @@ def weigh(kb: K.KB, diagram: Diagram, discount: float = 0.95) -> WeighResult:
     product = int(np.prod(sizes, dtype=np.int64)) if sizes else 0
     anchor = kb.variables[variables[0]].span if variables else Span(kb.path, 1, 1, 1, 2)
     if product > MAX_PRODUCT:
-        diags.append(Diagnostic.make(D.STATE_SPACE_TOO_LARGE, f"the state space has {product:,} states, "
-                                     f"more than khc enumerates ({MAX_PRODUCT:,})", anchor))
+        diags.append(Diagnostic.make(D.STATE_SPACE_TOO_LARGE, f"the state space has "
+                                     f"{product:,} states, more than khc enumerates "
+                                     f"({MAX_PRODUCT:,})", anchor))
         return WeighResult(None, tuple(diags))
     digits = np.stack(np.unravel_index(np.arange(product, dtype=np.int64), sizes), axis=1) \
         if product else np.zeros((0, len(sizes)), dtype=np.int64)
