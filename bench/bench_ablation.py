@@ -26,6 +26,7 @@ HP's initialisation (the compile) is the same in every variant and not re-measur
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -95,8 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     configs = [c for c in configurations(sets, sigmas) if c.set in (1, 2)]
 
     def only(planner: str) -> list:
-        return [c.__class__(c.set, c.section, c.room, c.building, c.sigma, c.belief,
-                            (planner,)) for c in configs]
+        return [dataclasses.replace(c, planners=(planner,)) for c in configs]
 
     from khc.cli import _loops
 

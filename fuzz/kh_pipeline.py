@@ -1,6 +1,6 @@
 """atheris target: bytes → a ``.kh`` world → parse, check and, for a world that checks clean,
-lower, ground (clingo) and weigh: what ``khc lint`` does. Seeded with the worlds that check
-clean, so numbers, names and pairs mutate into worlds that reach grounding.
+lower, ground (clingo) and weigh: what ``khc lint`` does. Seeded with every ``.kh`` of the
+repository, as ``kh_parser``: those that check clean mutate into worlds that reach grounding.
 ``python fuzz/kh_pipeline.py -max_total_time=60 -workers=1``."""
 
 import sys
