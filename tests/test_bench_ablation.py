@@ -1,0 +1,44 @@
+"""``bench/bench_ablation.py`` (issue 21, docs/experiments.md "Ablation"): its intervals, its
+variants as the run options they name, and a short run printing a row per variant."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+
+import bench_ablation as A  # noqa: E402
+
+
+def test_intervals() -> None:
+    row = {"runs": 100, "success_ratio": 0.9, "path_relative_cost_std": 0.5}
+    assert A.interval(row) == pytest.approx(1.96 * 0.5 / math.sqrt(90))
+    lo, hi = A.success_interval(row)
+    assert lo < 0.9 < hi and lo == pytest.approx(0.8256, abs=1e-3)
+    lo, hi = A.success_interval({"runs": 233, "success_ratio": 1.0})
+    assert hi == pytest.approx(1.0) and lo == pytest.approx(0.9838, abs=1e-3)
+    assert math.isnan(A.interval({"runs": 10, "success_ratio": 0.1,
+                                  "path_relative_cost_std": 0.0}))
+
+
+def test_variants_are_the_run_options() -> None:
+    from khc.experiments import BenchOptions
+    from khc.run import ABSTRACT_ARRIVAL
+
+    default = BenchOptions()
+    assert A.VARIANTS["arrival"] == {"interrupt": default.interrupt,
+                                     "abstract_arrival": ABSTRACT_ARRIVAL}
+    assert A.VARIANTS["paper"] == {"interrupt": False, "abstract_arrival": None}
+    assert {v["interrupt"] for v in A.VARIANTS.values()} == {True, False}
+
+
+def test_a_short_run_prints_a_row_per_variant(capsys) -> None:
+    assert A.main(["--runs", "2", "--sets", "1", "--sigmas", "0.2",
+                   "--variants", "paper,arrival", "--fp", ""]) == 0
+    rows = [x for x in capsys.readouterr().out.splitlines() if x.startswith("| 1 | 0.2 |")]
+    assert [r.split("|")[3].strip() for r in rows] == ["paper", "arrival"]
