@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from khc.errors import UsageError
     from khc.run import REPLY_TIMEOUT
     from khc.run.env import EnvironmentFailure, JsonLinesEnvironment
-    from khc.run.episodes import ShortestPaths, outcome_record, summarise
+    from khc.run.episodes import ShortestPaths, outcome_record, sample_start, summarise
     from khc.run.policy import RunLimits, goal_index
     from khc.run.reachable import request_reach
     from khc.run.runner import run_episode
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     verbose = args.episodes == 1 and args.format == "text"
     # the first episode's start, and its line, before the planner's initialisation and the
     # loading of the solver's loops (~1 s): the run says what it does at once (docs/run.md)
-    first = start if start is not None else _sample_start(rng, reach.able, goal, paths)
+    first = start if start is not None else sample_start(rng, reach.able, goal, paths)
     if verbose:
         _announce(model, goal, first, belief, out)
     for_run(h.options)                      # never waits for the compiled loops' first build
@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         for k in range(args.episodes):
             s0 = first if k == 0 else \
-                start if start is not None else _sample_start(rng, reach.able, goal, paths)
+                start if start is not None else sample_start(rng, reach.able, goal, paths)
             env = None
             if args.env == "stdio":
                 env = JsonLinesEnvironment.stdio(model, timeout)
@@ -218,15 +218,6 @@ def abstract_arrival_arg(text: str) -> float | None:
 def _argmax_name(policy, level: int) -> str:
     b = policy.level_belief(level)
     return policy.h.sst.levels[level].names[int(np.argmax(b))]
-
-
-def _sample_start(rng, able: np.ndarray, goal: int, paths) -> int:
-    """A start with a shortest path to the goal, else one that can reach it at all."""
-    d = paths.to(goal)
-    candidates = np.flatnonzero(np.isfinite(d) & (d > 0))
-    if not len(candidates):
-        candidates = np.flatnonzero(able & (np.arange(len(able)) != goal))
-    return int(rng.choice(candidates)) if len(candidates) else goal
 
 
 def _belief_file(path: str, model) -> np.ndarray:

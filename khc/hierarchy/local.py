@@ -259,7 +259,7 @@ class LocalSkeleton:
             # a request's goal is among the children: only terminate's rewards depend on it
             # (eq:help-R-mod-1), the rest is the same for every goal of the sibling group
             R = self._request_rewards(rewards).copy()
-            R[term, :n + 1, :] = np.where(is_goal[:n + 1], rewards.plus, rewards.minus)[:, None]
+            R[term, :n + 1, :] = terminate_rewards(is_goal[:n + 1], rewards)[:, None]
         else:
             R = _rewards(level, self.acts, states, self.local_pos, self.n_children, is_goal,
                          rewards, nA, nS, local_policy, helper)
@@ -443,6 +443,35 @@ def _rows(m, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return local_rows, m.indices[idx].astype(np.int64), m.data[idx]
 
 
+def terminate_rewards(is_goal: np.ndarray, rw: Rewards) -> np.ndarray:
+    """A request's ``terminate`` from each state (``eq:help-R-mod-1``): ``R+`` at the goal,
+    ``R-`` anywhere else (``extra`` included). Its local policies and the episodes of
+    :mod:`khc.gym` (where ``terminate`` is the agent's declaration of arrival) share it."""
+    return np.where(is_goal, rw.plus, rw.minus)
+
+
+def punished_rows(level: LevelModel, a: np.ndarray, states: np.ndarray, local_pos: np.ndarray,
+                  nS: int, rw: Rewards) -> np.ndarray:
+    """``(len(a), nS)``: where taking level action ``a[k]`` in local state ``s`` costs ``R-``
+    whatever follows, in place of the step cost (``eq:aa-r-7``). An abstract action (one
+    with a source node, ``eq:aa-r-8``) is punished in every row but its source's own; a
+    concrete one where it cannot be executed (with ``nonexec_penalty``). The local POMDPs'
+    rewards (:func:`_rewards`) and the task rewards of :mod:`khc.gym` (the bottom level, every
+    state local) both read it."""
+    n = len(states)
+    bad = np.zeros((len(a), nS), dtype=bool)
+    src = level.source[a]
+    has_src = src >= 0
+    bad[has_src] = True
+    src_local = np.where(has_src, local_pos[np.maximum(src, 0)], -1)
+    own = np.flatnonzero(src_local >= 0)
+    bad[own, src_local[own]] = False
+    if rw.nonexec_penalty and level.nonexec is not None:
+        free = np.flatnonzero(~has_src)
+        bad[free, :n] = level.nonexec[a[free]][:, states]
+    return bad
+
+
 def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, local_pos: np.ndarray,
              n_children: int, is_goal: np.ndarray, rw: Rewards, nA: int, nS: int,
              local_policy: bool = False, helper: int | None = None) -> np.ndarray:
@@ -462,24 +491,12 @@ def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, local_pos: 
         a = np.asarray(acts, dtype=np.int64)
         Rm = R[:m]
         Rm[:] = rw.step                                                  # eq:aa-r-7
-        # rows punished whatever follows: with a source node (eq:aa-r-8), every row but the
-        # source's own; without one, the states where the action cannot be executed
-        bad = np.zeros((m, nS), dtype=bool)
-        src = level.source[a]
-        has_src = src >= 0
-        bad[has_src] = True
-        src_local = np.where(has_src, local_pos[np.maximum(src, 0)], -1)
-        own = np.flatnonzero(src_local >= 0)
-        bad[own, src_local[own]] = False
-        if rw.nonexec_penalty and level.nonexec is not None:
-            free = np.flatnonzero(~has_src)
-            bad[free, :n] = level.nonexec[a[free]][:, states]
-        Rm[bad] = rw.minus
+        Rm[punished_rows(level, a, states, local_pos, nS, rw)] = rw.minus
         Rm[:, :, avoid] = rw.minus                                       # eq:aa-r-3
         Rm[:, :, x_extra] = rw.minus                                     # eq:aa-r-4
         Rm[:, x_extra, :] = rw.minus                                     # eq:aa-r-5
     if local_policy:                                                      # eq:help-R-mod-1
-        R[term, :n + 1, :] = np.where(is_goal[:n + 1], rw.plus, rw.minus)[:, None]
+        R[term, :n + 1, :] = terminate_rewards(is_goal[:n + 1], rw)[:, None]
     else:                                                                 # eq:aa-r-1-2
         R[term, :n + 1, :] = np.where(in_children[:n + 1], rw.minus, rw.plus)[:, None]
     R[term, x_g, :] = rw.plus                                             # eq:aa-r-6

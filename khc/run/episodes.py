@@ -76,6 +76,19 @@ class ShortestPaths:
         return float(self.to(goal)[s])
 
 
+def sample_start(rng: np.random.Generator, able: np.ndarray, goal: int,
+                 paths: ShortestPaths) -> int:
+    """An episode's start when none is given (``khc run`` without ``--start``, and
+    :mod:`khc.gym`): a state with a shortest path to the goal, else one that can reach it at
+    all (``able``, :func:`khc.run.reachable.request_reach`), drawn with ``rng``. One draw
+    from the generator the episode's steps then use, so a seed fixes the whole run."""
+    d = paths.to(goal)
+    candidates = np.flatnonzero(np.isfinite(d) & (d > 0))
+    if not len(candidates):
+        candidates = np.flatnonzero(able & (np.arange(len(able)) != goal))
+    return int(rng.choice(candidates)) if len(candidates) else goal
+
+
 @dataclass(frozen=True, slots=True)
 class Episode:
     """One run's outcome. It is a success exactly when it has no ``failure``: an unsuccessful
