@@ -95,7 +95,7 @@ def test_spaces_and_names(p12) -> None:
     assert info["action"] == "up" and env.observation_names[obs] == info["observation"]
 
 
-# ---- seeds ----------------------------------------------------------------------------------------
+# ---- seeds ---------------------------------------------------------------------------------------
 def test_same_seed_same_episode_and_khc_runs_generator(p12) -> None:
     """Two environments reset with one seed and given the same actions give the same
     observations, rewards and infos; np_random is the generator khc run makes for --seed
@@ -130,7 +130,7 @@ def test_reset_without_a_seed_goes_on_with_the_generator(p12) -> None:
     assert [env.reset()[1]["start"] for _ in range(5)] == first
 
 
-# ---- the same episodes as khc run -------------------------------------------------------------------
+# ---- the same episodes as khc run ----------------------------------------------------------------
 @pytest.mark.parametrize("belief", ["known", "uniform"])
 def test_hp_through_the_env_is_khc_run(p12, run_khc, tmp_path, belief) -> None:
     """HP through the environment (PolicyAgent: it sees the start where the belief is known,
@@ -273,7 +273,7 @@ def test_example_prints_both_returns(p12) -> None:
     assert float(hp[3]) > float(rnd[3])
 
 
-# ---- gymnasium is optional ------------------------------------------------------------------------
+# ---- gymnasium is optional -----------------------------------------------------------------------
 def test_missing_gymnasium_is_a_clear_error(monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "gymnasium", None)     # import gymnasium now fails
     monkeypatch.delitem(sys.modules, "khc.gym")
