@@ -124,7 +124,6 @@ class KhcEnv(gymnasium.Env):
         self.action_space = spaces.Discrete(len(self.action_names))
         self.observation_space = spaces.Discrete(len(self.observation_names))
         self.rewards = task_rewards(h, self.goal)
-        self.reward_range = (float(self.rewards.min()), float(self.rewards.max()))
         self._obs_index = {o: i for i, o in reversed(list(enumerate(model.observations)))}
         self._paths: ShortestPaths | None = None       # built at the first drawn start
         self._sim: Simulator | None = None
