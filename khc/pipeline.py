@@ -124,13 +124,16 @@ def _own(diags, root: str) -> list[Diagnostic]:
 
 
 def lint_file(path: str | Path, *, text: str | None = None, ground: bool = True,
-              on_checked: Callable[[Loaded, CheckResult], None] | None = None
+              on_checked: Callable[[Loaded, CheckResult], None] | None = None,
+              on_grounded: Callable[[BottomResult], None] | None = None
               ) -> tuple[Diagnostic, ...]:
     """Every diagnostic for one file: the checker's, and for a world that checks clean, those
     of grounding and weighing too (unless ``ground=False``).
 
     ``on_checked(loaded, checked)`` is called once the check stage is done, before grounding
-    (the language server publishes the checker's diagnostics early and indexes the files)."""
+    (the language server publishes the checker's diagnostics early and indexes the files);
+    ``on_grounded(result)`` with the grounding's result where there was one (the server keeps
+    its hierarchy, which rules may have derived, for hovers)."""
     loaded = load(path, text)
     checked = check_loaded(loaded)
     if on_checked is not None:
@@ -138,4 +141,7 @@ def lint_file(path: str | Path, *, text: str | None = None, ground: bool = True,
     kb = checked.kb
     if not ground or kb is None or kb.kind != "world" or not kb.variables or not kb.actions:
         return checked.diagnostics
-    return bottom_pomdp(path, text=text, checked=checked, loaded=loaded).diagnostics
+    result = bottom_pomdp(path, text=text, checked=checked, loaded=loaded)
+    if on_grounded is not None:
+        on_grounded(result)
+    return result.diagnostics

@@ -71,15 +71,65 @@ def _entries_text(ix: Index, kb: K.KB | None, action: str, kind: str) -> list[st
     return out
 
 
-def hover(ix: Index, kb: K.KB | None, occ: Occ) -> str | None:
-    """Markdown saying what the name at ``occ`` is."""
+#: at most this many items in one hover list (a building's cells, a cell's pairs)
+_LIST_MAX = 12
+
+
+def _listed(items: list[str]) -> str:
+    shown = ", ".join(f"`{x}`" for x in items[:_LIST_MAX])
+    return shown + (f" and {len(items) - _LIST_MAX} more" if len(items) > _LIST_MAX else "")
+
+
+def _place(ix: Index, d: Decl, parent: dict | None) -> list[str]:
+    """Where a value sits in the world: its hierarchy path up to the top (``C12`` in ``S6``
+    in ``R3`` in ``B2``), what an abstract value holds, and its neighbours, the pairs of every
+    relation between two values of its sort (``is_above``, ``is_at_right``: both directions).
+
+    ``parent`` is the grounded hierarchy (child → parent) where the server has one, which
+    also covers pairs that rules derive; otherwise the hierarchy's ``pairs`` as written."""
+    out: list[str] = []
+    if ix.hierarchy is not None:
+        var, rel = ix.hierarchy
+        up = parent or ix.parents()
+        path, seen = [d.name], {d.name}
+        while path[-1] in up and up[path[-1]] not in seen:  # (a cycle is the checker's)
+            seen.add(up[path[-1]])
+            path.append(up[path[-1]])
+        children = [c for c, p in up.items() if p == d.name]
+        if len(path) > 1 or children:
+            out.append(f"hierarchy of `{var}` (by `{rel}`): "
+                       + " in ".join(f"`{x}`" for x in path)
+                       + (f"; holds {_listed(children)}" if children else ""))
+    if d.sort is not None:
+        hier_rel = ix.hierarchy[1] if ix.hierarchy else None
+        lines = []
+        for rel, sig in ix.signatures.items():
+            if rel == hier_rel or sig != (d.sort, d.sort):
+                continue
+            here = [t for t in ix.pairs.get(rel, ()) if len(t) == 2 and d.name in t]
+            if here:
+                lines.append(f"- `{rel}`: " + _listed([f"({a}, {b})" for a, b in here]))
+        if lines:
+            out += [""] * bool(out) + ["neighbours (the pairs it is in):"]
+            out.extend(lines)
+    return out
+
+
+def hover(ix: Index, kb: K.KB | None, occ: Occ, parent: dict | None = None) -> str | None:
+    """Markdown saying what the name at ``occ`` is; for a value, also where it sits in the
+    world (``parent``: the grounded hierarchy, see :func:`_place`)."""
     decls = ix.resolve(occ)
     if not decls:
         return None
     d = decls[0]
     head = _describe(ix, kb, d)
     src = _source(ix, d.stmt)
-    body = [head, "", f"```kh\n{src}\n```", f"declared at {_where(d.span)}"]
+    body = [head]
+    if d.kind in ("value", "abstract value"):
+        place = _place(ix, d, parent)
+        if place:
+            body += [""] + place
+    body += ["", f"```kh\n{src}\n```", f"declared at {_where(d.span)}"]
     if d.kind == "action":
         body.append("")
         body.extend(_entries_text(ix, kb, d.name, "transition"))

@@ -79,7 +79,13 @@ class Index:
     signatures: dict[str, tuple[str, ...]] = field(default_factory=dict)
     #: file path → top-level statements (for outlines)
     statements: dict[str, tuple] = field(default_factory=dict)
+    #: relation → the value tuples its ``pairs`` blocks give, in source order
+    pairs: dict[str, list[tuple[str | int, ...]]] = field(
+        default_factory=lambda: defaultdict(list))
+    #: the first ``hierarchy VAR by REL;``: (VAR, REL)
+    hierarchy: tuple[str, str] | None = None
     _starts: dict[str, list[int]] = field(default_factory=dict)
+    _parents: dict[str, str] | None = None
 
     # ------------------------------------------------------------------------------ lookup
     def at(self, path: str, offset: int) -> Occ | None:
@@ -153,6 +159,19 @@ class Index:
     def values_of(self, sort: str) -> list[Decl]:
         return [ds[0] for ds in self.decls.values()
                 if ds and ds[0].kind == "value" and ds[0].sort == sort]
+
+    def parents(self) -> dict[str, str]:
+        """Child → parent of the hierarchy as its relation's ``pairs`` write it (the first
+        pair of a child wins, as a two-parent child is an error anyway); empty when rules
+        derive the pairs (the server then has the grounded map)."""
+        if self._parents is None:
+            out: dict[str, str] = {}
+            if self.hierarchy is not None:
+                for t in self.pairs.get(self.hierarchy[1], ()):
+                    if len(t) == 2:
+                        out.setdefault(str(t[0]), str(t[1]))
+            self._parents = out
+        return self._parents
 
 
 def _head(path: str) -> Span:
@@ -284,11 +303,14 @@ class _Builder:
             self.value_items(s.items, sp, "abstract value", None)
         elif isinstance(s, A.PairsStmt):
             self.occ(s.relation, "relation")
+            self.ix.pairs[s.relation.text].extend(s.rows()[0])
             for t in s.tuples:
                 for c in t.items:
                     if isinstance(c, A.ConstName):
                         self.occ(c.name, "value")
         elif isinstance(s, A.HierarchyStmt):
+            if self.ix.hierarchy is None:
+                self.ix.hierarchy = (s.variable.text, s.relation.text)
             self.occ(s.variable, "variable")
             if not any(d.kind == "relation" for d in self.ix.decls.get(s.relation.text, ())):
                 self.decl(s.relation, "relation", sp, detail="the hierarchy's relation")

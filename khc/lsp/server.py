@@ -122,6 +122,7 @@ class DocState:
     kb: object | None = None
     final: bool = False  # grounding and weighing done (or not needed) for ``version``
     loaded: object | None = None  # the files as last linted, not yet indexed
+    parent: dict | None = None  # the grounded hierarchy of ``version`` (child → parent)
 
 
 class _Superseded(Exception):
@@ -203,9 +204,13 @@ class KhServer(LanguageServer):
                     loop.call_soon_threadsafe(self._publish_result, uri, version, loaded.texts,
                                               checked.diagnostics, None, kb)
 
+            def grounded(result, holder=holder):
+                holder["parent"] = result.parent
+
             try:
                 diags = await loop.run_in_executor(
-                    self.pool, partial(lint_file, path, text=text, on_checked=early))
+                    self.pool, partial(lint_file, path, text=text, on_checked=early,
+                                       on_grounded=grounded))
             except _Superseded:
                 continue
             except InputError as exc:
@@ -226,6 +231,7 @@ class KhServer(LanguageServer):
             state = self.states.get(uri)
             if state is not None and state.version == version:
                 state.loaded = loaded  # indexed when navigation first needs it
+                state.parent = holder.get("parent")
 
     def _publish_result(self, uri, version, texts, diags, ix, kb, final: bool = False) -> None:
         doc_version = self._doc_version(uri)
@@ -396,7 +402,9 @@ def hover(ls: KhServer, params: T.HoverParams):
     ix, occ, key, kb = ls.occurrence_at(params.text_document.uri, params.position)
     if occ is None:
         return None
-    text = F.hover(ix, kb, occ)
+    # the grounded hierarchy of the world this index is of (rules may derive its pairs)
+    parent = next((st.parent for st in ls.states.values() if st.index is ix), None)
+    text = F.hover(ix, kb, occ, parent)
     if text is None:
         return None
     return T.Hover(T.MarkupContent(T.MarkupKind.Markdown, text),

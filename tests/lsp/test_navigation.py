@@ -194,3 +194,40 @@ async def test_document_symbols(client, opened):
     assert [c.name for c in values.children] == ["C1..C12"]
     assert [s.name for s in world] == ["paper12", "navigation", "values cell", "abstract",
                                        "pairs is_above", "pairs is_at_right", "pairs is_in"]
+
+
+async def test_hover_on_a_cell_gives_its_hierarchy_path_and_neighbours(client, opened):
+    text = await hover(client, PAPER, "(C12, S6)")
+    assert "hierarchy of `robot_loc` (by `is_in`): `C12` in `S6` in `R3` in `B2`" in text
+    # both directions of each grid relation: C10 is above C12, C12 is right of C11
+    assert "- `is_above`: `(C10, C12)`\n" in text
+    assert "- `is_at_right`: `(C12, C11)`\n" in text
+    assert "is_in" not in text.split("neighbours", 1)[1]  # the hierarchy is not a neighbour
+    c4 = await hover(client, PAPER, "(C4, C3)")
+    assert "`C4` in `S2` in `R1` in `B1`" in c4
+    assert "- `is_above`: `(C2, C4)`\n" in c4 and "- `is_at_right`: `(C4, C3)`, `(C7, C4)`\n" in c4
+    section = await hover(client, PAPER, "(S6, R3)")
+    assert "`S6` in `R3` in `B2`; holds `C11`, `C12`" in section
+    assert "neighbours" not in section  # abstract values are in no grid pairs
+    top = await hover(client, PAPER, "(R3, B2)", offset=len("(R3, B"))
+    assert "hierarchy of `robot_loc` (by `is_in`): `B2`; holds `R3`" in top
+
+
+async def test_hover_on_a_cell_of_a_hierarchy_that_rules_derive(client, tmp_path):
+    """No pairs give the hierarchy: the path comes from the grounded world, as the compiler
+    sees it."""
+    carry = (ROOT / "examples" / "carry.kh").read_text()
+    line = next(x for x in carry.splitlines() if x.startswith("pairs part_of"))
+    path = tmp_path / "derived.kh"
+    path.write_text(carry.replace(line, "part_of(X, West) :- cell(X), X != C3.\n"
+                                        "part_of(C3, East)."))
+    docs = Docs(client)
+    docs.open(path)
+    report = await docs.pull(path)
+    assert not [d for d in report.items if d.severity == T.DiagnosticSeverity.Error]
+    c2 = await hover(client, path, "(C2, C3)", offset=1)
+    assert "hierarchy of `robot_loc` (by `part_of`): `C2` in `West`" in c2
+    assert "- `step_right`: `(C1, C2)`, `(C2, C3)`" in c2
+    east = await hover(client, path, "abstract West, East", offset=len("abstract West, E"))
+    assert "`East`; holds `C3`" in east
+    docs.close(path)
