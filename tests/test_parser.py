@@ -114,3 +114,27 @@ def test_value_list_without_braces_is_the_braced_one(bare: str, braced: str) -> 
 def test_value_list_without_braces_still_needs_its_terminator() -> None:
     r = parse_text("world w;\nvalues cell = A1..A2, B1..B2\nabstract S;\n", "f.kh")
     assert [(d.code, d.span.line) for d in r.diagnostics] == [(D.MISSING_TERMINATOR, 2)]
+
+
+#: the words that begin a statement (after the header), and some that only continue one
+STARTS = {"import", "param", "let", "sort", "var", "obs", "action", "relation", "defined",
+          "values", "abstract", "pairs", "hierarchy", "transition", "observation",
+          "renormalize", "impossible", "never"}
+NOT_AT_START = {"modifies", "by", "if", "causes", "may", "cause", "not", "transitions",
+                "observations"}
+
+
+def test_next_words_follow_the_grammar():
+    next_words = P.next_words
+    start = next_words("")
+    assert start.keywords == STARTS and start.name  # a name: a rule's head, a law's action
+    assert next_words("", first=True).keywords == STARTS | {"module", "world"}
+    assert next_words("action up, down ").keywords == {"modifies"}
+    assert not next_words("action up, down ").name
+    assert next_words("hierarchy robot_loc ").keywords == {"by"}
+    assert next_words("up ").keywords == {"causes", "may", "if"}
+    assert next_words("up may ").keywords == {"cause"}
+    assert next_words("go_up(X, Y) :- ").keywords == {"not"}
+    assert next_words("renormalize ").keywords == {"transitions", "observations"}
+    assert next_words("var x : ").keywords == frozenset() and next_words("var x : ").name
+    assert next_words("sort ;") is None  # not the beginning of any statement

@@ -14,13 +14,15 @@ from khc.check.exprs import FUNCTIONS
 from khc.diagnostics import Span
 from khc.lsp.index import Decl, Index, Occ
 from khc.syntax import ast as A
+from khc.syntax.parser import next_words
 
 HINT = re.compile(r"did you mean '([^']+)'\?")
 
-KEYWORDS = ("module", "world", "import", "param", "let", "sort", "var", "obs", "action",
-            "modifies", "relation", "defined", "values", "abstract", "pairs", "hierarchy", "by",
-            "transition", "observation", "renormalize", "transitions", "observations", "if",
-            "not", "causes", "may", "cause", "impossible", "never")
+#: a statement prefix longer than this (a pairs block of a large world) is not re-parsed to
+#: find the keywords that may follow: no keyword comes that late in a statement
+_GRAMMAR_PREFIX_LIMIT = 2000
+#: a header after the cursor (the cursor is above the file's first statement)
+_HEADER_AHEAD = re.compile(r"[A-Za-z0-9_']*\s*(module|world)\s+[A-Za-z_][A-Za-z0-9_']*\s*;")
 
 
 def suggestion(hint: str | None) -> str | None:
@@ -190,13 +192,18 @@ _COMMENT = re.compile(r"%[^\n]*|//[^\n]*")
 _WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_']*")
 
 
-def _statement_before(text: str, offset: int) -> str:
-    """The current statement's text up to ``offset``, comments blanked."""
-    prefix = _COMMENT.sub(lambda m: " " * len(m.group(0)), text[:offset])
+def _blank_comments(text: str) -> str:
+    return _COMMENT.sub(lambda m: " " * len(m.group(0)), text)
+
+
+def _statement_before(text: str, offset: int) -> tuple[str, bool]:
+    """The current statement's text up to ``offset``, comments blanked, and whether it is the
+    file's first (nothing but comments and blanks before it)."""
+    prefix = _blank_comments(text[:offset])
     last = 0
     for m in _TERMINATOR.finditer(prefix):
         last = m.end()
-    return prefix[last:]
+    return prefix[last:], not prefix[:last].strip()
 
 
 def _decl_items(decls, detail=None) -> list[Completion]:
@@ -206,12 +213,28 @@ def _decl_items(decls, detail=None) -> list[Completion]:
 
 def completions(ix: Index, path: str, text: str, offset: int) -> list[Completion]:
     """Names that fit at ``offset`` of ``path`` (``text`` is the editor's current text)."""
-    stmt = _statement_before(text, offset)
+    stmt, is_first = _statement_before(text, offset)
     words = _WORD.findall(stmt)
     # the word being typed is not context
     if words and re.search(r"[A-Za-z0-9_']$", stmt):
         typed = words.pop()
         stmt = stmt[: len(stmt) - len(typed)]
+    # a header may come only first, and only once: not above a header already written
+    header_ok = is_first and not (
+        not words and _HEADER_AHEAD.match(_blank_comments(text[offset:offset + 4096]).lstrip()))
+    grammar = next_words(stmt, first=header_ok) if len(stmt) <= _GRAMMAR_PREFIX_LIMIT else None
+    found = _by_context(ix, path, stmt, words)
+    if grammar is None:
+        return found
+    keywords = [Completion(k, "keyword") for k in sorted(grammar.keywords)]
+    if not grammar.name:  # the grammar wants a reserved word (or punctuation) here
+        return keywords
+    return [c for c in found if c.kind != "keyword"] + keywords
+
+
+def _by_context(ix: Index, path: str, stmt: str, words: list[str]) -> list[Completion]:
+    """The declared names that fit after ``stmt`` (the statement so far, without the word
+    being typed; ``words`` its words): what the statement's kind and position ask for."""
     first = words[0] if words else ""
 
     def names(*kinds, scope=None):
@@ -280,12 +303,11 @@ def completions(ix: Index, path: str, text: str, offset: int) -> list[Completion
     if first in ("param", "let"):
         return expr() if "=" in stmt else []
     if first == "renormalize":
-        return [Completion("transitions", "keyword"), Completion("observations", "keyword")]
+        return []  # transitions or observations: keywords, from the grammar
     if first in ("abstract", "sort", "module", "world"):
         return []
-    if not words:
-        return ([Completion(k, "keyword") for k in KEYWORDS] + names("action")
-                + names("relation", "defined fluent"))
+    if not words:  # a statement's start: the keywords come from the grammar
+        return names("action") + names("relation", "defined fluent")
     # rules and dynamics
     is_law = len(words) > 1 and words[1] in ("causes", "may")
     if is_law and "if" not in words:
@@ -307,8 +329,7 @@ def completions(ix: Index, path: str, text: str, offset: int) -> list[Completion
             pos = stmt[i:].count(",")
             return values(sig[pos] if pos < len(sig) and sig[pos] != K.INT_SORT else None)
         return values(None)
-    return (names("relation", "defined fluent") + names("sort") + names("state variable")
-            + [Completion("not", "keyword")])
+    return names("relation", "defined fluent") + names("sort") + names("state variable")
 
 
 # ---------------------------------------------------------------------------------- outline

@@ -321,6 +321,52 @@ def _keywords() -> frozenset[str]:
                      if t.pattern.type == "str" and t.pattern.value.isidentifier())
 
 
+@cache
+def _keyword_terminals() -> dict[str, str]:
+    """Terminal name → the reserved word it matches (``IMPORT`` → ``import``)."""
+    return {t.name: t.pattern.value for t in _parser().terminals
+            if t.pattern.type == "str" and t.pattern.value.isidentifier()}
+
+
+@dataclass(frozen=True, slots=True)
+class NextWords:
+    """What the grammar accepts after a statement's beginning: its reserved words, and
+    whether a name (an action, a relation, a value, ...) fits there too."""
+
+    keywords: frozenset[str]
+    name: bool
+
+
+#: a header and a statement to stand for "the file so far" once a statement has come: the
+#: parser is then in the same state as after any complete statement (a header is only first)
+_AFTER_FIRST = "module m;\n"
+
+
+def next_words(prefix: str, *, first: bool = False) -> NextWords | None:
+    """The words that may come after ``prefix``, the text of the statement under the cursor up
+    to it (comments blanked); ``first``: no statement comes before it in the file, so a header
+    (``module m;``/``world w;``) may still come. ``None`` when ``prefix`` does not begin a
+    statement the grammar accepts.
+
+    Asks lark's LALR tables (the interactive parser), so completion offers exactly what the
+    grammar allows: at a statement's start no ``modifies``, ``by``, ``if`` or ``causes``, and
+    a header only first.
+
+    >>> sorted(next_words("action up ").keywords), sorted(next_words("hierarchy x ").keywords)
+    (['modifies'], ['by'])
+    >>> "world" in next_words("", first=True).keywords, "world" in next_words("").keywords
+    (True, False)
+    """
+    ip = _parser().parse_interactive(("" if first else _AFTER_FIRST) + prefix)
+    try:
+        ip.exhaust_lexer()
+    except UnexpectedInput:
+        return None
+    accepted = ip.accepts()
+    words = _keyword_terminals()
+    return NextWords(frozenset(words[t] for t in accepted if t in words), "NAME" in accepted)
+
+
 # Friendly messages for common mistakes (lark's match_examples idiom). Each label maps to a
 # (code, message); the examples are short malformed snippets that fail the same way.
 _EXAMPLES: dict[tuple[str, str], list[str]] = {
