@@ -30,3 +30,12 @@ def grammar_dir() -> Path:
 @cache
 def stdlib_dir() -> Path:
     return _data_dir("stdlib")
+
+
+@cache
+def installed_stdlib_dir() -> Path | None:
+    """The stdlib folder when it is an installed wheel's package data (``khc/_data/stdlib``,
+    under site-packages: not to be edited); ``None`` in a source checkout, where ``stdlib/``
+    is the project's source."""
+    d = stdlib_dir()
+    return d if d == _PACKAGE / "_data" / "stdlib" else None

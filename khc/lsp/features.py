@@ -13,6 +13,7 @@ from khc import kb as K
 from khc.check.exprs import FUNCTIONS
 from khc.diagnostics import Span
 from khc.lsp.index import Decl, Index, Occ
+from khc.lsp.readonly import in_installed_stdlib
 from khc.syntax import ast as A
 from khc.syntax.parser import next_words
 
@@ -132,6 +133,8 @@ def hover(ix: Index, kb: K.KB | None, occ: Occ, parent: dict | None = None) -> s
         if place:
             body += [""] + place
     body += ["", f"```kh\n{src}\n```", f"declared at {_where(d.span)}"]
+    if in_installed_stdlib(d.span.path):
+        body.append("(in the installed stdlib: go to definition opens a read-only copy)")
     if d.kind == "action":
         body.append("")
         body.extend(_entries_text(ix, kb, d.name, "transition"))

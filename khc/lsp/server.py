@@ -31,6 +31,7 @@ from khc.errors import InputError
 from khc.lsp import features as F
 from khc.lsp.index import Index, index
 from khc.lsp.positions import LineIndex
+from khc.lsp.readonly import copy_for, original_of
 from khc.pipeline import lint_file
 
 log = logging.getLogger("khc.lsp")
@@ -68,7 +69,18 @@ def path_key(fs_path: str) -> str:
 
 
 def span_uri(span_path: str) -> str:
-    return from_fs_path(os.path.abspath(span_path))
+    """The URI to show for a file khc names ``span_path``: a file of an installed stdlib is
+    shown as its read-only copy (:mod:`khc.lsp.readonly`)."""
+    copy = copy_for(span_path)
+    return from_fs_path(str(copy) if copy is not None else os.path.abspath(span_path))
+
+
+def fs_path(uri: str) -> str:
+    """The file a document stands for: a read-only stdlib copy stands for the installed file
+    (same text), so it is linted and indexed as the module the worlds import."""
+    path = to_fs_path(uri)
+    original = original_of(path) if path else None
+    return str(original) if original is not None else path
 
 
 def lsp_range(lines: LineIndex, span: Span) -> T.Range:
@@ -189,7 +201,7 @@ class KhServer(LanguageServer):
             started = loop.time()
             doc = self.workspace.get_text_document(uri)
             text, version = doc.source, doc.version
-            path = to_fs_path(uri)
+            path = fs_path(uri)
             holder: dict = {}
 
             def early(loaded, checked, version=version, holder=holder):
@@ -238,7 +250,7 @@ class KhServer(LanguageServer):
         if doc_version is not None and doc_version != version or \
                 (not final and uri in self.dirty):
             return
-        root_key = path_key(to_fs_path(uri))
+        root_key = path_key(fs_path(uri))
         texts = dict(texts)
         grouped: dict[str, list[T.Diagnostic]] = {uri: []}
         for d in diags:
@@ -299,7 +311,7 @@ class KhServer(LanguageServer):
             state.index, state.loaded = index(state.loaded), None
         if state is not None and state.index is not None:
             return state.index, state.key, state.kb
-        path = to_fs_path(uri)
+        path = fs_path(uri)
         key = path_key(path)
         for st in self.states.values():  # a file another open world imports
             if st.loaded is not None and key in st.loaded.texts:
