@@ -148,7 +148,23 @@ class KhProtocol(LanguageServerProtocol):
         general = params.capabilities.general
         if general is not None:
             general.position_encodings = None
-        return (yield from super().lsp_initialize(params))
+        result = yield from super().lsp_initialize(params)
+        if pushes_only(params.capabilities):
+            result.capabilities.diagnostic_provider = None
+        return result
+
+
+def pushes_only(capabilities: T.ClientCapabilities) -> bool:
+    """Whether to offer diagnostics by push alone: whenever the client takes pushed ones.
+
+    A client that takes both (VS Code, Neovim 0.12) shows each diagnostic twice when a server
+    both pushes and answers pulls: it keeps the two sets apart. Push is the one every client
+    has, and the one that lets the checker's diagnostics of a large world arrive before
+    grounding is done (a pull is answered once the full set is there). Pull requests are still
+    answered (``khc lsp``'s tests and benchmark use them to wait for the latest lint); they
+    are only not advertised."""
+    text = capabilities.text_document
+    return text is not None and text.publish_diagnostics is not None
 
 
 class KhServer(LanguageServer):

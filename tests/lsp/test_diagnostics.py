@@ -10,10 +10,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from lsprotocol import types as T
+from pytest_lsp import client_capabilities
+from pytest_lsp.client import make_test_lsp_client
 
 from khc.pipeline import lint_file
 from tests.kbcorpus import all_corpus_files, expectations_at
-from tests.lsp.lspclient import ROOT, Docs
+from tests.lsp.lspclient import ROOT, Docs, server_config
 
 pytestmark = pytest.mark.asyncio(loop_scope="module")
 
@@ -99,3 +102,30 @@ async def test_non_ascii_columns_are_utf16(client, tmp_path):
     typo = [d for d in report.items if d.range.start.character == col + 1]
     assert [d.code for d in typo] == ["KH120"]
     assert typo[0].range.end.character == col + 1 + len("navigatoin")
+
+
+async def _server_capabilities(client_caps: T.ClientCapabilities) -> T.ServerCapabilities:
+    client = make_test_lsp_client()
+    await client.start_io(*server_config().server_command, env=server_config().server_env)
+    try:
+        result = await client.initialize_session(T.InitializeParams(
+            capabilities=client_caps, root_uri=ROOT.as_uri()))
+        await client.shutdown_session()
+    finally:
+        await client.stop()
+    return result.capabilities
+
+
+async def test_diagnostics_are_pushed_or_pulled_never_both():
+    """A client that takes pushed diagnostics and pulls them too (VS Code; Neovim 0.12)
+    shows each one twice when the server offers both: pull is offered only to a client
+    that cannot take pushes."""
+    pull = T.DiagnosticClientCapabilities(related_document_support=True)
+    both = client_capabilities("visual-studio-code")
+    assert both.text_document.publish_diagnostics is not None
+    both.text_document.diagnostic = pull  # as vscode-languageclient 8 and later declare
+    assert (await _server_capabilities(both)).diagnostic_provider is None
+    pull_only = T.ClientCapabilities(
+        text_document=T.TextDocumentClientCapabilities(diagnostic=pull))
+    offered = (await _server_capabilities(pull_only)).diagnostic_provider
+    assert offered is not None and offered.inter_file_dependencies
