@@ -232,7 +232,7 @@ def completions(ix: Index, path: str, text: str, offset: int) -> list[Completion
     keywords = [Completion(k, "keyword") for k in sorted(grammar.keywords)]
     if not grammar.name:  # the grammar wants a reserved word (or punctuation) here
         return keywords
-    return [c for c in found if c.kind != "keyword"] + keywords
+    return found + keywords
 
 
 def _by_context(ix: Index, path: str, stmt: str, words: list[str]) -> list[Completion]:

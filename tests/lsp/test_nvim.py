@@ -154,6 +154,21 @@ def test_the_documented_setup_gets_khcs_diagnostics(need, tmp_path, world):
     assert "'C13' is not a value of any sort" in got["diagnostics"][0]["message"]
 
 
+def test_the_filetype_autocommand_instead_of_vim_filetype_add(tmp_path, world):
+    """The doc's version-independent alternative to ``do_filetype_lua`` + ``vim.filetype.add``,
+    put in their place in the 0.7 set-up."""
+    _skip_unless((0, 7))
+    autocmd = re.search(r"<!-- nvim-filetype -->\n```lua\n(.*?)```", DOC.read_text(), re.S)
+    assert autocmd, f"no <!-- nvim-filetype --> Lua block in {DOC}"
+    lines = setups()[(0, 7)].splitlines(keepends=True)
+    replaced = [x for x in lines if x.startswith(("vim.g.do_filetype_lua", "vim.filetype.add"))]
+    assert len(replaced) == 2
+    block = autocmd.group(1) + "".join(x for x in lines if x not in replaced)
+    got = run_setup(block, tmp_path, world)
+    assert (got["filetype"], got["clients"], got["reason"]) == ("kh", ["khc"], "diagnostics")
+    assert [d["code"] for d in got["diagnostics"]] == ["KH105"]
+
+
 def test_on_07_vim_filetype_add_alone_starts_nothing(tmp_path, world):
     """Why the 0.7 set-up sets ``vim.g.do_filetype_lua``: without it ``vim.filetype.add`` is
     ignored there, the buffer gets no filetype and no server starts (and nothing says so)."""
