@@ -13,14 +13,17 @@ from khc import kb as K
 from khc.check.exprs import FUNCTIONS
 from khc.diagnostics import Span
 from khc.lsp.index import Decl, Index, Occ
+from khc.lsp.readonly import in_installed_stdlib
 from khc.syntax import ast as A
+from khc.syntax.parser import next_words
 
 HINT = re.compile(r"did you mean '([^']+)'\?")
 
-KEYWORDS = ("module", "world", "import", "param", "let", "sort", "var", "obs", "action",
-            "modifies", "relation", "defined", "values", "abstract", "pairs", "hierarchy", "by",
-            "transition", "observation", "renormalize", "transitions", "observations", "if",
-            "not", "causes", "may", "cause", "impossible", "never")
+#: a statement prefix longer than this (a pairs block of a large world) is not re-parsed to
+#: find the keywords that may follow: no keyword comes that late in a statement
+_GRAMMAR_PREFIX_LIMIT = 2000
+#: a header after the cursor (the cursor is above the file's first statement)
+_HEADER_AHEAD = re.compile(r"[A-Za-z0-9_']*\s*(module|world)\s+[A-Za-z_][A-Za-z0-9_']*\s*;")
 
 
 def suggestion(hint: str | None) -> str | None:
@@ -71,15 +74,67 @@ def _entries_text(ix: Index, kb: K.KB | None, action: str, kind: str) -> list[st
     return out
 
 
-def hover(ix: Index, kb: K.KB | None, occ: Occ) -> str | None:
-    """Markdown saying what the name at ``occ`` is."""
+#: at most this many items in one hover list (a building's cells, a cell's pairs)
+_LIST_MAX = 12
+
+
+def _listed(items: list[str]) -> str:
+    shown = ", ".join(f"`{x}`" for x in items[:_LIST_MAX])
+    return shown + (f" and {len(items) - _LIST_MAX} more" if len(items) > _LIST_MAX else "")
+
+
+def _place(ix: Index, d: Decl, parent: dict | None) -> list[str]:
+    """Where a value sits in the world: its hierarchy path up to the top (``C12`` in ``S6``
+    in ``R3`` in ``B2``), what an abstract value holds, and its neighbours, the pairs of every
+    relation between two values of its sort (``is_above``, ``is_at_right``: both directions).
+
+    ``parent`` is the grounded hierarchy (child → parent) where the server has one, which
+    also covers pairs that rules derive; otherwise the hierarchy's ``pairs`` as written."""
+    out: list[str] = []
+    if ix.hierarchy is not None:
+        var, rel = ix.hierarchy
+        up = parent or ix.parents()
+        path, seen = [d.name], {d.name}
+        while path[-1] in up and up[path[-1]] not in seen:  # (a cycle is the checker's)
+            seen.add(up[path[-1]])
+            path.append(up[path[-1]])
+        children = [c for c, p in up.items() if p == d.name]
+        if len(path) > 1 or children:
+            out.append(f"hierarchy of `{var}` (by `{rel}`): "
+                       + " in ".join(f"`{x}`" for x in path)
+                       + (f"; holds {_listed(children)}" if children else ""))
+    if d.sort is not None:
+        hier_rel = ix.hierarchy[1] if ix.hierarchy else None
+        lines = []
+        for rel, sig in ix.signatures.items():
+            if rel == hier_rel or sig != (d.sort, d.sort):
+                continue
+            here = [t for t in ix.pairs.get(rel, ()) if len(t) == 2 and d.name in t]
+            if here:
+                lines.append(f"- `{rel}`: " + _listed([f"({a}, {b})" for a, b in here]))
+        if lines:
+            out += [""] * bool(out) + ["neighbours (the pairs it is in):"]
+            out.extend(lines)
+    return out
+
+
+def hover(ix: Index, kb: K.KB | None, occ: Occ, parent: dict | None = None) -> str | None:
+    """Markdown saying what the name at ``occ`` is; for a value, also where it sits in the
+    world (``parent``: the grounded hierarchy, see :func:`_place`)."""
     decls = ix.resolve(occ)
     if not decls:
         return None
     d = decls[0]
     head = _describe(ix, kb, d)
     src = _source(ix, d.stmt)
-    body = [head, "", f"```kh\n{src}\n```", f"declared at {_where(d.span)}"]
+    body = [head]
+    if d.kind in ("value", "abstract value"):
+        place = _place(ix, d, parent)
+        if place:
+            body += [""] + place
+    body += ["", f"```kh\n{src}\n```", f"declared at {_where(d.span)}"]
+    if in_installed_stdlib(d.span.path):
+        body.append("(in the installed stdlib: go to definition opens a read-only copy)")
     if d.kind == "action":
         body.append("")
         body.extend(_entries_text(ix, kb, d.name, "transition"))
@@ -140,13 +195,18 @@ _COMMENT = re.compile(r"%[^\n]*|//[^\n]*")
 _WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_']*")
 
 
-def _statement_before(text: str, offset: int) -> str:
-    """The current statement's text up to ``offset``, comments blanked."""
-    prefix = _COMMENT.sub(lambda m: " " * len(m.group(0)), text[:offset])
+def _blank_comments(text: str) -> str:
+    return _COMMENT.sub(lambda m: " " * len(m.group(0)), text)
+
+
+def _statement_before(text: str, offset: int) -> tuple[str, bool]:
+    """The current statement's text up to ``offset``, comments blanked, and whether it is the
+    file's first (nothing but comments and blanks before it)."""
+    prefix = _blank_comments(text[:offset])
     last = 0
     for m in _TERMINATOR.finditer(prefix):
         last = m.end()
-    return prefix[last:]
+    return prefix[last:], not prefix[:last].strip()
 
 
 def _decl_items(decls, detail=None) -> list[Completion]:
@@ -156,12 +216,28 @@ def _decl_items(decls, detail=None) -> list[Completion]:
 
 def completions(ix: Index, path: str, text: str, offset: int) -> list[Completion]:
     """Names that fit at ``offset`` of ``path`` (``text`` is the editor's current text)."""
-    stmt = _statement_before(text, offset)
+    stmt, is_first = _statement_before(text, offset)
     words = _WORD.findall(stmt)
     # the word being typed is not context
     if words and re.search(r"[A-Za-z0-9_']$", stmt):
         typed = words.pop()
         stmt = stmt[: len(stmt) - len(typed)]
+    # a header may come only first, and only once: not above a header already written
+    header_ok = is_first and not (
+        not words and _HEADER_AHEAD.match(_blank_comments(text[offset:offset + 4096]).lstrip()))
+    grammar = next_words(stmt, first=header_ok) if len(stmt) <= _GRAMMAR_PREFIX_LIMIT else None
+    found = _by_context(ix, path, stmt, words)
+    if grammar is None:
+        return found
+    keywords = [Completion(k, "keyword") for k in sorted(grammar.keywords)]
+    if not grammar.name:  # the grammar wants a reserved word (or punctuation) here
+        return keywords
+    return found + keywords
+
+
+def _by_context(ix: Index, path: str, stmt: str, words: list[str]) -> list[Completion]:
+    """The declared names that fit after ``stmt`` (the statement so far, without the word
+    being typed; ``words`` its words): what the statement's kind and position ask for."""
     first = words[0] if words else ""
 
     def names(*kinds, scope=None):
@@ -230,12 +306,11 @@ def completions(ix: Index, path: str, text: str, offset: int) -> list[Completion
     if first in ("param", "let"):
         return expr() if "=" in stmt else []
     if first == "renormalize":
-        return [Completion("transitions", "keyword"), Completion("observations", "keyword")]
+        return []  # transitions or observations: keywords, from the grammar
     if first in ("abstract", "sort", "module", "world"):
         return []
-    if not words:
-        return ([Completion(k, "keyword") for k in KEYWORDS] + names("action")
-                + names("relation", "defined fluent"))
+    if not words:  # a statement's start: the keywords come from the grammar
+        return names("action") + names("relation", "defined fluent")
     # rules and dynamics
     is_law = len(words) > 1 and words[1] in ("causes", "may")
     if is_law and "if" not in words:
@@ -257,8 +332,7 @@ def completions(ix: Index, path: str, text: str, offset: int) -> list[Completion
             pos = stmt[i:].count(",")
             return values(sig[pos] if pos < len(sig) and sig[pos] != K.INT_SORT else None)
         return values(None)
-    return (names("relation", "defined fluent") + names("sort") + names("state variable")
-            + [Completion("not", "keyword")])
+    return names("relation", "defined fluent") + names("sort") + names("state variable")
 
 
 # ---------------------------------------------------------------------------------- outline

@@ -31,6 +31,7 @@ from khc.errors import InputError
 from khc.lsp import features as F
 from khc.lsp.index import Index, index
 from khc.lsp.positions import LineIndex
+from khc.lsp.readonly import copy_for, original_of
 from khc.pipeline import lint_file
 
 log = logging.getLogger("khc.lsp")
@@ -68,7 +69,18 @@ def path_key(fs_path: str) -> str:
 
 
 def span_uri(span_path: str) -> str:
-    return from_fs_path(os.path.abspath(span_path))
+    """The URI to show for a file khc names ``span_path``: a file of an installed stdlib is
+    shown as its read-only copy (:mod:`khc.lsp.readonly`)."""
+    copy = copy_for(span_path)
+    return from_fs_path(str(copy) if copy is not None else os.path.abspath(span_path))
+
+
+def fs_path(uri: str) -> str:
+    """The file a document stands for: a read-only stdlib copy stands for the installed file
+    (same text), so it is linted and indexed as the module the worlds import."""
+    path = to_fs_path(uri)
+    original = original_of(path) if path else None
+    return str(original) if original is not None else path
 
 
 def lsp_range(lines: LineIndex, span: Span) -> T.Range:
@@ -122,6 +134,7 @@ class DocState:
     kb: object | None = None
     final: bool = False  # grounding and weighing done (or not needed) for ``version``
     loaded: object | None = None  # the files as last linted, not yet indexed
+    parent: dict | None = None  # the grounded hierarchy of ``version`` (child → parent)
 
 
 class _Superseded(Exception):
@@ -135,7 +148,23 @@ class KhProtocol(LanguageServerProtocol):
         general = params.capabilities.general
         if general is not None:
             general.position_encodings = None
-        return (yield from super().lsp_initialize(params))
+        result = yield from super().lsp_initialize(params)
+        if pushes_only(params.capabilities):
+            result.capabilities.diagnostic_provider = None
+        return result
+
+
+def pushes_only(capabilities: T.ClientCapabilities) -> bool:
+    """Whether to offer diagnostics by push alone: whenever the client takes pushed ones.
+
+    A client that takes both (VS Code, Neovim 0.12) shows each diagnostic twice when a server
+    both pushes and answers pulls: it keeps the two sets apart. Push is the one every client
+    has, and the one that lets the checker's diagnostics of a large world arrive before
+    grounding is done (a pull is answered once the full set is there). Pull requests are still
+    answered (``khc lsp``'s tests and benchmark use them to wait for the latest lint); they
+    are only not advertised."""
+    text = capabilities.text_document
+    return text is not None and text.publish_diagnostics is not None
 
 
 class KhServer(LanguageServer):
@@ -188,7 +217,7 @@ class KhServer(LanguageServer):
             started = loop.time()
             doc = self.workspace.get_text_document(uri)
             text, version = doc.source, doc.version
-            path = to_fs_path(uri)
+            path = fs_path(uri)
             holder: dict = {}
 
             def early(loaded, checked, version=version, holder=holder):
@@ -203,9 +232,13 @@ class KhServer(LanguageServer):
                     loop.call_soon_threadsafe(self._publish_result, uri, version, loaded.texts,
                                               checked.diagnostics, None, kb)
 
+            def grounded(result, holder=holder):
+                holder["parent"] = result.parent
+
             try:
                 diags = await loop.run_in_executor(
-                    self.pool, partial(lint_file, path, text=text, on_checked=early))
+                    self.pool, partial(lint_file, path, text=text, on_checked=early,
+                                       on_grounded=grounded))
             except _Superseded:
                 continue
             except InputError as exc:
@@ -226,13 +259,14 @@ class KhServer(LanguageServer):
             state = self.states.get(uri)
             if state is not None and state.version == version:
                 state.loaded = loaded  # indexed when navigation first needs it
+                state.parent = holder.get("parent")
 
     def _publish_result(self, uri, version, texts, diags, ix, kb, final: bool = False) -> None:
         doc_version = self._doc_version(uri)
         if doc_version is not None and doc_version != version or \
                 (not final and uri in self.dirty):
             return
-        root_key = path_key(to_fs_path(uri))
+        root_key = path_key(fs_path(uri))
         texts = dict(texts)
         grouped: dict[str, list[T.Diagnostic]] = {uri: []}
         for d in diags:
@@ -293,7 +327,7 @@ class KhServer(LanguageServer):
             state.index, state.loaded = index(state.loaded), None
         if state is not None and state.index is not None:
             return state.index, state.key, state.kb
-        path = to_fs_path(uri)
+        path = fs_path(uri)
         key = path_key(path)
         for st in self.states.values():  # a file another open world imports
             if st.loaded is not None and key in st.loaded.texts:
@@ -396,7 +430,9 @@ def hover(ls: KhServer, params: T.HoverParams):
     ix, occ, key, kb = ls.occurrence_at(params.text_document.uri, params.position)
     if occ is None:
         return None
-    text = F.hover(ix, kb, occ)
+    # the grounded hierarchy of the world this index is of (rules may derive its pairs)
+    parent = next((st.parent for st in ls.states.values() if st.index is ix), None)
+    text = F.hover(ix, kb, occ, parent)
     if text is None:
         return None
     return T.Hover(T.MarkupContent(T.MarkupKind.Markdown, text),
