@@ -1028,11 +1028,18 @@ class _Writer:
         for a in range(m.n_actions):
             self._tz("O", a, m.Z[a], self.on, identity_ok=False)
         out.append("")
+        first_r = len(out)
         if m.R_obs is not None:
             self._r_obs()
         else:
             for a in range(m.n_actions):
                 self._r(a, m.R[a])
+        if len(out) == first_r:
+            # Every reward is 0 (a bottom POMDP has none), so no R line was needed; but APPL
+            # SARSOP's parser builds its reward lookup from the R lines and aborts on a file
+            # with none (``dtGetInternal: Assertion 'NULL != node' failed``). A zero line
+            # reads back as the same model (entries no record sets are 0).
+            out.append("R: * : * : * : * 0")
         out.append("")
         return "\n".join(out)
 

@@ -360,3 +360,49 @@ def test_a_model_from_stacked_arrays_keeps_them(models):
     a, b = tiger.stack("T"), tiger.stack("T")
     assert a is not b and not tiger.has_stack("T")
     np.testing.assert_array_equal(a, stacked(tiger.T))
+
+
+# --- every written file has an R line (APPL SARSOP aborts on a file without one) -------------
+
+def _zero_reward(m):
+    """``m`` with every reward 0, stored as ``m`` stores its matrices (dense or sparse)."""
+    import dataclasses
+
+    zero = tuple(sp.csr_array(r.shape) if sp.issparse(r) else np.zeros_like(as_dense(r))
+                 for r in m.R)
+    return dataclasses.replace(m, R=zero, R_obs=None)
+
+
+@pytest.mark.parametrize("build", ["dense", "sparse", "obs-dependent", "benchmark"])
+def test_every_written_file_carries_an_r_line_and_reads_back(build, tmp_path, models):
+    """APPL SARSOP's parser builds its reward lookup from the R lines and aborts
+    (``dtGetInternal: Assertion 'NULL != node' failed``) on a file with none, which is what a
+    zero-reward model (a bottom POMDP) used to be written as."""
+    if build == "dense":
+        m = _zero_reward(models["Tiger.pomdp"])
+    elif build == "sparse":
+        m = _zero_reward(loads(big_text()))
+        assert m.is_sparse()
+    elif build == "obs-dependent":
+        m = models["1d.POMDP"]                       # R: * : * : goal : goal 1.0
+        assert m.R_obs is not None
+        R_obs = np.zeros_like(m.R_obs)
+        import dataclasses
+        m = dataclasses.replace(m, R=tuple(np.zeros_like(as_dense(r)) for r in m.R),
+                                R_obs=R_obs)
+    else:
+        m = models["Tiger.pomdp"]
+    write(m, tmp_path / "m.pomdp")
+    text = (tmp_path / "m.pomdp").read_text()
+    r_lines = [ln for ln in text.splitlines() if ln.startswith("R:")]
+    assert r_lines, "no R: line"
+    if build != "benchmark":
+        assert r_lines == ["R: * : * : * : * 0"]
+    back = read(tmp_path / "m.pomdp")
+    assert models_equal(back, m if build != "obs-dependent" else _zero_reward(m))
+    assert not np.any(back.expected_reward()) or build == "benchmark"
+
+
+@pytest.mark.parametrize("name", sorted(FILES))
+def test_every_benchmark_written_back_has_an_r_line(models, name):
+    assert any(ln.startswith("R:") for ln in dumps(models[name]).splitlines())
