@@ -94,10 +94,32 @@ class Solver:
         if ok is not True:
             cls = InputError if str(ok).startswith("the model is invalid") else UsageError
             raise cls(str(ok))
-        self.load_compiled()              # (before the clock: loading code is not solving)
         clock = Clock(settings.time_limit)
+        r = constant_reward(model)
+        if r is not None:
+            return self._constant(model, r, settings, clock, progress or (lambda p: None))
+        self.load_compiled()
+        clock = Clock(settings.time_limit)  # restarted: loading code is not solving
         prep = self.prepare(model)
         return self._solve(model, prep, settings, clock, progress or (lambda p: None))
+
+    def _constant(self, model: POMDP, r: float, settings: Settings, clock: Clock,
+                  progress: ProgressFn) -> SolveResult:
+        """The answer for a model whose every expected reward ``R(s, a)`` is ``r``: every
+        policy earns ``r`` a step, so the value of every belief is ``r / (1 - gamma)`` (``r``
+        times the horizon at discount 1) and one constant vector is the exact value function,
+        lower and upper bound alike. A point-based search would spend seconds and hundreds
+        of megabytes finding that (4.9 s, 204 MB for a zero-reward 1,458-state model)."""
+        gamma = float(model.discount)
+        value = r * settings.horizon if gamma >= 1.0 else r / (1.0 - gamma)
+        alphas = np.full((1, model.n_states), value)
+        policy = AlphaPolicy(alphas, np.zeros(1, dtype=np.int64), tuple(model.actions),
+                             {"solver": self.name, "source": model.meta.get("source", ""),
+                              "constant_reward": repr(r)})
+        record = Progress(clock.elapsed(), value, value, 1, 0)
+        progress(record)
+        return SolveResult(self.name, policy, value, value, 0, clock.elapsed(), "converged",
+                           settings, gamma, True, 0, (record,))
 
     def prepare(self, model: POMDP) -> Prepared:
         """The model's arrays as the backend's backups use them (a backend may prepare less)."""
@@ -121,6 +143,32 @@ class Solver:
                            None if upper is None else float(upper), int(iterations),
                            clock.elapsed(), status, settings, prep.gamma,
                            self.gives_lower_bound, int(beliefs), tuple(history))
+
+
+#: How far from 1 a transition row of a constant-reward model may sum for the closed form to
+#: hold (rows are used as written, within 1e-5 of 1; a row summing to 1 + d changes the value
+#: by about r d / (1 - gamma)^2, so such a model is searched like any other).
+CONSTANT_ROW_TOLERANCE = 1e-12
+
+
+def constant_reward(model: POMDP) -> float | None:
+    """``r`` when every expected reward ``R(s, a)`` of ``model`` is ``r`` (equal within
+    round-off: ``1e-12`` relative), else ``None``. A non-zero ``r`` also needs every
+    transition row to sum to 1 (:data:`CONSTANT_ROW_TOLERANCE`), or the closed form
+    ``r / (1 - gamma)`` would not be the value."""
+    er = model.expected_reward()
+    if er.size == 0:
+        return None
+    lo, hi = float(er.min()), float(er.max())
+    if not hi - lo <= 1e-12 * max(1.0, abs(hi)):
+        return None
+    r = 0.0 if lo == hi == 0.0 else (lo + hi) / 2.0
+    if r != 0.0:
+        for t in model.T:
+            sums = np.asarray(t.sum(axis=1)).ravel()
+            if np.abs(sums - 1.0).max(initial=0.0) > CONSTANT_ROW_TOLERANCE:
+                return None
+    return r
 
 
 def finite_blind(prep: Prepared, horizon: int) -> np.ndarray:

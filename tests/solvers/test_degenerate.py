@@ -129,3 +129,64 @@ def test_result_records_its_settings():
     assert r.status == "precision_reached" and r.gap <= 0.01
     d = r.summary()
     assert d["settings"]["seed"] == 9 and d["alphas"] == len(r.policy)
+
+
+def _constant_reward_model(r: float, discount: float = 0.95):
+    """Tiger's dynamics with every reward ``r``."""
+    m = tiger(discount)
+    return from_dense(m.states, m.actions, m.observations, np.stack([np.asarray(t) for t in m.T]),
+                      np.stack([np.asarray(z) for z in m.Z]), np.full((3, 2), r), discount)
+
+
+def _no_search(*args, **kwargs):
+    raise AssertionError("the solver prepared the model for a search")
+
+
+@pytest.mark.parametrize("solver", ALL)
+@pytest.mark.parametrize("r", [0.0, -1.0, 2.5])
+def test_a_constant_reward_model_is_answered_in_closed_form(solver, r, monkeypatch):
+    """Every policy earns r a step, so the value is r / (1 - gamma) everywhere: each solver
+    answers with one constant vector, lower = upper, without preparing a search."""
+    monkeypatch.setattr(base.Solver, "prepare", _no_search)
+    res = solve(_constant_reward_model(r), solver, Settings(time_limit=NO_LIMIT))
+    assert res.lower == res.upper == pytest.approx(r / (1 - 0.95), rel=1e-12)
+    assert res.status == "converged" and res.iterations == 0 and res.lower_is_bound
+    assert len(res.policy) == 1
+    np.testing.assert_allclose(res.policy.alphas, r / (1 - 0.95), rtol=1e-12)
+
+
+def test_constant_reward_at_discount_one_is_r_times_the_horizon(monkeypatch):
+    monkeypatch.setattr(base.Solver, "prepare", _no_search)
+    res = solve(_constant_reward_model(-1.0, 1.0), "pbvi", Settings(time_limit=NO_LIMIT,
+                                                                      horizon=7))
+    assert res.lower == res.upper == -7.0
+    with pytest.raises(UsageError, match="horizon"):   # still refused without a horizon
+        solve(_constant_reward_model(-1.0, 1.0), "pbvi", Settings(time_limit=NO_LIMIT))
+
+
+def test_the_closed_form_agrees_with_a_search():
+    """What the shortcut answers is what a search converges to (the search run with the
+    shortcut bypassed) on a constant-reward model."""
+    m = _constant_reward_model(-1.0)
+    fast = solve(m, "sarsop", Settings(time_limit=NO_LIMIT))
+    searched = get("sarsop")
+    prep = searched.prepare(m)
+    slow = searched._solve(m, prep, Settings(time_limit=NO_LIMIT, precision=1e-6),
+                           base.Clock(NO_LIMIT), lambda p: None)
+    assert slow.lower == pytest.approx(fast.lower, abs=1e-5)
+    assert slow.upper == pytest.approx(fast.upper, abs=1e-5)
+
+
+def test_rewards_that_differ_or_rows_off_one_are_searched():
+    assert base.constant_reward(tiger()) is None
+    assert base.constant_reward(_constant_reward_model(0.0)) == 0.0
+    assert base.constant_reward(_constant_reward_model(3.0)) == 3.0
+    m = _constant_reward_model(3.0)
+    T = np.stack([np.asarray(t) for t in m.T])
+    T[0, 0] = [1.0 - 4e-6, 0.0]                     # within the readers' 1e-5, not exact
+    off = from_dense(m.states, m.actions, m.observations, T,
+                     np.stack([np.asarray(z) for z in m.Z]), np.full((3, 2), 3.0), 0.95)
+    assert base.constant_reward(off) is None
+    zero = from_dense(m.states, m.actions, m.observations, T,
+                      np.stack([np.asarray(z) for z in m.Z]), np.zeros((3, 2)), 0.95)
+    assert base.constant_reward(zero) == 0.0        # 0 is the value whatever the rows sum to
