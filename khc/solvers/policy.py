@@ -1,7 +1,14 @@
 """Alpha-vector policies: the value function ``V(b) = max_k alpha_k . b`` with one action per vector.
 
-Saved exactly (``.npz`` without pickle: float64 arrays round-trip bit for bit) and read from the
-two formats other solvers write: APPL's ``.policy`` XML (SARSOP) and pomdp-solve's ``.alpha``.
+Saved exactly, as ``.npz`` without pickle (float64 arrays round-trip bit for bit) or, for a
+path ending in ``.policy``, as APPL's policy XML (what SARSOP's ``pomdpsol`` writes and its
+``pomdpsim`` / ``pomdpeval`` read; the numbers written with ``repr``, so they too read back bit
+for bit). Read from those and from pomdp-solve's ``.alpha``.
+
+An APPL policy is a file from elsewhere, so it is read as untrusted input (docs/reliability.md):
+expat, streamed, with no document type declaration allowed (so no entity can be declared or
+expanded: no "billion laughs", no external entity), a size cap, and a located one-line error
+for anything that is not the layout below.
 
 >>> import numpy as np
 >>> p = AlphaPolicy(np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([0, 1]))
@@ -13,7 +20,8 @@ from __future__ import annotations
 
 import json
 import os
-import xml.etree.ElementTree as ET
+import re
+import xml.parsers.expat as expat
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +29,14 @@ import numpy as np
 from khc.errors import InputError, UsageError
 
 FORMAT_VERSION = 1
+
+#: The largest APPL policy file read (bytes). SARSOP's policy for a 1,458-state world with
+#: a thousand vectors is ~30 MB; a file past the cap is refused before it is parsed.
+APPL_MAX_BYTES = 1 << 30
+
+#: The largest ``vectorLength`` read: the Cassandra reader's cap on states
+#: (:data:`khc.pomdp.cassandra.MAX_ELEMENTS`); a ``SparseVector`` holds a dense row of it.
+APPL_MAX_STATES = 1_000_000
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -82,7 +98,12 @@ class AlphaPolicy:
 
     # -- exact save / load ---------------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> None:
-        """Write ``path`` (``.npz``): the arrays bit for bit, names and metadata as JSON."""
+        """Write ``path``: APPL's policy XML when it ends in ``.policy``
+        (:func:`write_appl_policy`), else ``.npz``: the arrays bit for bit, names and metadata
+        as JSON."""
+        if os.fspath(path).lower().endswith(".policy"):
+            write_appl_policy(self, path)
+            return
         header = {"format": "khc-alpha-policy", "version": FORMAT_VERSION,
                   "action_names": list(self.action_names) if self.action_names else None,
                   "meta": dict(self.meta)}
@@ -125,43 +146,221 @@ def _load_npz(path: str) -> AlphaPolicy:
     return AlphaPolicy(alphas, actions, tuple(names) if names else None, header.get("meta") or {})
 
 
+def write_appl_policy(policy: AlphaPolicy, path: str | os.PathLike, model: str = "") -> None:
+    """Write APPL's (SARSOP's) policy XML, atomically: the layout ``AlphaPlanePoolSet::
+    writeToFile`` and ``AlphaPlane::write`` give (an XML declaration, ``<Policy type="value">``,
+    one ``<AlphaVector vectorLength numObsValue="1" numVectors>`` holding a dense
+    ``<Vector action obsValue="0">`` per alpha vector), which ``AlphaVectorPolicy::readFromFile``
+    reads back for a flat ``.pomdp`` model: its states are the one unobserved variable and
+    ``obsValue`` is always 0. APPL's reader is a hand-written tag scanner, not an XML parser,
+    so the layout is kept as APPL writes it: one vector a line, each number followed by a
+    space (it reads the numbers with ``fscanf("%s")``, so the last must not touch
+    ``</Vector>``), dense vectors only (its ``<Entry>`` reader scans a double with ``%f``).
+    ``model`` names the model in the ``model`` attribute (letters, digits, ``.``, ``_``, ``-``
+    kept; anything else becomes ``_``: APPL's attribute scanner knows no escapes). Action names
+    are not part of the format: the vectors name actions by index."""
+    alphas = policy.alphas
+    if not np.isfinite(alphas).all():
+        raise UsageError("an APPL policy cannot hold a non-finite value")
+    name = re.sub(r"[^A-Za-z0-9._-]", "_",
+                  os.path.basename(model or policy.meta.get("source", "") or ""))
+    k, n = alphas.shape
+    parts = ['<?xml version="1.0" encoding="ISO-8859-1"?>\n',
+             f'<Policy version="0.1" type="value" model="{name}" '
+             'xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
+             'xsi:noNamespaceSchemaLocation="policyx.xsd">\n',
+             f'<AlphaVector vectorLength="{n}" numObsValue="1" numVectors="{k}">\n']
+    for a, row in zip(policy.actions.tolist(), alphas.tolist()):
+        parts.append(f'<Vector action="{a}" obsValue="0">')
+        parts.append("".join(f"{x!r} " for x in row))
+        parts.append("</Vector>\n")
+    parts.append("</AlphaVector> </Policy>\n")
+    from khc.fsutil import atomic_write_text
+
+    try:
+        atomic_write_text(path, "".join(parts))
+    except InputError as exc:
+        raise UsageError(f"cannot write policy {os.fspath(path)!r}: {exc.message}") from None
+
+
+class _ApplReader:
+    """The expat handlers that build an :class:`AlphaPolicy` from APPL's policy XML (the
+    layout :func:`write_appl_policy` describes; ``<SparseVector>`` with ``<Entry>index
+    value</Entry>`` children is read too, as APPL's reader does). Every error raises
+    :class:`InputError` at the parser's current line and column."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        p = self.parser = expat.ParserCreate()
+        p.SetParamEntityParsing(expat.XML_PARAM_ENTITY_PARSING_NEVER)
+        p.StartDoctypeDeclHandler = self._doctype
+        p.EntityDeclHandler = self._entity
+        p.ExternalEntityRefHandler = self._external
+        p.StartElementHandler = self._start
+        p.EndElementHandler = self._end
+        p.CharacterDataHandler = self._text
+        # unbuffered text: the handler runs where the text starts, so an error in it is
+        # located there, not at the next tag
+        p.buffer_text = False
+        self.stack: list[str] = []
+        self.n = -1                       # vectorLength
+        self.declared: int | None = None  # numVectors
+        self.vecs: list[np.ndarray] = []
+        self.acts: list[int] = []
+        self.text: list[str] = []
+        self.sparse: np.ndarray | None = None
+        self.where: tuple[int, int] = (1, 1)
+
+    def error(self, message: str, at: tuple[int, int] | None = None) -> InputError:
+        line, col = at or (self.parser.CurrentLineNumber, self.parser.CurrentColumnNumber + 1)
+        return InputError(message, path=self.path, line=line, column=col)
+
+    def _doctype(self, *args) -> None:
+        raise self.error("an APPL policy has no document type declaration (DOCTYPE), and khc "
+                         "reads none: it could declare entities")
+
+    def _entity(self, *args) -> None:
+        raise self.error("entity declarations are not read")
+
+    def _external(self, *args) -> int:
+        raise self.error("external entities are not read")
+
+    def _int(self, attrs: dict, key: str, tag: str, default: int | None = None) -> int:
+        raw = attrs.get(key)
+        if raw is None:
+            if default is not None:
+                return default
+            raise self.error(f"<{tag}> has no {key} attribute")
+        try:
+            v = int(raw.strip())
+        except ValueError:
+            raise self.error(f"<{tag}> {key}={raw!r} is not an integer") from None
+        if v < 0:
+            raise self.error(f"<{tag}> {key}={v} is negative")
+        return v
+
+    def _start(self, tag: str, attrs: dict) -> None:
+        parent = self.stack[-1] if self.stack else None
+        expected = {None: ("Policy",), "Policy": ("AlphaVector",),
+                    "AlphaVector": ("Vector", "SparseVector"), "SparseVector": ("Entry",)}
+        allowed = expected.get(parent, ())
+        if tag not in allowed:
+            inside = f"inside <{parent}>" if parent else "as the root"
+            want = " or ".join(f"<{t}>" for t in allowed) or "no element"
+            raise self.error(f"unexpected <{tag}> {inside} (expected {want})")
+        self.stack.append(tag)
+        if tag == "Policy":
+            if attrs.get("type", "value") != "value":
+                raise self.error(f"policy type {attrs['type']!r}: only \"value\" policies "
+                                 "(alpha vectors) are read")
+        elif tag == "AlphaVector":
+            if self.n >= 0:
+                raise self.error("a second <AlphaVector>")
+            self.n = self._int(attrs, "vectorLength", tag)
+            if not 1 <= self.n <= APPL_MAX_STATES:
+                raise self.error(f"vectorLength {self.n} is outside 1..{APPL_MAX_STATES}")
+            if self._int(attrs, "numObsValue", tag, 1) != 1:
+                raise self.error("factored (MOMDP) APPL policies, numObsValue > 1, are not read")
+            if "numVectors" in attrs:
+                self.declared = self._int(attrs, "numVectors", tag)
+        elif tag in ("Vector", "SparseVector"):
+            self.acts.append(self._int(attrs, "action", tag))
+            if self._int(attrs, "obsValue", tag, 0) != 0:
+                raise self.error(f"obsValue {attrs['obsValue']} in a policy with one "
+                                 "observed value (numObsValue 1)")
+            self.where = (self.parser.CurrentLineNumber, self.parser.CurrentColumnNumber + 1)
+            self.text = []
+            if tag == "SparseVector":
+                self.sparse = np.zeros(self.n)
+        elif tag == "Entry":
+            self.where = (self.parser.CurrentLineNumber, self.parser.CurrentColumnNumber + 1)
+            self.text = []
+
+    def _numbers(self, what: str) -> np.ndarray:
+        words = "".join(self.text).split()
+        self.text = []
+        try:
+            v = np.array([float(w) for w in words], dtype=np.float64)
+        except ValueError as exc:
+            raise self.error(f"{what}: {exc}", self.where) from None
+        if not np.isfinite(v).all():
+            raise self.error(f"{what} holds a value that is not finite", self.where)
+        return v
+
+    def _end(self, tag: str) -> None:
+        self.stack.pop()
+        if tag == "Vector":
+            v = self._numbers("a <Vector>")
+            if v.shape[0] != self.n:
+                raise self.error(f"a <Vector> of {v.shape[0]} values; vectorLength is {self.n}",
+                                 self.where)
+            self.vecs.append(v)
+        elif tag == "Entry":
+            words = "".join(self.text).split()
+            self.text = []
+            try:
+                if len(words) != 2:
+                    raise ValueError(f"{len(words)} words, not 'index value'")
+                i, x = int(words[0]), float(words[1])
+            except ValueError as exc:
+                raise self.error(f"an <Entry>: {exc}", self.where) from None
+            if not 0 <= i < self.n or not np.isfinite(x):
+                raise self.error(f"an <Entry> at index {i} of a vector of {self.n} (or a value "
+                                 "that is not finite)", self.where)
+            self.sparse[i] = x
+        elif tag == "SparseVector":
+            if "".join(self.text).strip():
+                raise self.error("text in a <SparseVector> outside its <Entry> elements")
+            self.vecs.append(self.sparse)
+            self.sparse = None
+
+    def _text(self, data: str) -> None:
+        top = self.stack[-1] if self.stack else None
+        if top in ("Vector", "Entry", "SparseVector"):
+            self.text.append(data)
+        elif data.strip():
+            raise self.error(f"unexpected text {data.strip()[:20]!r}"
+                             + (f" in <{top}>" if top else ""))
+
+    def read(self, fh) -> AlphaPolicy:
+        seen = 0
+        try:
+            while chunk := fh.read(1 << 20):
+                seen += len(chunk)
+                if seen > APPL_MAX_BYTES:   # (a file that grows, or a pipe, after fstat)
+                    raise InputError(f"the APPL policy is more than khc reads (at most "
+                                     f"{APPL_MAX_BYTES:,} bytes)", path=self.path)
+                self.parser.Parse(chunk, False)
+            self.parser.Parse(b"", True)
+        except expat.ExpatError as exc:
+            raise InputError(f"not an APPL policy file: {expat.ErrorString(exc.code)}",
+                             path=self.path, line=exc.lineno, column=exc.offset + 1) from None
+        if self.n < 0:
+            raise InputError("no <AlphaVector> element in the APPL policy", path=self.path)
+        if not self.vecs:
+            raise InputError("the APPL policy holds no vectors", path=self.path)
+        if self.declared is not None and self.declared != len(self.vecs):
+            raise InputError(f"numVectors is {self.declared}, the file holds {len(self.vecs)}",
+                             path=self.path)
+        return AlphaPolicy(np.array(self.vecs), np.array(self.acts, dtype=np.int64),
+                           meta={"source": self.path, "format": "appl"})
+
+
 def read_appl_policy(path: str | os.PathLike) -> AlphaPolicy:
-    """Read APPL's (SARSOP's) ``.policy`` XML: ``<AlphaVector vectorLength numObsValue
-    numVectors>`` holding ``<Vector action obsValue>`` (dense) or ``<SparseVector>`` with
-    ``<Entry>index value</Entry>`` children. Only ``numObsValue="1"`` (flat POMDPs) is read."""
+    """Read APPL's (SARSOP's) ``.policy`` XML (:func:`write_appl_policy` has the layout; only
+    ``numObsValue="1"``, flat POMDPs). The file is untrusted: at most :data:`APPL_MAX_BYTES`,
+    no DOCTYPE or entity declarations, and any departure from the layout is one
+    :class:`InputError` at its line and column."""
     path = os.fspath(path)
     try:
-        root = ET.parse(path).getroot()
-    except (OSError, ET.ParseError) as exc:
-        raise InputError(f"not an APPL policy file ({exc})", path=path) from None
-    av = root if root.tag == "AlphaVector" else root.find("AlphaVector")
-    if av is None:
-        raise InputError("no <AlphaVector> element in the APPL policy", path=path)
-    try:
-        n = int(av.get("vectorLength", "0"))
-        if int(av.get("numObsValue", "1")) != 1:
-            raise InputError("factored (MOMDP) APPL policies are not supported", path=path)
-        vecs, acts = [], []
-        for el in av:
-            if el.tag == "Vector":
-                v = np.array([float(x) for x in (el.text or "").split()], dtype=float)
-            elif el.tag == "SparseVector":
-                v = np.zeros(n)
-                for e in el.findall("Entry"):
-                    i, x = (e.text or "").split()
-                    v[int(i)] = float(x)
-            else:
-                continue
-            if v.shape[0] != n:
-                raise InputError(f"a vector has {v.shape[0]} entries, vectorLength is {n}",
-                                 path=path)
-            vecs.append(v)
-            acts.append(int(el.get("action")))
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"malformed APPL policy ({exc})", path=path) from None
-    if not vecs:
-        raise InputError("the APPL policy holds no vectors", path=path)
-    return AlphaPolicy(np.array(vecs), np.array(acts), meta={"source": path, "format": "appl"})
+        with open(path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            if size > APPL_MAX_BYTES:
+                raise InputError(f"the APPL policy is {size:,} bytes, more than khc reads "
+                                 f"(at most {APPL_MAX_BYTES:,})", path=path)
+            return _ApplReader(path).read(fh)
+    except OSError as exc:
+        raise InputError(f"cannot read policy: {exc.strerror or exc}", path=path) from None
 
 
 def read_alpha_file(path: str | os.PathLike) -> AlphaPolicy:
