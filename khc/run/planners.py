@@ -28,7 +28,7 @@ import numpy as np
 
 from khc.errors import UsageError
 from khc.hierarchy.build import Hierarchy
-from khc.hierarchy.local import local_skeleton
+from khc.hierarchy.local import LevelModel, LocalPOMDP, Rewards, local_skeleton
 from khc.run import NO_PATH
 from khc.run.policy import (
     Event,
@@ -56,17 +56,39 @@ def _goal_policy(run: PolicyRun, prefix: str, states: np.ndarray, with_help: boo
     """A request's one local policy over the bottom ``states``, ``terminate`` rewarded at the
     goal (FP's and TLP's final policy), and the seconds planning it took. With ``shared`` the
     goal-independent part is the hierarchy's skeleton over ``states`` (TLP builds those at
-    its initialisation); otherwise it is built for this request (FP has no initialisation)."""
+    its initialisation); otherwise ``states`` are every bottom state and the POMDP is
+    :func:`flat_task`'s, built for this request (FP has no initialisation)."""
     t0 = time.perf_counter()
     d, level, model = _bottom(run.h)
     opts = run.h.options
     name = level.names[run.goal]
-    skeleton = run.h.local_skeleton(d, states, with_help) if shared else \
-        local_skeleton(model, states, level.neighbours, opts.discount, with_help=with_help)
-    local = skeleton.with_goal({run.goal}, opts.rewards(), (prefix, name), local_policy=True)
+    if shared:
+        local = run.h.local_skeleton(d, states, with_help).with_goal(
+            {run.goal}, opts.rewards(), (prefix, name), local_policy=True)
+    else:       # FP: every bottom state, no help
+        local = flat_task(model, run.goal, opts.rewards(), opts.discount, name, level.neighbours)
     policy, saved = solved_policy(f"{prefix}:{name}", d, local, opts, model.steps, cache,
                                   key=(prefix, run.h, run.goal))
     return [policy], time.perf_counter() - t0 + saved
+
+
+def flat_task(model: LevelModel, goal: int, rewards: Rewards, discount: float, name: str,
+              neighbours: tuple[np.ndarray, ...] | None = None) -> LocalPOMDP:
+    """FP's POMDP of the task "reach ``goal``" over every state of the bottom level ``model``
+    (reference implementation, ``concModel``): the local policy of a request whose sibling
+    group is every state, so the paper's rewards (``eq:help-R-mod-1``, ``eq:aa-r-6`` …
+    ``eq:aa-r-8``: ``terminate`` R+ at the goal and R- elsewhere, a step cost, R- for a move
+    that cannot be executed) and ``terminate`` leading to the absorbing ``absb_g`` from the
+    goal (``absb_ng`` from anywhere else), where ``terminate`` keeps earning R+. What FP plans
+    with, and what ``khc pomdp --goal`` writes (docs/cassandra.md, "The task POMDP of a
+    goal"). ``neighbours`` (the bottom level's) may be left out: every state is in the
+    group, so there is no periphery for them to add."""
+    every = np.arange(len(model.states))
+    if neighbours is None:
+        none = np.zeros(0, dtype=np.int64)
+        neighbours = tuple(none for _ in every)
+    return local_skeleton(model, every, neighbours, discount).with_goal(
+        {int(goal)}, rewards, ("FP", name), local_policy=True)
 
 
 class FlatPolicy(PolicyRun):

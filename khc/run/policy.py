@@ -103,25 +103,31 @@ class Event:
 
 def goal_index(h: Hierarchy, goal: str) -> int:
     """The bottom state a goal names: a state name (``C12``) or ``var=value,...``."""
-    states = h.bottom.model.states
+    return bottom_state(h.bottom, goal)
+
+
+def bottom_state(bottom, goal: str) -> int:
+    """The state of the bottom POMDP ``bottom`` (:class:`khc.weigh.Bottom`) that ``goal``
+    names (:func:`goal_index` without a hierarchy: ``khc pomdp --goal``)."""
+    states = bottom.model.states
     if goal in states:
         return states.index(goal)
     if "=" in goal:
         wanted = dict(part.split("=", 1) for part in goal.split(",") if "=" in part)
-        unknown = sorted(set(wanted) - set(h.bottom.variables))
+        unknown = sorted(set(wanted) - set(bottom.variables))
         if unknown:
             raise UsageError(f"unknown variable {unknown[0]!r} in goal {goal!r}; the variables "
-                             f"are {', '.join(h.bottom.variables)}")
+                             f"are {', '.join(bottom.variables)}")
         vals = []
-        for v in h.bottom.variables:
+        for v in bottom.variables:
             if v not in wanted:
                 raise UsageError(f"goal {goal!r} gives no value for variable {v!r}")
-            names = [str(x) for x in h.bottom.values[v]]
+            names = [str(x) for x in bottom.values[v]]
             if wanted[v] not in names:
                 raise UsageError(f"{wanted[v]!r} is not a value of {v!r}" +
                                  _hint(wanted[v], names))
             vals.append(names.index(wanted[v]))
-        match = np.flatnonzero((h.bottom.state_values == np.asarray(vals)).all(axis=1))
+        match = np.flatnonzero((bottom.state_values == np.asarray(vals)).all(axis=1))
         if not len(match):
             raise UsageError(f"goal {goal!r} is a state the constraints rule out")
         return int(match[0])
