@@ -1,4 +1,5 @@
-"""``khc solve MODEL``: solve a Cassandra ``.pomdp`` model and save the alpha-vector policy."""
+"""``khc solve MODEL``: solve a Cassandra ``.pomdp`` model and save the alpha-vector policy
+(``-o FILE.policy``: APPL's XML; any other name: khc's ``.npz``)."""
 
 from __future__ import annotations
 
@@ -27,7 +28,9 @@ def register(subparsers) -> None:
     p.add_argument("--horizon", type=int, default=None, metavar="H",
                    help="plan for H steps (needed for discount-1 models; pbvi, qmdp, fib)")
     p.add_argument("--format", choices=("text", "json"), default="text")
-    p.add_argument("-o", "--output", metavar="POLICY", help="write the policy here (.npz)")
+    p.add_argument("-o", "--output", metavar="POLICY",
+                   help="write the policy here: APPL's policy XML for a name ending in "
+                   ".policy (pomdpsim/pomdpeval read it), khc's exact .npz otherwise")
     p.set_defaults(run=run)
 
 
