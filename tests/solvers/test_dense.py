@@ -421,11 +421,12 @@ def test_one_linear_system_by_lapack():
 def test_loose_sweeps_that_reach_the_precision_end_the_solve():
     """Where the sweeps of the first belief set already change no value by more than the
     precision's tolerance and the set does not grow, the solve ends there: a one-state model's
-    first sweep is exact, and it is the only one."""
+    first sweep is exact, and it is the only one. (Two actions with different rewards: a
+    model whose rewards are all equal is answered without a search, docs/solvers.md.)"""
     from khc.pomdp.model import from_dense
 
-    m = from_dense(["s"], ["a"], ["o"], np.ones((1, 1, 1)), np.ones((1, 1, 1)),
-                   np.ones((1, 1)), 0.9)
+    m = from_dense(["s"], ["a", "b"], ["o"], np.ones((2, 1, 1)), np.ones((2, 1, 1)),
+                   np.array([[1.0], [0.5]]), 0.9)
     r = solve(m, "dense", Settings(precision=1e-3))
     assert r.iterations == 1
     assert r.lower == pytest.approx(10.0) and r.upper == pytest.approx(10.0)
