@@ -39,7 +39,7 @@ for _name, _value in BLAS_THREADS.items():
 SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
     ("lint", "khc.cli.lint", "check .kh knowledge bases and print diagnostics"),
     ("asp", "khc.cli.asp", "print the ASP (clingo) program a KB lowers to"),
-    ("pomdp", "khc.cli.pomdp", "build the bottom POMDP of a world (Cassandra format)"),
+    ("pomdp", "khc.cli.pomdp", "write a world's bottom POMDP, or a goal's task POMDP (.pomdp)"),
     ("gen", "khc.cli.gen", "generate a navigation world of the paper as a .kh file"),
     ("solve", "khc.cli.solve", "solve a .pomdp model and write its policy"),
     ("evaluate", "khc.cli.evaluate", "simulate a policy on a .pomdp model"),

@@ -11,8 +11,8 @@ def register(sub) -> None:
     from khc.hierarchy.options import Options
 
     d = Options()
-    p = sub.add_parser("pomdp", help="build the bottom POMDP of a world, or the task POMDP of "
-                       "a goal (Cassandra format)",
+    p = sub.add_parser("pomdp",
+                       help="write a world's bottom POMDP, or a goal's task POMDP (.pomdp)",
                        description="Parse, check, lower, ground and weigh a world, and write its "
                        "bottom POMDP as a Cassandra .pomdp file (rewards are zero: the bottom "
                        "POMDP has none, paper section 5.1). With --goal G, write instead the "
