@@ -251,6 +251,19 @@ SPLIT_NODE = _register(
     "names the parts; if they belong together, regroup the values under the abstract value, or "
     "add the pair (or lift the condition) that joins them inside the node.")
 
+NON_GRID_PAIRS = _register(
+    "KH806", "non-grid-pairs", W,
+    "neighbourhood pairs that cannot all lie on one grid (khc show)",
+    "Reported by `khc show`, not by `khc lint`: a world of one state variable whose values the "
+    "navigation module's grid relations (`is_above` and `is_at_right`) relate "
+    "is drawn on a grid found from its pairs, no coordinates written (docs/show.md, \"How the "
+    "grid is found\"). Each pair puts one cell next to another; the pairs are placed in the "
+    "order they are written, and the first one that contradicts those before it (A above B "
+    "and B above A, a cycle of moves that does not close, two cells on one place) is reported "
+    "at its span, with a note at the pair that placed the cell first. A warning: the world is "
+    "still a well-defined POMDP (a grid is not required), and `khc show` draws it as a graph "
+    "of its most likely transitions instead.")
+
 # -- weighing (KH9xx): the bottom POMDP's probabilities ------------------------------------------
 TRANSITION_ROW_SUM = _register("KH901", "transition-row-sum", E,
                                "the probabilities of an action's outcomes in a state do not sum "

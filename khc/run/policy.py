@@ -307,6 +307,21 @@ def lookahead(model, b: np.ndarray, alphas: np.ndarray, exclude: set) -> int:
     return best
 
 
+def filter_step(t_transposed, z: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """One step of the run's Bayes filter: the belief ``b`` after an action whose transposed
+    transition matrix is ``t_transposed`` and an observation whose likelihood over the states
+    is ``z``. Every planner runs it (:meth:`PolicyRun._update`), and ``khc show`` replays a
+    trace's beliefs with it (:func:`khc.show.trace.replay_beliefs`): one arithmetic, the same
+    beliefs."""
+    b = (t_transposed @ b) * z
+    total = b.sum()
+    if total <= 0:
+        # the observation is impossible where the robot believed it was (it was moved, or
+        # the model is wrong): relocalise from the observation alone
+        b, total = z.astype(np.float64), float(z.sum())
+    return b / total if total > 0 else np.full(len(b), 1.0 / len(b))
+
+
 def local_belief(level_belief: np.ndarray, states: np.ndarray, n_local: int) -> np.ndarray:
     """``eq:map-b-1`` … ``eq:map-b-3``: the local states keep their mass, ``extra`` gets the
     rest, the absorbing states none."""
@@ -464,14 +479,7 @@ class PolicyRun:
         t = self._t_transposed.get(action)
         if t is None:                       # the transposed view, made once per action
             t = self._t_transposed[action] = m.T[action].T
-        b = (t @ self.bottom_belief) * z
-        total = b.sum()
-        if total <= 0:
-            # the observation is impossible where the robot believed it was (it was moved, or
-            # the model is wrong): relocalise from the observation alone
-            b, total = z.astype(np.float64), float(z.sum())
-        b = b / total if total > 0 else np.full(m.n_states, 1.0 / m.n_states)
-        self.bottom_belief = b
+        self.bottom_belief = filter_step(t, z, self.bottom_belief)
         self.steps += 1
         self._since_step_bounces = 0
 
