@@ -61,6 +61,11 @@ def expected_codes(path: Path) -> set[str]:
 #: grounding driver's tests (tests/test_ground.py) give each its failing example.
 NOT_FROM_KB = frozenset({"KH802", "KH803"})
 
+#: Codes ``khc show`` reports and ``khc lint`` does not (a world need not be a grid): their
+#: examples are the files of tests/kb/show, which lint clean and which tests/test_show.py
+#: checks give exactly the expected diagnostics through :mod:`khc.show.layout`.
+FROM_SHOW = frozenset({"KH806"})
+
 #: corpus folder → whether its files go through grounding and weighing as well
 STAGES = {"bad": False, "bad_ground": True}
 
@@ -72,6 +77,11 @@ def corpus_files(root: Path, folder: str = "bad") -> list[Path]:
 def all_corpus_files(root: Path) -> list[tuple[Path, bool]]:
     """Every corpus file with whether it is checked through grounding."""
     return [(p, ground) for folder, ground in STAGES.items() for p in corpus_files(root, folder)]
+
+
+def show_files(root: Path) -> list[Path]:
+    """The examples of :data:`FROM_SHOW` (not linted as the corpus is: they lint clean)."""
+    return sorted((root / "tests" / "kb" / "show").glob("*.kh"))
 
 
 def lib_files(root: Path) -> list[Path]:

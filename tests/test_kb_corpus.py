@@ -10,8 +10,8 @@ import pytest
 from khc.check import check_file
 from khc.diagnostics import CODES
 from khc.pipeline import lint_file
-from tests.kbcorpus import LIB_NOT_CLEAN, NOT_FROM_KB, all_corpus_files, corpus_files, \
-    expectations_at, expected_codes, lib_files
+from tests.kbcorpus import FROM_SHOW, LIB_NOT_CLEAN, NOT_FROM_KB, all_corpus_files, \
+    corpus_files, expectations_at, expected_codes, lib_files, show_files
 
 ROOT = Path(__file__).resolve().parent.parent
 FILES = corpus_files(ROOT)
@@ -50,8 +50,11 @@ def test_lib_module_is_clean(path: Path, monkeypatch) -> None:
 
 def test_every_code_is_exercised() -> None:
     seen = {code for p, _ in CASES for code in expected_codes(p)}
-    missing = sorted(set(CODES) - seen - NOT_FROM_KB)
+    shown = {code for p in show_files(ROOT) for code in expected_codes(p)}
+    missing = sorted(set(CODES) - seen - NOT_FROM_KB - FROM_SHOW)
     assert not missing, f"codes with no failing example in tests/kb/bad: {missing}"
+    # khc show's codes have their examples in tests/kb/show, and only there
+    assert shown == FROM_SHOW and not seen & FROM_SHOW
 
 
 def test_corpus_is_large_enough() -> None:

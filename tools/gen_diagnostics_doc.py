@@ -18,13 +18,15 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from khc.diagnostics import CODES  # noqa: E402
-from tests.kbcorpus import EXPECT, NOT_FROM_KB, all_corpus_files, expectations_at  # noqa: E402
+from tests.kbcorpus import (  # noqa: E402
+    EXPECT, FROM_SHOW, NOT_FROM_KB, all_corpus_files, expectations_at, show_files)
 
 DOC = ROOT / "docs" / "diagnostics.md"
 
 
 def _example(code: str) -> tuple[str, list[str]] | None:
-    for path, _ in all_corpus_files(ROOT):
+    files = show_files(ROOT) if code in FROM_SHOW else [p for p, _ in all_corpus_files(ROOT)]
+    for path in files:
         hits = sorted((p, line) for p, line, _, c in expectations_at(path) if c == code)
         if not hits:
             continue
@@ -48,8 +50,8 @@ def generate() -> str:
         "Every problem `khc lint` reports has a code. Errors make `khc lint` exit 1; warnings "
         "are reported but the file still counts as clean (exit 0). Each example below is the "
         "offending line of a file in the broken-KB corpus (`tests/kb/bad` for the checker, "
-        "`tests/kb/bad_ground` for grounding and weighing), which the test suite checks gives "
-        "exactly that diagnostic.",
+        "`tests/kb/bad_ground` for grounding and weighing, `tests/kb/show` for what `khc show` "
+        "reports), which the test suite checks gives exactly that diagnostic.",
         "",
         "| code | name | severity | summary |",
         "| --- | --- | --- | --- |",

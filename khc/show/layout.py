@@ -48,6 +48,8 @@ GRID_ACTIONS: dict[str, tuple[int, int]] = {"up": (0, -1), "down": (0, 1), "left
 CONFLICTS_SHOWN = 3
 #: Columns left empty between two components of the grid the pairs do not join.
 COMPONENT_GAP = 1
+#: the graph form's spring weight of an edge inside one top-level node, against 1 across
+GROUP_PULL = 3.0
 
 
 class WorldError(KhcError):
@@ -157,6 +159,8 @@ class Layout:
     depth: int
     grid_source: str | None = None
     diagnostics: tuple[Diagnostic, ...] = ()
+    #: the graph form's edges' actions (``left, right``), one string per edge; empty for a grid
+    edge_actions: tuple[str, ...] = ()
     _by_name: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -184,7 +188,8 @@ class Layout:
                 "cells": [{"index": c.index, "name": c.name, "x": c.x, "y": c.y,
                            "path": list(c.path), "part": c.part, "unreachable": c.unreachable,
                            "no_way_out": c.no_way_out} for c in self.cells],
-                "edges": [list(e) for e in self.edges], "walls": [list(w) for w in self.walls],
+                "edges": [list(e) for e in self.edges], "edge_actions": list(self.edge_actions),
+                "walls": [list(w) for w in self.walls],
                 "groups": [{"level": g.level, "name": g.name, "cells": list(g.cells)}
                            for g in self.groups],
                 "diagnostics": [f"{d.span}: {d.code} {d.message}" for d in self.diagnostics]}
@@ -447,8 +452,9 @@ def build_layout(world: World, *, seed: int = 0) -> Layout:
         edges = sorted({(min(p.first, p.second), max(p.first, p.second)) for p in world.pairs})
         walls = _walls(emb.positions, set(edges))
         kind = "grid"
+        actions: tuple[str, ...] = ()
     else:
-        edges = _likely_edges(model)
+        edges, actions = _likely_edges(model)
         xy = _graph_positions(n, edges, groups, seed)
         walls = []
         kind = "graph"
@@ -456,7 +462,7 @@ def build_layout(world: World, *, seed: int = 0) -> Layout:
                        int(found.label[s]), bool(unreachable[s]), bool(no_way_out[s]))
                   for s in range(n))
     return Layout(world.path, kind, cells, tuple(edges), tuple(walls), groups, depth,
-                  world.grid_source if kind == "grid" else None, diags)
+                  world.grid_source if kind == "grid" else None, diags, actions)
 
 
 def _hierarchy(world: World) -> tuple[list[tuple[str, ...]], tuple[Group, ...], int]:
@@ -496,37 +502,39 @@ def _walls(positions, edges: set[tuple[int, int]]) -> list[tuple[int, int]]:
     return sorted(out)
 
 
-def _likely_edges(model) -> list[tuple[int, int]]:
-    """The most likely transitions, one edge per (state, successor) whatever the action."""
-    from khc.run.episodes import most_likely_graph
+def _likely_edges(model) -> tuple[list[tuple[int, int]], tuple[str, ...]]:
+    """The most likely transitions (:func:`khc.run.episodes.most_likely_successors` of each
+    action, where it is another state), one edge per (state, successor) with the actions
+    that lead there."""
+    import numpy as np
 
-    coo = most_likely_graph(model).tocoo()
-    return sorted({(int(a), int(b)) for a, b in zip(coo.row, coo.col)})
+    from khc.run.episodes import most_likely_successors
+
+    states = np.arange(model.n_states)
+    by_edge: dict[tuple[int, int], list[str]] = {}
+    for name, t in zip(model.actions, model.T):
+        succ = most_likely_successors(t)
+        for a in np.flatnonzero(succ != states).tolist():
+            by_edge.setdefault((a, int(succ[a])), []).append(name)
+    edges = sorted(by_edge)
+    return edges, tuple(", ".join(by_edge[e]) for e in edges)
 
 
 def _graph_positions(n: int, edges: list[tuple[int, int]], groups: tuple[Group, ...],
                      seed: int):
-    """networkx's spring layout of each top-level group's states (the whole world as one
-    group without a hierarchy), the groups side by side in their order; rows downwards."""
+    """networkx's spring layout of the states, a state's edges to states of its own
+    top-level node weighted :data:`GROUP_PULL` times the others (so each node's states lie
+    together), seeded; rows downwards."""
     import networkx as nx
     import numpy as np
 
-    top = [g.cells for g in groups if g.level == 1] or [tuple(range(n))]
-    xy = np.zeros((n, 2))
-    left = 0.0
-    undirected = nx.Graph()
-    undirected.add_nodes_from(range(n))
-    undirected.add_edges_from(edges)
-    for members in top:
-        sub = undirected.subgraph(members)
-        if len(members) == 1:
-            pos = {members[0]: np.zeros(2)}
-        else:
-            pos = nx.spring_layout(sub, seed=seed, scale=0.5 * np.sqrt(len(members)))
-        pts = np.array([pos[s] for s in members])
-        pts = pts - pts.min(axis=0)
-        pts[:, 0] += left
-        for s, p in zip(members, pts):
-            xy[s] = p
-        left = float(pts[:, 0].max()) + 1.0
-    return xy
+    top = np.full(n, -1)
+    for i, g in enumerate(g for g in groups if g.level == 1):
+        top[list(g.cells)] = i
+    graph = nx.Graph()
+    graph.add_nodes_from(range(n))
+    for a, b in edges:
+        graph.add_edge(a, b, weight=GROUP_PULL if top[a] == top[b] else 1.0)
+    pos = nx.spring_layout(graph, seed=seed, weight="weight", scale=0.6 * np.sqrt(n))
+    xy = np.array([pos[s] for s in range(n)], dtype=np.float64)
+    return xy - xy.min(axis=0)
