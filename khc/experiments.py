@@ -201,7 +201,7 @@ def run_unit(unit: Unit, opts: BenchOptions, tick: Tick | None = None) -> list[d
     """Generate, compile, initialise and run one unit; its result rows."""
     from khc import __version__
     from khc.hierarchy.compile import compile_world, options_from
-    from khc.run.episodes import ShortestPaths, summarise
+    from khc.run.episodes import ShortestPaths, outcome_record, summarise
     from khc.run.planners import planner as make_planner
     from khc.run.runner import run_episode
 
@@ -222,12 +222,16 @@ def run_unit(unit: Unit, opts: BenchOptions, tick: Tick | None = None) -> list[d
     limits = opts.limits()
     for c in unit.configs:
         rng = np.random.default_rng(seed_of(opts.seed, *c.key(unit.planner)))
-        episodes = []
+        episodes, traces = [], []
         t0 = time.perf_counter()
         for start, goal in pairs:
+            lines: list[dict] = []
             ep, _ = run_episode(h, goal, start, belief=c.belief, rng=rng, paths=paths,
-                                cache=cache, planner=planner, limits=limits)
+                                cache=cache, planner=planner, limits=limits,
+                                on_step=_recorder(lines))
+            lines.append(outcome_record(0, ep, h.bottom.model))
             episodes.append(ep)
+            traces.append(lines)
             if tick:
                 tick(1)
         s = summarise(episodes)
@@ -247,9 +251,41 @@ def run_unit(unit: Unit, opts: BenchOptions, tick: Tick | None = None) -> list[d
                "khc_version": __version__, "seed": opts.seed,
                "options": json.dumps({**opts.compile_options(), **opts.run_options()},
                                      sort_keys=True),
-               "failures": s["failures"]}
+               "failures": s["failures"],
+               # not a column: khc bench writes it to runs/ and draws it (docs/show.md)
+               TYPICAL_RUN: traces[typical(episodes)]}
         rows.append(row)
     return rows
+
+
+#: the key of a row's typical run (its trace lines) until ``khc bench`` writes it to runs/
+TYPICAL_RUN = "typical_run"
+
+
+def _recorder(lines: list[dict]):
+    """An ``on_step`` that keeps each step's trace line (:func:`khc.run.episodes.step_record`:
+    a few names per step, whatever the world's size)."""
+    from khc.run.episodes import step_record
+
+    def on_step(policy, stack, action, obs, state) -> None:
+        lines.append(step_record(0, policy, stack, action, obs, state))
+
+    return on_step
+
+
+def typical(episodes) -> int:
+    """The index of a configuration's typical run: among its successful runs (all of them
+    when none succeeded), the one whose number of steps is the median's (the first such)."""
+    pool = [i for i, e in enumerate(episodes) if e.success] or list(range(len(episodes)))
+    steps = sorted(episodes[i].steps for i in pool)
+    median = steps[(len(steps) - 1) // 2]
+    return next(i for i in pool if episodes[i].steps == median)
+
+
+def run_name(row: dict) -> str:
+    """The file name (no suffix) of a row's typical run in the bench's runs/ folder."""
+    return (f"set{row['set']}-{row['section']}x{row['room']}x{row['building']}-"
+            f"s{float(row['sigma']):g}-{row['belief']}-{row['planner']}")
 
 
 # ----------------------------------------------------------------------------------- outputs

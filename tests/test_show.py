@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from khc.show.layout import GridPair, build_layout, layout, load_world
+from khc.show.layout import GridPair, layout, load_world
 from khc.show.trace import TraceError, check_replay, parse_trace, read_trace, replay_beliefs
 from tests.kbcorpus import expectations, show_files
 
@@ -338,3 +338,41 @@ def test_errors_the_user_can_cause(p12_run, tmp_path, run_khc) -> None:
     assert not (tmp_path / "x.svg").exists()
     code, _, err = run_khc("show", str(tmp_path / "none.kh"), "-o", str(tmp_path / "x.svg"))
     assert code == 2 and "no such file" in err
+
+
+# ------------------------------------------------------------------------------ khc bench
+def test_the_typical_run_is_the_median_success() -> None:
+    from types import SimpleNamespace as E
+
+    from khc.experiments import typical
+
+    runs = [E(success=True, steps=9), E(success=False, steps=2), E(success=True, steps=5),
+            E(success=True, steps=7)]
+    assert typical(runs) == 3                  # successes 5, 7, 9: the median is 7
+    assert typical([E(success=False, steps=4), E(success=False, steps=3)]) == 1
+
+
+def test_bench_draws_a_typical_run_per_configuration(tmp_path, run_khc, monkeypatch,
+                                                     capsys) -> None:
+    out = tmp_path / "bench"
+    code, _, err = run_khc("bench", "--set", "3", "--sizes", "2x2x2", "--runs", "1",
+                           "--time-limit", "120", "-o", str(out))
+    assert code == 0, err
+    report = (out / "report.md").read_text()
+    assert "## One typical run per configuration" in report
+    for planner in ("hp", "tlp"):
+        name = f"set3-2x2x2-s0.2-known-{planner}"
+        trace = read_trace(out / "runs" / f"{name}.jsonl")
+        assert trace.episode(0).outcome is not None
+        assert (out / "runs" / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
+        assert f"](runs/{name}.png)" in report
+    assert "typical_run" not in (out / "results.json").read_text()
+    # without matplotlib or networkx: no pictures, one line saying so
+    from khc.cli import bench
+    from khc.experiments import read_rows
+    from khc.show import draw
+
+    monkeypatch.setattr(draw, "available", lambda: False)
+    rows, _ = read_rows(out)
+    assert bench.run_pictures(out, rows, 0) == []
+    assert "no pictures of the runs (pip install 'khc[show]')" in capsys.readouterr().err

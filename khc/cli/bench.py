@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import shlex
@@ -163,10 +164,13 @@ def run(args: argparse.Namespace) -> int:
     from khc import __version__
     from khc.errors import UsageError
     from khc.experiments import (
+        TYPICAL_RUN,
         BenchOptions,
         configurations,
+        order_key,
         read_rows,
         row_key,
+        run_name,
         run_unit,
         summary,
         table,
@@ -237,6 +241,12 @@ def run(args: argparse.Namespace) -> int:
                         sum(len(u.configs) for u in todo))
 
     def save(new_rows: list[dict]) -> None:
+        for r in new_rows:        # each row's typical run: a trace file of its own
+            lines = r.pop(TYPICAL_RUN, None)
+            if lines is not None:
+                (out / "runs").mkdir(exist_ok=True)
+                atomic_write_text(out / "runs" / f"{run_name(r)}.jsonl",
+                                  "".join(json.dumps(x) + "\n" for x in lines))
         rows.extend(new_rows)
         meta["elapsed_s_this_run"] = time.perf_counter() - t_start
         atomic_write_text(out / "results.json", to_json(rows, meta))
@@ -254,7 +264,7 @@ def run(args: argparse.Namespace) -> int:
     mine = [r for r in rows if row_key(r) in wanted]
     atomic_write_text(out / "results.json", to_json(rows, meta))
     atomic_write_text(out / "results.csv", to_csv(rows))
-    figures = []
+    figures, pictures = [], []
     if not args.no_plots:
         from khc import plots
 
@@ -264,7 +274,8 @@ def run(args: argparse.Namespace) -> int:
         else:
             print("khc bench: matplotlib is not installed, so no figures (pip install "
                   "'khc[plot]')", file=sys.stderr)
-    atomic_write_text(out / "report.md", report(rows, meta, figures))
+        pictures = run_pictures(out, sorted(mine, key=order_key), opts.seed)
+    atomic_write_text(out / "report.md", report(rows, meta, figures, pictures))
     print(table(mine), end="")
     s = summary(mine)
     print(f"\nHP's lowest success ratio: {_fmt(s['hp_min_success'], '.3f')}; planning per "
@@ -301,7 +312,52 @@ def _parallel(todo, opts, jobs: int, progress: Progress, save) -> None:
                 save(new_rows)
 
 
-def report(rows: list[dict], meta: dict, figures: list[str]) -> str:
+def run_pictures(out: Path, rows: list[dict], seed: int) -> list[tuple[str, str]]:
+    """Draw each row's typical run (``runs/NAME.jsonl``, written as the row was) on its world,
+    regenerated as the bench made it, into ``runs/NAME.png`` (``khc show``'s picture); the
+    (row's label, picture's path under ``out``) of each. Nothing, and one line saying so,
+    without matplotlib and networkx (the ``show`` extra)."""
+    import tempfile
+
+    from khc.experiments import run_name
+    from khc.show import draw
+
+    todo = [r for r in rows if (out / "runs" / f"{run_name(r)}.jsonl").is_file()]
+    if not todo:
+        return []
+    if not draw.available():
+        print("khc bench: matplotlib or networkx is not installed, so no pictures of the runs "
+              "(pip install 'khc[show]')", file=sys.stderr)
+        return []
+    from khc.cli.show import run_picture
+    from khc.experiments import world_file
+    from khc.fsutil import atomic_write_bytes
+    from khc.show.layout import build_layout, load_world
+
+    made = []
+    worlds: dict[tuple, tuple] = {}
+    with tempfile.TemporaryDirectory(prefix="khc-bench-show-") as tmp:
+        for r in todo:
+            key = (int(r["section"]), int(r["room"]), int(r["building"]), float(r["sigma"]))
+            if key not in worlds:
+                world = load_world(world_file(key, seed, Path(tmp)))
+                worlds[key] = (world, build_layout(world))
+            world, lay = worlds[key]
+            name = run_name(r)
+            label = (f"set {r['set']}, {r['section']},{r['room']},{r['building']} "
+                     f"({r['cells']} cells), σ {float(r['sigma']):g}, {r['belief']} belief, "
+                     f"{str(r['planner']).upper()}")
+            picture = run_picture(world, str(out / "runs" / f"{name}.jsonl"),
+                                  belief=r["belief"])
+            atomic_write_bytes(out / "runs" / f"{name}.png",
+                               draw.render(lay, "png", run=picture,
+                                           title=f"a typical run: {label}"))
+            made.append((label, f"runs/{name}.png"))
+    return made
+
+
+def report(rows: list[dict], meta: dict, figures: list[str],
+           pictures: list[tuple[str, str]] = ()) -> str:
     from khc.experiments import summary, table
 
     s = summary(rows)
@@ -353,6 +409,15 @@ def report(rows: list[dict], meta: dict, figures: list[str]) -> str:
     ]
     for f in figures:
         lines += [f"![{f}]({f})", ""]
+    if pictures:
+        lines += ["## One typical run per configuration", "",
+                  "Of each configuration's runs, the successful one with the median number of "
+                  "steps (`khc show WORLD --trace runs/NAME.jsonl` draws it again; "
+                  "docs/show.md): the true path, the most likely cell per step, where control "
+                  "passed between policies, and the belief at the start, the middle and the "
+                  "end.", ""]
+        for label, path in pictures:
+            lines += [f"### {label}", "", f"![{label}]({path})", ""]
     lines += ["See docs/experiments.md for how these compare with the paper's claims and with "
               "the reference implementation.", ""]
     return "\n".join(lines)
