@@ -121,6 +121,14 @@ def render(lay: Layout, fmt: str, *, run: Run | None = None, title: str | None =
         _draw_run(main, lay, run)
         for ax, k in zip(axes, panels):
             _draw_belief(ax, lay, run, k, tips)
+        if axes:
+            from matplotlib.cm import ScalarMappable
+
+            cmap, norm = _belief_scale()
+            cax = axes[-1].inset_axes([1.04, 0.05, 0.035, 0.9])
+            bar = fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=cax)
+            bar.set_label("belief", fontsize=8)
+            bar.ax.tick_params(labelsize=7)
     # text in points: a large world's figure is wider, its title and legend grow with it
     big = max(1.0, map_w / 12.0)
     main.set_title(title or _default_title(lay, run), fontsize=11 * big, loc="left")
@@ -278,6 +286,10 @@ def _outline_level(lay: Layout, c, other) -> int | None:
     return None
 
 
+def _width_inches(ax) -> float:
+    return float(ax.figure.get_size_inches()[0])
+
+
 def _group_labels(ax, lay: Layout) -> None:
     """Each hierarchy node's name at its cells' centre, for the levels with at most
     :data:`NAMED_GROUPS` nodes; nodes of several levels on one spot are stacked."""
@@ -295,7 +307,8 @@ def _group_labels(ax, lay: Layout) -> None:
         key = (round(cx, 2), round(cy, 2))
         k = placed.get(key, 0)
         placed[key] = k + 1
-        size = max(6.0, 10.5 - 1.5 * g.level)
+        # text is in points: a large world's figure is wider, its labels grow with it
+        size = max(6.0, 10.5 - 1.5 * g.level) * max(1.0, _width_inches(ax) / 12.0)
         ax.text(cx, cy + 0.28 * k, g.name, ha="center", va="center", fontsize=size,
                 fontweight="bold" if g.level == 1 else "normal", color="#1f3a68",
                 bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "alpha": 0.75,
@@ -363,7 +376,10 @@ def _points(lay: Layout, names: Sequence[str | None]):
 def _draw_run(ax, lay: Layout, run: Run) -> None:
     ep = run.episode
     true = [ep.start] + [s.state for s in ep.steps]
-    likely = [ep.start] + [s.cell for s in ep.steps]
+    # the most likely cell before the first step, where the start belief has one
+    b0 = run.beliefs[0]
+    first = [lay.cells[int(b0.argmax())].name] if b0.max() >= 0.5 else []
+    likely = first + [s.cell for s in ep.steps]
     tp = _points(lay, true)
     lp = _points(lay, likely)
     # the two paths side by side where they share cells: the true one a little up-left
@@ -399,14 +415,22 @@ def _innermost(control: Sequence[str]) -> str:
     return control[-1] if control else "?"
 
 
-def _draw_belief(ax, lay: Layout, run: Run, k: int, tips: dict) -> None:
+def _belief_scale():
+    """The heat maps' one scale, 0 to 1 for every panel (a square root, so that a belief
+    spread over many cells still shows): colour map and norm."""
     import matplotlib
+    from matplotlib.colors import PowerNorm
+
+    return matplotlib.colormaps["magma_r"], PowerNorm(0.5, vmin=0.0, vmax=1.0)
+
+
+def _draw_belief(ax, lay: Layout, run: Run, k: int, tips: dict) -> None:
     import numpy as np
 
+    BELIEF_CMAP, BELIEF_NORM = _belief_scale()  # noqa: N806
+
     b = run.beliefs[k]
-    cmap = matplotlib.colormaps["magma_r"]
-    top = float(b.max()) or 1.0
-    fill = [cmap(0.05 + 0.9 * float(v) / top) if v > 0 else "#f7f7f7" for v in b]
+    fill = [BELIEF_CMAP(BELIEF_NORM(float(v))) if v > 0 else "#f7f7f7" for v in b]
     _draw_world(ax, lay, tips, names=False, prefix=f"belief-{k}-", fill=fill)
     ep = run.episode
     state = ep.start if k == 0 else ep.steps[k - 1].state
