@@ -115,7 +115,8 @@ def render(lay: Layout, fmt: str, *, run: Run | None = None, title: str | None =
         fig = plt.figure(figsize=(map_w, map_h + legend_h + 0.6))
         main = fig.add_subplot(1, 1, 1)
         axes = []
-    tips: dict[str, tuple[str, str]] = {}
+    # the SVG's tooltips and classes by id; a PNG has none (its cells go in one collection)
+    tips: dict[str, tuple[str, str]] | None = {} if fmt == "svg" else None
     _draw_world(main, lay, tips, names=True, prefix="", corner=run is not None)
     if run is not None:
         _draw_run(main, lay, run)
@@ -185,7 +186,7 @@ def _tip(lay: Layout, c) -> str:
     return path + (f" ({'; '.join(marks)})" if marks else "")
 
 
-def _draw_world(ax, lay: Layout, tips: dict, *, names: bool, prefix: str,
+def _draw_world(ax, lay: Layout, tips: dict | None, *, names: bool, prefix: str,
                 fill: Sequence | None = None, corner: bool = False) -> None:
     """The world into ``ax``; ``fill`` overrides the cells' colours (a heat map), ``prefix``
     makes the ids unique per panel; ``corner`` writes the cells' names in their top-left
@@ -202,25 +203,37 @@ def _draw_world(ax, lay: Layout, tips: dict, *, names: bool, prefix: str,
         side.set_visible(False)
 
 
-def _draw_grid(ax, lay: Layout, tips: dict, *, names: bool, prefix: str,
+def _draw_grid(ax, lay: Layout, tips: dict | None, *, names: bool, prefix: str,
                fill: Sequence | None, corner: bool = False) -> None:
     from matplotlib.collections import LineCollection
     from matplotlib.patches import Rectangle
 
+    from matplotlib.collections import PatchCollection
+
     colours = fill if fill is not None else _colours(lay)
     show_names = names and len(lay.cells) <= NAMED_CELLS
+    squares, cuts = [], []
     for c in lay.cells:
-        gid = svg_id(prefix + "cell", c.name)
-        ax.add_patch(Rectangle((c.x - 0.5, c.y - 0.5), 1.0, 1.0, facecolor=colours[c.index],
-                               edgecolor="#bbbbbb", linewidth=0.4, gid=gid))
-        classes = "cell" + (" unreachable" if c.unreachable else "") + \
-            (" no-way-out" if c.no_way_out else "")
-        tips[gid] = (_tip(lay, c), classes)
-        if c.cut and not prefix:
-            cut = svg_id("cut", c.name)
-            ax.add_patch(Rectangle((c.x - 0.5, c.y - 0.5), 1.0, 1.0, facecolor="none",
-                                   edgecolor=CUT_COLOUR, hatch="///", linewidth=1.2, gid=cut))
-            tips[cut] = (_tip(lay, c), classes.replace("cell", "cut"))
+        square = Rectangle((c.x - 0.5, c.y - 0.5), 1.0, 1.0)
+        cut = Rectangle((c.x - 0.5, c.y - 0.5), 1.0, 1.0) if c.cut and not prefix else None
+        if tips is None:           # a PNG: one collection, no ids
+            squares.append(square)
+            if cut is not None:
+                cuts.append(cut)
+        else:
+            gid = svg_id(prefix + "cell", c.name)
+            square.update({"facecolor": colours[c.index], "edgecolor": "#bbbbbb",
+                           "linewidth": 0.4, "gid": gid})
+            _add(ax, square)
+            classes = "cell" + (" unreachable" if c.unreachable else "") + \
+                (" no-way-out" if c.no_way_out else "")
+            tips[gid] = (_tip(lay, c), classes)
+            if cut is not None:
+                cut_id = svg_id("cut", c.name)
+                cut.update({"facecolor": "none", "edgecolor": CUT_COLOUR, "hatch": "///",
+                            "linewidth": 1.2, "gid": cut_id})
+                _add(ax, cut)
+                tips[cut_id] = (_tip(lay, c), classes.replace("cell", "cut"))
         if show_names:
             size = max(5.0, min(9.0, 60.0 / max(1.0, len(lay.cells) ** 0.5)))
             if corner:
@@ -229,6 +242,13 @@ def _draw_grid(ax, lay: Layout, tips: dict, *, names: bool, prefix: str,
             else:
                 ax.text(c.x, c.y, c.name, ha="center", va="center", fontsize=size,
                         color="#333333")
+    if squares:
+        ax.add_collection(PatchCollection(squares, facecolors=colours, edgecolors="#bbbbbb",
+                                          linewidths=0.4), autolim=False)
+    if cuts:
+        marks = PatchCollection(cuts, facecolors="none", edgecolors=CUT_COLOUR, linewidths=1.2,
+                                hatch="///")
+        ax.add_collection(marks, autolim=False)
     # the hierarchy: a cell side is an outline of level d where the cell across it is under
     # another level-d node (or there is none); drawn at the coarsest such level
     at = {(c.x, c.y): c for c in lay.cells}
@@ -276,6 +296,13 @@ def _level_width(level: int) -> float:
     return LEVEL_WIDTHS[min(level - 1, len(LEVEL_WIDTHS) - 1)]
 
 
+def _add(ax, patch) -> None:
+    """A patch into ``ax`` without the autoscaling and tight-layout bookkeeping ``add_patch``
+    does per patch (the limits are set once): 10,000 cells took ~40 s that way."""
+    patch.set_in_layout(False)
+    ax.add_artist(patch)
+
+
 def _outline_level(lay: Layout, c, other) -> int | None:
     """The coarsest hierarchy level (1 .. depth - 1) whose node differs across the side, or
     ``None`` (no hierarchy, or the same node all the way down)."""
@@ -315,7 +342,7 @@ def _group_labels(ax, lay: Layout) -> None:
                       "edgecolor": "none"}, zorder=4)
 
 
-def _draw_graph(ax, lay: Layout, tips: dict, *, names: bool, prefix: str,
+def _draw_graph(ax, lay: Layout, tips: dict | None, *, names: bool, prefix: str,
                 fill: Sequence | None) -> None:
     import numpy as np
     from matplotlib.patches import Circle, FancyArrowPatch, FancyBboxPatch
@@ -339,10 +366,9 @@ def _draw_graph(ax, lay: Layout, tips: dict, *, names: bool, prefix: str,
             d = np.array([cb.x - ca.x, cb.y - ca.y])
             u = d / (np.linalg.norm(d) or 1.0)
             p, q = np.array([ca.x, ca.y]) + radius * u, np.array([cb.x, cb.y]) - radius * u
-            ax.add_patch(FancyArrowPatch(tuple(p), tuple(q), arrowstyle="-|>",
-                                         mutation_scale=10, color="#777777", linewidth=0.9,
-                                         shrinkA=0, shrinkB=0, connectionstyle="arc3,rad=0.15",
-                                         gid=f"edge-{a}-{b}"))
+            _add(ax, FancyArrowPatch(tuple(p), tuple(q), arrowstyle="-|>", mutation_scale=10,
+                                     color="#777777", linewidth=0.9, shrinkA=0, shrinkB=0,
+                                     connectionstyle="arc3,rad=0.15", gid=f"edge-{a}-{b}"))
             if labelled and lay.edge_actions:
                 # beside the arc's middle, on its side (the arc bends to the right of a→b)
                 m = (p + q) / 2 + 0.1 * np.array([u[1], -u[0]]) * np.linalg.norm(q - p) * 0.9
@@ -351,11 +377,12 @@ def _draw_graph(ax, lay: Layout, tips: dict, *, names: bool, prefix: str,
     show_names = names and len(lay.cells) <= NAMED_CELLS
     for c in lay.cells:
         gid = svg_id(prefix + "cell", c.name)
-        ax.add_patch(Circle((c.x, c.y), radius, facecolor=colours[c.index],
-                            edgecolor=CUT_COLOUR if c.cut else "#555555",
-                            linewidth=2.0 if c.cut else 0.8, gid=gid, zorder=3))
-        tips[gid] = (_tip(lay, c), "cell" + (" unreachable" if c.unreachable else "") +
-                     (" no-way-out" if c.no_way_out else ""))
+        _add(ax, Circle((c.x, c.y), radius, facecolor=colours[c.index],
+                        edgecolor=CUT_COLOUR if c.cut else "#555555",
+                        linewidth=2.0 if c.cut else 0.8, gid=gid, zorder=3))
+        if tips is not None:
+            tips[gid] = (_tip(lay, c), "cell" + (" unreachable" if c.unreachable else "") +
+                         (" no-way-out" if c.no_way_out else ""))
         if show_names and not prefix:
             ax.text(c.x, c.y - radius - 0.05, c.name, ha="center", va="bottom", fontsize=8,
                     zorder=4)
@@ -424,7 +451,7 @@ def _belief_scale():
     return matplotlib.colormaps["magma_r"], PowerNorm(0.5, vmin=0.0, vmax=1.0)
 
 
-def _draw_belief(ax, lay: Layout, run: Run, k: int, tips: dict) -> None:
+def _draw_belief(ax, lay: Layout, run: Run, k: int, tips: dict | None) -> None:
     import numpy as np
 
     BELIEF_CMAP, BELIEF_NORM = _belief_scale()  # noqa: N806
@@ -443,7 +470,7 @@ def _draw_belief(ax, lay: Layout, run: Run, k: int, tips: dict) -> None:
     best = int(np.argmax(b))
     ax.set_title(f"belief at {head}\nmost likely {lay.cells[best].name} ({b[best]:.2f})",
                  fontsize=8.5)
-    for i, v in enumerate(b):
+    for i, v in enumerate(b if tips is not None else ()):
         gid = svg_id(f"belief-{k}-cell", lay.cells[i].name)
         tips[gid] = (f"{lay.cells[i].name}: belief {v:.3f} at step {k}", "belief")
 
