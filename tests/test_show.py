@@ -65,6 +65,19 @@ def _title(el: ET.Element) -> str | None:
     return t.text if t is not None else None
 
 
+def test_the_foundation_modules_import_no_plotting() -> None:
+    """khc.show.layout and khc.show.trace (and khc.cli.show, which khc's parser imports when
+    the command line names it) import neither matplotlib nor networkx, nor numpy."""
+    import subprocess
+    import sys
+
+    code = ("import sys, khc.show.layout, khc.show.trace, khc.cli.show\n"
+            "print(sorted(m for m in ('matplotlib', 'networkx', 'numpy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True, timeout=120).stdout
+    assert out.strip() == "[]"
+
+
 # ------------------------------------------------------------------------------ the layout
 def test_paper12_positions_are_its_comments_grid() -> None:
     """The grid the pairs give is the one paper12's header draws (row 1 at the top)."""

@@ -370,10 +370,13 @@ def _draw_graph(ax, lay: Layout, tips: dict | None, *, names: bool, prefix: str,
                                      color="#777777", linewidth=0.9, shrinkA=0, shrinkB=0,
                                      connectionstyle="arc3,rad=0.15", gid=f"edge-{a}-{b}"))
             if labelled and lay.edge_actions:
-                # beside the arc's middle, on its side (the arc bends to the right of a→b)
-                m = (p + q) / 2 + 0.1 * np.array([u[1], -u[0]]) * np.linalg.norm(q - p) * 0.9
-                ax.text(m[0], m[1], lay.edge_actions[i], fontsize=6.5, color="#555555",
-                        ha="center", va="center", zorder=2)
+                # beside the arc's middle, on the side it bows to (arc3's rad 0.15 bows it
+                # left of a→b on the screen, whose rows run downwards)
+                m = (p + q) / 2 + 0.1 * np.array([-u[1], u[0]]) * np.linalg.norm(q - p)
+                ax.text(m[0], m[1], lay.edge_actions[i], fontsize=6.5, color="#444444",
+                        ha="center", va="center", zorder=2,
+                        bbox={"boxstyle": "round,pad=0.08", "facecolor": "white",
+                              "alpha": 0.8, "edgecolor": "none"})
     show_names = names and len(lay.cells) <= NAMED_CELLS
     for c in lay.cells:
         gid = svg_id(prefix + "cell", c.name)
