@@ -116,6 +116,16 @@ def test_a_missing_inner_pair_is_a_wall(tmp_path) -> None:
     assert (lay.cell("C5").x, lay.cell("C5").y) == (2, 0)
 
 
+def test_a_forbidden_move_is_a_wall() -> None:
+    """cut_doorway_closed.kh: the pair (A3, B3) places B3 below A3, but executability
+    conditions close the doorway both ways: a wall there too, and the south corridor cut."""
+    lay = layout(ROOT / "tests" / "kb" / "bad_ground" / "cut_doorway_closed.kh")
+    a3, b3 = lay.index("A3"), lay.index("B3")
+    assert (lay.cell("B3").x, lay.cell("B3").y) == (lay.cell("A3").x, lay.cell("A3").y + 1)
+    assert (min(a3, b3), max(a3, b3)) in lay.edges and (a3, b3) in lay.walls
+    assert {c.name for c in lay.cells if c.cut} == {f"B{i}" for i in range(1, 7)}
+
+
 def test_the_cut_part_is_marked(cut_world) -> None:
     lay = layout(cut_world)
     assert lay.kind == "grid"

@@ -144,7 +144,8 @@ class Layout:
     """Where every bottom state of a world is drawn, and what is drawn between them.
 
     ``cells[i]`` is bottom state ``i``. In the ``grid`` form ``edges`` are the pairs
-    (unordered, ``a < b``) and ``walls`` the grid-adjacent cells with no pair between them; in
+    (unordered, ``a < b``) and ``walls`` the grid-adjacent cells between which no action moves
+    (no pair, or one the world's conditions forbid); in
     the ``graph`` form ``edges`` are the most likely transitions (``a`` to ``b``, directed) and
     there are no walls. ``groups`` are the hierarchy's nodes, top level first, ``depth`` the
     number of levels below the root (the bottom's depth; 1 for a world without hierarchy).
@@ -450,7 +451,9 @@ def build_layout(world: World, *, seed: int = 0) -> Layout:
     if world.pairs and emb.positions is not None:
         xy = np.asarray(emb.positions, dtype=np.float64)
         edges = sorted({(min(p.first, p.second), max(p.first, p.second)) for p in world.pairs})
-        walls = _walls(emb.positions, set(edges))
+        coo = graph.tocoo()
+        moves = {(min(a, b), max(a, b)) for a, b in zip(coo.row.tolist(), coo.col.tolist())}
+        walls = _walls(emb.positions, moves)
         kind = "grid"
         actions: tuple[str, ...] = ()
     else:
@@ -490,14 +493,16 @@ def _hierarchy(world: World) -> tuple[list[tuple[str, ...]], tuple[Group, ...], 
     return paths, tuple(groups), sst.depth
 
 
-def _walls(positions, edges: set[tuple[int, int]]) -> list[tuple[int, int]]:
-    """Grid-adjacent cells (right or below) with no pair between them."""
+def _walls(positions, moves: set[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Grid-adjacent cells (right or below) between which no action moves, either way
+    (``moves``: the pairs ``(a, b)``, ``a < b``, of the possible transitions): where a pair is
+    missing, and where the world's conditions forbid the move a pair would allow."""
     at = {p: s for s, p in enumerate(positions)}
     out = []
     for s, (c, r) in enumerate(positions):
         for nb in ((c + 1, r), (c, r + 1)):
             t = at.get(nb)
-            if t is not None and (min(s, t), max(s, t)) not in edges:
+            if t is not None and (min(s, t), max(s, t)) not in moves:
                 out.append((s, t))
     return sorted(out)
 
