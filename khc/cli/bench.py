@@ -89,12 +89,14 @@ def _sizes(text: str | None):
 class Progress:
     """One line on stderr: configurations and runs done, elapsed and estimated time left."""
 
-    def __init__(self, total_runs: int, total_rows: int, stream=sys.stderr) -> None:
+    def __init__(self, total_runs: int, total_rows: int, stream=None) -> None:
         self.total, self.rows_total = max(total_runs, 1), total_rows
         self.done = self.rows = 0
         self.t0 = time.perf_counter()
-        self.stream = stream
-        self.tty = stream.isatty()
+        # stderr as it is now, not as it was when this module was imported (a default of
+        # sys.stderr kept the stream of the first import: closed by then in an in-process run)
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
         self._last = 0.0
 
     def tick(self, n: int = 1) -> None:

@@ -20,7 +20,7 @@ def register(sub) -> None:
     p.add_argument("-o", "--output", required=True, metavar="FILE",
                    help="the picture: .svg (with tooltips) or .png")
     p.add_argument("--trace", metavar="FILE", help="a 'khc run --trace' file to draw")
-    p.add_argument("--episode", type=int, default=0,
+    p.add_argument("--episode", type=int, default=0, metavar="N",
                    help="the trace's episode to draw (default 0)")
     p.add_argument("--steps", metavar="LIST",
                    help="steps whose belief is drawn as a heat map, e.g. 0,5,10 (0: before "
