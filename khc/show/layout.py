@@ -162,10 +162,10 @@ class Layout:
     diagnostics: tuple[Diagnostic, ...] = ()
     #: the graph form's edges' actions (``left, right``), one string per edge; empty for a grid
     edge_actions: tuple[str, ...] = ()
-    _by_name: dict = field(default_factory=dict, compare=False, repr=False)
+    _by_name: dict = field(init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._by_name.update({c.name: c.index for c in self.cells})
+        object.__setattr__(self, "_by_name", {c.name: c.index for c in self.cells})
 
     def cell(self, name: str) -> Cell:
         """The cell of a bottom state by its name (``KeyError`` if none)."""
