@@ -79,7 +79,7 @@ class KhcEnv(gymnasium.Env):
     ``uniform`` (it does not; the info leaves it out). ``max_steps``: the bound on moves
     (``None``: 2 x states + 20, ``khc run``'s)."""
 
-    metadata = {"render_modes": ["ansi"], "render_fps": 4}
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
 
     def __init__(self, world, goal: str | int, *, start: str | int | None = None,
                  belief: str = "known", max_steps: int | None = None,
@@ -130,6 +130,11 @@ class KhcEnv(gymnasium.Env):
         self._done = False
         self._moves = 0
         self._last: tuple[int, int] | None = None      # the last step's action, observation
+        #: this episode's start and its moves (action, observation, true state after): what
+        #: ``rgb_array`` draws
+        self._start: int | None = None
+        self._history: list[tuple[int, int, int]] = []
+        self._layout = None                            # khc.show's layout, at the first picture
 
     # -- Gymnasium's API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -147,6 +152,8 @@ class KhcEnv(gymnasium.Env):
         self._done = False
         self._moves = 0
         self._last = None
+        self._start = s0
+        self._history = []
         info = {"observation": NONE, "goal": self.model.states[self.goal]}
         if self.belief == "known":
             info["start"] = self.model.states[s0]
@@ -171,6 +178,8 @@ class KhcEnv(gymnasium.Env):
             self._moves += 1
             truncated = self._moves >= self.max_steps
         self._last = (a, obs)
+        if a != self.terminate:
+            self._history.append((a, obs, self._sim.s))
         info = {"action": self.action_names[a], "observation": self.observation_names[obs],
                 "steps": self._moves}
         if terminated or truncated:
@@ -184,8 +193,13 @@ class KhcEnv(gymnasium.Env):
 
     def render(self):
         """``ansi``: the step, and where the robot and the goal are in the hierarchy (their
-        paths, and the cells of their lowest abstract node); ``None`` without a render
-        mode. No picture: khc has no grid layout of a compiled world yet (docs/gym.md)."""
+        paths, and the cells of their lowest abstract node). ``rgb_array``: the map of the
+        world as ``khc show`` draws it (an ``(H, W, 3)`` uint8 array) with the episode so
+        far: the true path, the most likely cell per step under the filter of what was
+        observed, the start and the goal (needs the ``show`` extra: matplotlib, networkx).
+        ``None`` without a render mode."""
+        if self.render_mode == "rgb_array":
+            return self._picture()
         if self.render_mode != "ansi":
             return None
         states = self.model.states
@@ -203,6 +217,47 @@ class KhcEnv(gymnasium.Env):
                 continue
             lines.append(f"{label:<6}{states[s]:<8}{self._where(s, robot)}")
         return "\n".join(lines) + "\n"
+
+    def _picture(self) -> np.ndarray:
+        from khc.show import draw
+        from khc.show.layout import build_layout, world_of
+        from khc.show.trace import Episode, Outcome, Step, replay_beliefs
+
+        if not draw.available():
+            raise UsageError("render_mode 'rgb_array' draws with matplotlib and networkx: "
+                             "pip install 'khc[show]'")
+        if self._layout is None:
+            self._layout = build_layout(world_of(self.hierarchy, "khc.gym"))
+        if self._sim is None:
+            return self._decode(draw.render(self._layout, "png"))
+        m = self.model
+        names = m.states
+        steps = tuple(Step(0, k, m.actions[a], m.observations[o], names[s], ("khc.gym",),
+                           (names[s],), 0)
+                      for k, (a, o, s) in enumerate(self._history, start=1))
+        start, goal = names[self._start], names[self.goal]
+        head = Outcome(0, "running", len(steps), None, None, start, goal, None, 0)
+        episode = Episode(0, steps, head)
+        uniform = np.full(m.n_states, 1.0 / m.n_states)
+        beliefs = replay_beliefs(m, episode, belief="known" if self.belief == "known"
+                                 else uniform)
+        # the most likely cell after each step, under the filter of what the agent observed
+        likely = tuple(Step(st.episode, st.step, st.action, st.observation, st.state,
+                            st.control, (names[int(np.argmax(beliefs[k]))],), st.line)
+                       for k, st in enumerate(steps, start=1))
+        run = draw.Run(Episode(0, likely, head), beliefs, ())
+        title = (f"khc.gym: {start} to {goal}, step {self._moves} of at most "
+                 f"{self.max_steps}")
+        return self._decode(draw.render(self._layout, "png", run=run, title=title))
+
+    @staticmethod
+    def _decode(png: bytes) -> np.ndarray:
+        import io
+
+        from matplotlib.image import imread
+
+        rgba = imread(io.BytesIO(png), format="png")
+        return (np.asarray(rgba)[..., :3] * 255).round().astype(np.uint8)
 
     def close(self) -> None:
         self._sim = None

@@ -65,7 +65,7 @@ def _khc_run(run_khc, path, tmp_path, *args):
 
 # ---- Gymnasium's checker ------------------------------------------------------------------------
 @pytest.mark.parametrize("kwargs", [{}, {"belief": "uniform"}, {"start": "C1"},
-                                    {"render_mode": "ansi"}])
+                                    {"render_mode": "ansi"}, {"render_mode": "rgb_array"}])
 def test_check_env_passes_without_a_warning(p12, kwargs) -> None:
     """gymnasium.utils.env_checker.check_env, on the environment gymnasium.make gives (its
     spec lets the checker make it again in each render mode): no error, and not one of the
@@ -240,14 +240,45 @@ def test_render_ansi(p12) -> None:
     assert plain.render() is None
 
 
+def test_render_rgb_array_draws_the_map_and_the_episode(p12, monkeypatch) -> None:
+    """``rgb_array`` is khc show's map of the world, with the episode so far: the run handed
+    to the drawing holds the start, the goal and every move's true state, and the picture
+    is an RGB array that changes as the robot moves."""
+    pytest.importorskip("matplotlib")
+    pytest.importorskip("networkx")
+    from khc.show import draw
+
+    _, path = p12
+    env = khc.gym.make(str(path), goal="C12", start="C1", render_mode="rgb_array")
+    env.reset(seed=0)
+    before = env.render()
+    assert before.dtype == np.uint8 and before.ndim == 3 and before.shape[2] == 3
+    right = env.unwrapped.action_names.index("right")
+    states = []
+    for _ in range(3):
+        env.step(right)
+        states.append(env.unwrapped.state)
+    seen = []
+    real = draw.render
+    monkeypatch.setattr(draw, "render", lambda lay, fmt, **kw: seen.append(kw) or real(
+        lay, fmt, **kw))
+    after = env.render()
+    run = seen[0]["run"]
+    assert run.episode.start == "C1" and run.episode.goal == "C12"
+    assert [s.state for s in run.episode.steps] == states
+    assert [s.action for s in run.episode.steps] == ["right"] * 3
+    assert run.beliefs.shape == (4, len(env.unwrapped.model.states))
+    assert after.shape[2] == 3 and (after.shape != before.shape or (after != before).any())
+
+
 def test_user_errors(p12) -> None:
     h, path = p12
     with pytest.raises(UsageError, match="unknown state 'C13'; did you mean"):
         khc.gym.make(str(path), goal="C13")
     with pytest.raises(UsageError, match="belief is 'known' or 'uniform'"):
         KhcEnv(h, "C12", belief="file")
-    with pytest.raises(UsageError, match="render_mode 'rgb_array' is not one of ansi"):
-        KhcEnv(h, "C12", render_mode="rgb_array")
+    with pytest.raises(UsageError, match="render_mode 'human' is not one of ansi, rgb_array"):
+        KhcEnv(h, "C12", render_mode="human")
     env = KhcEnv(h, "C12")
     with pytest.raises(gymnasium.error.ResetNeeded):
         env.step(0)

@@ -399,8 +399,9 @@ def _draw_graph(ax, lay: Layout, tips: dict | None, *, names: bool, prefix: str,
 def _points(lay: Layout, names: Sequence[str | None]):
     import numpy as np
 
+    # (n, 2) also when empty: a run of no steps from a uniform belief has no likely cell
     return np.array([(lay.cell(n).x, lay.cell(n).y) if n is not None else (np.nan, np.nan)
-                     for n in names], dtype=float)
+                     for n in names], dtype=float).reshape(-1, 2)
 
 
 def _draw_run(ax, lay: Layout, run: Run) -> None:

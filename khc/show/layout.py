@@ -271,7 +271,12 @@ def _kb_pairs(kb, bottom: Bottom, files) -> tuple[tuple[GridPair, ...], str | No
 def _from_artefact(path: str) -> World:
     from khc.hierarchy.load import load
 
-    h = load(path)
+    return world_of(load(path), path)
+
+
+def world_of(h, path: str = "<hierarchy>") -> World:
+    """The world of a compiled (or loaded) hierarchy ``h``, for drawing: its grid from the
+    moves of its actions, as for a ``.hpomdp`` (:mod:`khc.gym`'s ``rgb_array``)."""
     pairs = _action_pairs(h.bottom)
     source = "actions " + ", ".join(a for a in GRID_ACTIONS if a in h.bottom.model.actions) \
         if pairs else None
