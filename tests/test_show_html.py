@@ -1,0 +1,382 @@
+"""The HTML trace viewer (khc/show/html.py and its template), checked in a real browser.
+
+The browser tests start Debian's headless Chromium through its chromedriver with Selenium (no
+browser download: the driver and the binary are the installed ones), load the written page
+from file://, and compare what the page drew (SVG elements, their attributes, the panel's
+text) with the scene it was given, step by step, through the slider, the keyboard and the
+play button. They skip, saying why, where selenium, chromium or chromedriver is missing;
+`.ci/run` installs the browser.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+from khc.show.html import SceneError, check_scene, render, sparse_belief
+
+DARKEST = "rgb(128,0,38)"      # the heat map's colour for a step's largest belief
+WHITE = "#ffffff"              # a cell of zero belief
+
+
+# --- a small fixed scene: a 3x2 grid, a wall, two regions, two episodes ------------------
+
+def small_scene() -> dict:
+    names = ["A", "B", "C", "D", "E", "F"]
+    cells = [{"name": n, "x": i % 3, "y": i // 3, "path": ["R2" if i % 3 == 2 else "R1"]}
+             for i, n in enumerate(names)]
+
+    def step(k, action, obs, state, belief, control, likely):
+        i = sorted(belief)
+        return {"step": k, "action": action, "observation": obs, "state": state,
+                "likely": likely, "control": control,
+                "most_likely": {"1": cells[likely]["path"][0], "2": names[likely]},
+                "belief": {"i": i, "p": [belief[j] for j in i]}}
+
+    return {
+        "title": "small", "subtitle": "a fixed scene for the viewer's tests",
+        "form": "grid", "width": 3, "height": 2, "cells": cells,
+        "walls": [[1, 1, 2, 1]],                      # between B (above) and E
+        "edges": [],
+        "outlines": [{"level": 1, "name": "R1 | R2", "segments": [[2, 0, 2, 2]]}],
+        "episodes": [
+            {"episode": 0, "start": "A", "goal": "F", "outcome": "success", "failure": None,
+             "steps": [
+                 step(0, None, None, 0, {0: 0.5, 3: 0.5}, [], 0),
+                 step(1, "right", "B", 1, {1: 0.8, 4: 0.2}, ["LP1:R2", "R1_to_R2"], 1),
+                 step(2, "right", "F", 2, {5: 0.6, 2: 0.3, 1: 0.1}, ["LP1:R2", "R1_to_R2"], 5),
+                 step(3, "down", "F", 5, {5: 1.0}, ["LP2:F"], 5),
+             ]},
+            {"episode": 1, "start": "D", "goal": "C", "outcome": "failure",
+             "failure": "step_bound",
+             "steps": [
+                 step(0, None, None, 3, {3: 1.0}, [], 3),
+                 step(1, "up", "A", 0, {0: 0.9, 1: 0.1}, ["LP1:R2"], 0),
+             ]},
+        ],
+    }
+
+
+def graph_scene() -> dict:
+    s = small_scene()
+    s["form"] = "graph"
+    s["walls"], s["outlines"] = [], []
+    s["edges"] = [[0, 1], [1, 2], [2, 5], [0, 3], [3, 4], [4, 5]]
+    return s
+
+
+# --- no browser needed ---------------------------------------------------------------
+
+def test_sparse_belief_drops_zeros_and_rounds():
+    b = sparse_belief([0.0, 0.123456, 0.876544, 5e-5])
+    assert b == {"i": [1, 2], "p": [0.1235, 0.8765]}
+    assert sparse_belief([0.0, 0.0]) == {"i": [], "p": []}
+
+
+@pytest.mark.parametrize("break_it, words", [
+    (lambda s: s.pop("cells"), "no 'cells'"),
+    (lambda s: s.update(form="hex"), "not 'grid' or 'graph'"),
+    (lambda s: s["episodes"][0]["steps"][1].update(state=6), "state 6 is not a cell index"),
+    (lambda s: s["episodes"][0]["steps"][1]["belief"]["p"].append(0.1), "differ in length"),
+    (lambda s: s["episodes"][0]["steps"][1]["belief"].update(i=[1, 9]), "out of range"),
+    (lambda s: s["episodes"][0]["steps"][1]["belief"].update(p=[1.5, 0.2]), "outside [0, 1]"),
+    (lambda s: s["episodes"][1].update(steps=[]), "has no steps"),
+    (lambda s: s.update(edges=[[0, 7]]), "out of range"),
+])
+def test_check_scene_refuses_what_cannot_be_drawn(break_it, words):
+    s = small_scene()
+    break_it(s)
+    with pytest.raises(SceneError, match=re.escape(words)):
+        check_scene(s)
+
+
+def test_page_is_self_contained():
+    page = render(small_scene())
+    # nothing is fetched: no external script, stylesheet, image or font
+    assert not re.search(r"""<(script|link|img)[^>]+(src|href)=""", page)
+    assert "http://" not in page.replace('xmlns="http://www.w3.org/2000/svg"', "") \
+        .replace('"http://www.w3.org/2000/svg"', "")
+    assert "https://" not in page
+    # the scene inside reads back as it was given
+    m = re.search(r'<script type="application/json" id="scene">(.*?)</script>', page, re.S)
+    assert json.loads(m.group(1)) == small_scene()
+
+
+def test_scene_text_cannot_end_the_script():
+    s = small_scene()
+    s["cells"][2]["name"] = "C</script><b>x"
+    s["title"] = "<b>t</b>"
+    page = render(s)
+    assert "</script><b>" not in page
+    assert "<b>t</b>" not in page
+
+
+# --- the browser -----------------------------------------------------------------------
+
+def _find_browser() -> tuple[str, str]:
+    """The Chromium binary and its chromedriver, or skip saying which is missing."""
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        pytest.skip("selenium is not installed (it is in khc's `test` extra: "
+                    "pip install '.[test]')")
+    binary = os.environ.get("KHC_CHROMIUM") or next(
+        (p for p in map(shutil.which, ("chromium", "chromium-browser", "google-chrome"))
+         if p), None)
+    driver = os.environ.get("KHC_CHROMEDRIVER") or shutil.which("chromedriver")
+    missing = [name for name, path in (("chromium", binary), ("chromedriver", driver))
+               if not path]
+    if missing:
+        pytest.skip(f"no {' and no '.join(missing)} on PATH (Debian: apt-get install chromium "
+                    "chromium-driver; or set KHC_CHROMIUM / KHC_CHROMEDRIVER)")
+    return binary, driver
+
+
+@pytest.fixture(scope="module")
+def browser():
+    binary, driver_path = _find_browser()
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    profile = tempfile.mkdtemp(prefix="khc-chromium-")
+    options = webdriver.ChromeOptions()
+    options.binary_location = binary
+    for arg in ("--headless=new", "--disable-gpu", "--disable-dev-shm-usage",
+                "--window-size=1280,900", f"--user-data-dir={profile}",
+                "--no-first-run", "--disable-extensions"):
+        options.add_argument(arg)
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        options.add_argument("--no-sandbox")       # Chromium refuses to run as root otherwise
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    # an explicit chromedriver: Selenium Manager would otherwise try to download one
+    driver = webdriver.Chrome(options=options, service=Service(driver_path))
+    try:
+        yield driver
+    finally:
+        driver.quit()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+def open_page(driver, path: Path) -> None:
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    driver.get_log("browser")                      # drop what earlier pages logged
+    driver.get(path.resolve().as_uri())
+    WebDriverWait(driver, 20).until(
+        lambda d: d.execute_script("return document.body.dataset.ready === 'true'")
+        or _errors(d))
+    assert not _errors(driver), _errors(driver)
+
+
+def _errors(driver) -> list[str]:
+    return [e["message"] for e in driver.get_log("browser") if e["level"] == "SEVERE"]
+
+
+# everything a step shows, read in one round trip
+DRAWN = """
+const cell = [...document.querySelectorAll('#cells > *')];
+const truth = document.getElementById('truth'), likely = document.getElementById('likely');
+const t = document.querySelector('.cell.true');
+return {
+  step: Number(document.body.dataset.step), slider: Number(document.getElementById('step').value),
+  label: document.getElementById('step-label').textContent,
+  action: document.getElementById('action').textContent,
+  observation: document.getElementById('observation').textContent,
+  state: document.getElementById('state').textContent,
+  likelyText: document.getElementById('likely').textContent,
+  control: [...document.querySelectorAll('#control li')].map(li => li.textContent),
+  beliefTop: [...document.querySelectorAll('#belief-top li')].map(li => li.textContent),
+  truth: [Number(truth.getAttribute('cx')), Number(truth.getAttribute('cy')),
+          truth.getAttribute('visibility')],
+  likely: [Number(likely.getAttribute('cx')), Number(likely.getAttribute('cy')),
+           likely.getAttribute('visibility')],
+  trueCell: t ? t.dataset.name : null,
+  names: cell.map(c => c.dataset.name), tags: cell.map(c => c.tagName),
+  centres: cell.map(c => c.tagName === 'rect'
+      ? [Number(c.getAttribute('x')) + Number(c.getAttribute('width')) / 2,
+         Number(c.getAttribute('y')) + Number(c.getAttribute('height')) / 2]
+      : [Number(c.getAttribute('cx')), Number(c.getAttribute('cy'))]),
+  belief: cell.map(c => Number(c.dataset.belief)), fill: cell.map(c => c.getAttribute('fill')),
+  tips: cell.map(c => c.querySelector('title').textContent),
+  walls: document.querySelectorAll('#walls line').length,
+  outlines: document.querySelectorAll('#outlines path').length,
+  edges: document.querySelectorAll('#edges line').length,
+  trail: document.getElementById('trail').getAttribute('points'),
+  play: document.getElementById('play').textContent,
+  max: Number(document.getElementById('step').max),
+};
+"""
+
+
+def drawn(driver) -> dict:
+    return driver.execute_script(DRAWN)
+
+
+def set_slider(driver, k: int) -> None:
+    """Move the slider as a user's drag does: a new value, then an `input` event."""
+    driver.execute_script(
+        "const s = document.getElementById('step'); s.value = arguments[0];"
+        "s.dispatchEvent(new Event('input', {bubbles: true}));", k)
+
+
+def check_step(d: dict, scene: dict, episode: int, k: int) -> None:
+    """What the page shows is step ``k`` of ``episode`` in ``scene``."""
+    s = scene["episodes"][episode]["steps"][k]
+    names = [c["name"] for c in scene["cells"]]
+    assert d["step"] == d["slider"] == k
+    assert d["label"].startswith(f"step {s['step']} of ")
+    assert d["action"] == (s["action"] if s["action"] is not None else "— (start)")
+    assert d["observation"] == (s["observation"] if s["observation"] is not None else "—")
+    assert d["control"] == (s["control"] or ["—"])
+    assert d["likelyText"] == " › ".join(
+        s["most_likely"][lv] for lv in sorted(s["most_likely"], key=int))
+    # the true-state marker sits on the true state's cell, which alone is outlined
+    assert d["state"] == names[s["state"]]
+    assert d["trueCell"] == names[s["state"]]
+    assert d["truth"] == [*d["centres"][s["state"]], "visible"]
+    assert d["likely"] == [*d["centres"][s["likely"]], "visible"]
+    # the heat map: each cell's belief as the step has it, the largest darkest, zeros white
+    want = [0.0] * len(names)
+    for i, p in zip(s["belief"]["i"], s["belief"]["p"]):
+        want[i] = p
+    assert d["belief"] == pytest.approx(want)
+    top = max(want)
+    for i, p in enumerate(want):
+        if p == top:
+            assert d["fill"][i] == DARKEST, (names[i], d["fill"][i])
+        elif p == 0:
+            assert d["fill"][i] == WHITE, (names[i], d["fill"][i])
+            assert "belief" not in d["tips"][i]
+        else:
+            assert d["fill"][i] not in (WHITE, DARKEST)
+            assert f"belief {p:.3g}" in d["tips"][i]
+    best = max(range(len(want)), key=lambda i: want[i])
+    assert d["beliefTop"][0] == f"{names[best]}{want[best]:.3f}"
+    # the true path so far, one point per step with a known state
+    assert len(d["trail"].split()) == k + 1
+
+
+@pytest.mark.browser
+def test_slider_shows_each_step(browser, tmp_path):
+    scene = small_scene()
+    page = tmp_path / "small.html"
+    page.write_text(render(scene), encoding="utf-8")
+    open_page(browser, page)
+    d = drawn(browser)
+    # the map: one SVG rect per cell, in the state order, named; the wall and the outline
+    assert d["tags"] == ["rect"] * 6
+    assert d["names"] == [c["name"] for c in scene["cells"]]
+    assert d["centres"] == [[(c["x"] + 0.5) * 40, (c["y"] + 0.5) * 40] for c in scene["cells"]]
+    assert (d["walls"], d["outlines"], d["edges"]) == (1, 1, 0)
+    assert d["tips"][2].startswith("C — R2")
+    assert d["max"] == 3
+    check_step(d, scene, 0, 0)
+    for k in (2, 1, 3, 0):
+        set_slider(browser, k)
+        check_step(drawn(browser), scene, 0, k)
+    assert not _errors(browser)
+
+
+@pytest.mark.browser
+def test_keyboard_and_buttons_step(browser, tmp_path):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    scene = small_scene()
+    page = tmp_path / "small.html"
+    page.write_text(render(scene), encoding="utf-8")
+    open_page(browser, page)
+    body = browser.find_element(By.TAG_NAME, "body")
+    body.send_keys(Keys.ARROW_RIGHT)
+    check_step(drawn(browser), scene, 0, 1)
+    body.send_keys(Keys.END)
+    check_step(drawn(browser), scene, 0, 3)
+    body.send_keys(Keys.ARROW_RIGHT)                # past the end: stays
+    check_step(drawn(browser), scene, 0, 3)
+    body.send_keys(Keys.HOME)
+    check_step(drawn(browser), scene, 0, 0)
+    # on the focused slider an arrow moves one step, not two
+    slider = browser.find_element(By.ID, "step")
+    slider.send_keys(Keys.ARROW_RIGHT)
+    check_step(drawn(browser), scene, 0, 1)
+    slider.send_keys(Keys.ARROW_RIGHT)
+    check_step(drawn(browser), scene, 0, 2)
+    browser.find_element(By.ID, "prev").click()
+    check_step(drawn(browser), scene, 0, 1)
+    browser.find_element(By.ID, "last").click()
+    check_step(drawn(browser), scene, 0, 3)
+    # the second episode, from the selector
+    from selenium.webdriver.support.ui import Select
+    Select(browser.find_element(By.ID, "episode")).select_by_index(1)
+    d = drawn(browser)
+    assert d["max"] == 1
+    check_step(d, scene, 1, 0)
+    assert browser.find_element(By.ID, "outcome").text == "failure (step_bound)"
+    browser.find_element(By.ID, "next").click()
+    check_step(drawn(browser), scene, 1, 1)
+    assert not _errors(browser)
+
+
+@pytest.mark.browser
+def test_play_advances_to_the_end_and_pause_stops(browser, tmp_path):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select, WebDriverWait
+
+    scene = small_scene()
+    page = tmp_path / "small.html"
+    page.write_text(render(scene), encoding="utf-8")
+    open_page(browser, page)
+    Select(browser.find_element(By.ID, "speed")).select_by_value("20")
+    play = browser.find_element(By.ID, "play")
+    play.click()
+    assert "pause" in play.text
+    seen = set()
+
+    def at_end(d):
+        s = drawn(d)
+        seen.add(s["step"])
+        return s["step"] == 3 and "play" in s["play"]
+    WebDriverWait(browser, 20, poll_frequency=0.01).until(at_end)
+    check_step(drawn(browser), scene, 0, 3)
+    assert max(seen) == 3 and len(seen) >= 2          # it went through steps, not a jump
+    # play at the end starts again from the first step; pause holds the step shown
+    Select(browser.find_element(By.ID, "speed")).select_by_value("0.5")
+    play.click()
+    check_step(drawn(browser), scene, 0, 0)
+    play.click()
+    assert "play" in play.text
+    held = drawn(browser)["step"]
+    time.sleep(0.3)
+    assert drawn(browser)["step"] == held
+    # space toggles play on the page
+    from selenium.webdriver.common.keys import Keys
+    Select(browser.find_element(By.ID, "speed")).select_by_value("20")
+    browser.find_element(By.TAG_NAME, "body").send_keys(Keys.SPACE)
+    WebDriverWait(browser, 20, poll_frequency=0.01).until(lambda d: drawn(d)["step"] == 3)
+    assert not _errors(browser)
+
+
+@pytest.mark.browser
+def test_graph_form_and_escaped_names(browser, tmp_path):
+    scene = graph_scene()
+    scene["cells"][2]["name"] = "C</script><b>x"
+    page = tmp_path / "graph.html"
+    page.write_text(render(scene), encoding="utf-8")
+    open_page(browser, page)
+    d = drawn(browser)
+    assert d["tags"] == ["circle"] * 6
+    assert (d["walls"], d["outlines"], d["edges"]) == (0, 0, 6)
+    assert d["names"][2] == "C</script><b>x"           # drawn as text, not markup
+    set_slider(browser, 2)
+    d = drawn(browser)
+    check_step(d, scene, 0, 2)
+    assert d["state"] == "C</script><b>x"
+    assert d["truth"][:2] != d["likely"][:2]            # the belief is wrong at this step
+    assert not _errors(browser)
