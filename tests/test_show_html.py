@@ -184,13 +184,12 @@ DRAWN = """
 const cell = [...document.querySelectorAll('#cells > *')];
 const truth = document.getElementById('truth'), likely = document.getElementById('likely');
 const t = document.querySelector('.cell.true');
+const panel = id => document.querySelector('aside dd#' + id).textContent;
 return {
   step: Number(document.body.dataset.step), slider: Number(document.getElementById('step').value),
   label: document.getElementById('step-label').textContent,
-  action: document.getElementById('action').textContent,
-  observation: document.getElementById('observation').textContent,
-  state: document.getElementById('state').textContent,
-  likelyText: document.getElementById('likely').textContent,
+  action: panel('action'), observation: panel('observation'), state: panel('state'),
+  likelyText: panel('most-likely'),
   control: [...document.querySelectorAll('#control li')].map(li => li.textContent),
   beliefTop: [...document.querySelectorAll('#belief-top li')].map(li => li.textContent),
   truth: [Number(truth.getAttribute('cx')), Number(truth.getAttribute('cy')),
@@ -380,3 +379,140 @@ def test_graph_form_and_escaped_names(browser, tmp_path):
     assert d["state"] == "C</script><b>x"
     assert d["truth"][:2] != d["likely"][:2]            # the belief is wrong at this step
     assert not _errors(browser)
+
+
+# --- real runs: khc compile, khc run --trace, the page of the trace ----------------------
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER12 = ROOT / "examples" / "paper12.kh"
+
+
+@pytest.fixture(scope="module")
+def p12_runs(compiled_artefact, tmp_path_factory):
+    """paper12 compiled, and two traces of it: one run from C1, three episodes from random
+    starts (one of them arrives elsewhere with seed 3)."""
+    from khc.cli.main import main
+
+    _, artefact = compiled_artefact(PAPER12)
+    d = tmp_path_factory.mktemp("p12-traces")
+    one, three = d / "one.jsonl", d / "three.jsonl"
+    assert main(["run", str(artefact), "--goal", "C12", "--start", "C1", "--seed", "1",
+                 "--trace", str(one)]) == 0
+    assert main(["run", str(artefact), "--goal", "C12", "--episodes", "3", "--seed", "3",
+                 "--trace", str(three), "--format", "json"]) == 0
+    return artefact, one, three
+
+
+def _trace_rows(path: Path) -> list[list[dict]]:
+    """The trace's step lines per episode, read as plain JSON (not through khc.show.trace)."""
+    episodes: dict[int, list[dict]] = {}
+    for line in path.read_text().splitlines():
+        row = json.loads(line)
+        episodes.setdefault(row["episode"], [])
+        if "outcome" not in row:
+            episodes[row["episode"]].append(row)
+        else:
+            episodes[row["episode"]].insert(0, row)      # the outcome first, then the steps
+    return [episodes[e] for e in sorted(episodes)]
+
+
+def _viewer(world: Path, trace: Path, out: Path) -> Path:
+    from khc.show import html
+    from khc.show.layout import build_layout, load_world
+    from khc.show.trace import read_trace
+
+    w = load_world(world)
+    return html.write(out, w, build_layout(w), read_trace(trace))
+
+
+def check_run_step(d: dict, outcome: dict, row: dict | None) -> None:
+    """The page shows this trace line (``row``; ``None``: the start, before any step)."""
+    if row is None:
+        assert d["step"] == 0 and d["action"] == "— (start)"
+        assert d["state"] == d["trueCell"] == outcome["start"]
+        # the run starts from a known state: all the belief on it
+        assert [n for n, p in zip(d["names"], d["belief"]) if p > 0] == [outcome["start"]]
+        return
+    assert d["label"].startswith(f"step {row['step']} of {outcome['steps']}")
+    assert (d["action"], d["observation"]) == (row["action"], row["observation"])
+    assert d["state"] == d["trueCell"] == row["state"]
+    assert d["truth"] == [*d["centres"][d["names"].index(row["state"])], "visible"]
+    assert d["control"] == row["control"]
+    levels = [row["most_likely"][k] for k in sorted(row["most_likely"], key=int)]
+    assert d["likelyText"] == " › ".join(levels)
+    # the replayed belief's largest cell is the run's own most likely bottom state, and it is
+    # drawn darkest; the belief written sums to one (to its rounding)
+    best = max(range(len(d["belief"])), key=lambda i: d["belief"][i])
+    assert d["names"][best] == levels[-1]
+    assert d["fill"][best] == DARKEST
+    assert d["likely"] == [*d["centres"][best], "visible"]
+    assert sum(d["belief"]) == pytest.approx(1.0, abs=2e-3)
+
+
+@pytest.mark.browser
+@pytest.mark.parametrize("world", ["kh", "hpomdp"])
+def test_a_paper12_run_step_by_step(browser, p12_runs, tmp_path, world):
+    artefact, one, _ = p12_runs
+    page = _viewer(PAPER12 if world == "kh" else artefact, one, tmp_path / "run.html")
+    open_page(browser, page)
+    d = drawn(browser)
+    assert d["tags"] == ["rect"] * 12
+    assert sorted(d["names"]) == sorted(f"C{i}" for i in range(1, 13))
+    # the hierarchy's outlines: buildings, rooms, sections
+    assert d["outlines"] == 3
+    (outcome, *rows), = _trace_rows(one)
+    assert d["max"] == len(rows)
+    check_run_step(d, outcome, None)
+    for k, row in enumerate(rows, start=1):
+        set_slider(browser, k)
+        check_run_step(drawn(browser), outcome, row)
+    # the same steps again by playing from the start
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select, WebDriverWait
+
+    set_slider(browser, 0)
+    Select(browser.find_element(By.ID, "speed")).select_by_value("20")
+    browser.find_element(By.ID, "play").click()
+    WebDriverWait(browser, 20, poll_frequency=0.02).until(
+        lambda b: drawn(b)["step"] == len(rows))
+    check_run_step(drawn(browser), outcome, rows[-1])
+    assert not _errors(browser)
+
+
+@pytest.mark.browser
+def test_a_trace_of_several_episodes(browser, p12_runs, tmp_path):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    artefact, _, three = p12_runs
+    page = _viewer(artefact, three, tmp_path / "three.html")
+    open_page(browser, page)
+    episodes = _trace_rows(three)
+    choose = Select(browser.find_element(By.ID, "episode"))
+    assert [o.text for o in choose.options] == [
+        f"episode {e[0]['episode']} ({e[0]['outcome']})" for e in episodes]
+    for e, (outcome, *rows) in enumerate(episodes):
+        choose.select_by_index(e)
+        d = drawn(browser)
+        assert d["max"] == len(rows)
+        check_run_step(d, outcome, None)
+        set_slider(browser, len(rows))
+        check_run_step(drawn(browser), outcome, rows[-1])
+        want = outcome["outcome"] + (f" ({outcome['failure']})" if outcome["failure"] else "")
+        assert browser.find_element(By.ID, "outcome").text == want
+    assert not _errors(browser)
+
+
+def test_a_trace_of_another_world_is_refused(p12_runs, tmp_path):
+    from khc.show.trace import TraceError
+
+    _, one, _ = p12_runs
+    lines = one.read_text().splitlines()
+    row = json.loads(lines[1])
+    row["most_likely"]["4"] = "C3"                        # not what this world's belief says
+    lines[1] = json.dumps(row)
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text("\n".join(lines) + "\n")
+    with pytest.raises(TraceError, match=":2:"):
+        _viewer(PAPER12, bad, tmp_path / "bad.html")
+    assert not (tmp_path / "bad.html").exists()

@@ -40,13 +40,21 @@ from __future__ import annotations
 
 import math
 from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jinja2
 from markupsafe import Markup
 
 from khc import __version__
 
-__all__ = ["SceneError", "check_scene", "render"]
+if TYPE_CHECKING:
+    import numpy as np
+
+    from khc.show.layout import Layout, World
+    from khc.show.trace import Episode, Trace
+
+__all__ = ["SceneError", "check_scene", "render", "scene", "page", "write"]
 
 # probabilities below this are not written: invisible on the heat map and they would make a
 # long run's page grow with the number of cells times the number of steps
@@ -139,3 +147,180 @@ def render(scene: dict) -> str:
     return template.render(scene=scene, version=__version__,
                            css=Markup(_template_text("viewer.css")),
                            js=Markup(_template_text("viewer.js")))
+
+
+# ------------------------------------------------------------------------------ the scene
+def scene(world: World, lay: Layout, trace: Trace, *, belief="known",
+          title: str | None = None) -> dict:
+    """The scene of ``trace`` on ``world`` as ``lay`` places it: every episode, each step's
+    belief replayed through the run's filter (:func:`khc.show.trace.replay_beliefs`, from
+    ``belief``: ``known``, ``uniform`` or a vector) and checked against the trace's most
+    likely nodes (:func:`khc.show.trace.check_replay`), so a trace of another world is refused
+    at its line (:class:`khc.show.trace.TraceError`) rather than drawn wrong.
+
+    Step 0 of each episode is the belief before the first action (the start, if known)."""
+    cells = [{"name": c.name, "x": c.x, "y": c.y, "path": list(reversed(c.path[1:])),
+              "cut": c.cut} for c in lay.cells]
+    grid = lay.kind == "grid"
+    if grid:
+        width = max(c.x for c in lay.cells) + 1
+        height = max(c.y for c in lay.cells) + 1
+        edges: list[list[int]] = []
+    else:
+        _spread(cells)
+        width = max(c["x"] for c in cells) + 1
+        height = max(c["y"] for c in cells) + 1
+        edges = sorted({(min(a, b), max(a, b)) for a, b in lay.edges if a != b})
+        edges = [list(e) for e in edges]
+    source = f"grid from its {lay.grid_source}" if grid else "graph of its most likely moves"
+    return {
+        "title": title or f"{Path(world.path).name}: {Path(trace.path).name}",
+        "subtitle": f"{world.path} ({len(lay.cells)} states, drawn as a {source}); "
+                    f"trace {trace.path}, {len(trace.episodes)} episode(s)",
+        "form": lay.kind, "width": float(width), "height": float(height),
+        "cells": cells, "edges": edges,
+        "walls": _wall_segments(lay) if grid else [],
+        "outlines": _outlines(lay) if grid else [],
+        "episodes": [_episode(world, lay, ep, belief, trace.path) for ep in trace.episodes],
+    }
+
+
+#: the graph form's median distance from a state to its nearest one, in disc diameters' units
+GRAPH_SPACING = 1.6
+
+
+def _spread(cells: list[dict]) -> None:
+    """Scale the graph layout's coordinates (in place) so that a state's disc (the viewer
+    draws one of diameter 0.7 per unit) rarely touches its nearest neighbour's: the spring
+    layout's own scale depends on the group sizes, not on the discs."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    if len(cells) < 2:
+        return
+    xy = np.array([[c["x"], c["y"]] for c in cells], dtype=np.float64)
+    xy -= xy.min(axis=0)
+    d, _ = cKDTree(xy).query(xy, k=2)
+    nearest = float(np.median(d[:, 1]))
+    if nearest > 0:
+        xy *= GRAPH_SPACING / nearest
+    for c, (x, y) in zip(cells, xy.round(3).tolist()):
+        c["x"], c["y"] = x, y
+
+
+def _wall_segments(lay: Layout) -> list[list[float]]:
+    """A wall between two grid-adjacent cells is the grid line they share."""
+    out = []
+    for s, t in lay.walls:
+        a, b = lay.cells[s], lay.cells[t]
+        (x, y), (x2, y2) = sorted([(a.x, a.y), (b.x, b.y)])
+        if y == y2:       # side by side: the vertical line between them
+            out.append([x + 1, y, x + 1, y + 1])
+        else:             # one above the other
+            out.append([x, y + 1, x + 1, y + 1])
+    return out
+
+
+def _outlines(lay: Layout) -> list[dict]:
+    """The hierarchy's region boundaries on the grid, per level: a grid line is drawn at the
+    top level where the cells on its two sides differ (and at level 1 where one side is no
+    cell: the world's outer edge), so each line is drawn once, as its coarsest boundary."""
+    import numpy as np
+
+    levels = lay.depth - 1                  # the levels above the bottom
+    if levels < 1:
+        return []
+    xs = np.array([int(c.x) for c in lay.cells])
+    ys = np.array([int(c.y) for c in lay.cells])
+    # codes[d - 1, i]: cell i's node at level d, as an integer; row `levels` a "no cell" mark
+    codes = np.empty((levels, len(lay.cells)), dtype=np.int64)
+    for d in range(1, levels + 1):
+        codes[d - 1] = np.unique(np.array(lay.level_names(d)), return_inverse=True)[1]
+    # the grid padded by one empty row and column on every side
+    grid = np.full((ys.max() + 3, xs.max() + 3), -1, dtype=np.int64)
+    grid[ys + 1, xs + 1] = np.arange(len(lay.cells))
+    out = []
+
+    def level_between(a, b):
+        """The first level where cells a and b differ (levels + 1: none; 1 where one side
+        is empty and the other a cell; 0 where both are empty)."""
+        both = (a >= 0) & (b >= 0)
+        lv = np.where((a >= 0) ^ (b >= 0), 1, 0)
+        if both.any():
+            diff = codes[:, a[both]] != codes[:, b[both]]          # (levels, pairs)
+            first = np.where(diff.any(axis=0), diff.argmax(axis=0) + 1, levels + 1)
+            lv[both] = first
+        return lv
+
+    # vertical grid lines: between columns c and c + 1 of the padded grid
+    left, right = grid[:, :-1], grid[:, 1:]
+    vert = level_between(left.ravel(), right.ravel()).reshape(left.shape)
+    # horizontal lines: between rows r and r + 1
+    top, bottom = grid[:-1, :], grid[1:, :]
+    horiz = level_between(top.ravel(), bottom.ravel()).reshape(top.shape)
+    for d in range(1, levels + 1):
+        r, c = np.nonzero(vert == d)        # padded row r, line after padded column c
+        segs = [[float(cc), float(rr - 1), float(cc), float(rr)] for rr, cc in zip(r, c)]
+        r, c = np.nonzero(horiz == d)
+        segs += [[float(cc - 1), float(rr), float(cc), float(rr)] for rr, cc in zip(r, c)]
+        if segs:
+            names = sorted({g.name for g in lay.groups if g.level == d})
+            out.append({"level": d, "name": f"level {d}: {', '.join(names)}",
+                        "segments": segs})
+    return out
+
+
+def _most_likely(world: World, b: np.ndarray) -> dict[str, str]:
+    """The most likely node of each level under a bottom belief, as the trace writes it."""
+    import numpy as np
+
+    sst = world.sst
+    if sst is None:
+        return {"1": world.model.states[int(np.argmax(b))]}
+    out = {}
+    for d in range(1, sst.depth + 1):
+        lv = sst.levels[d]
+        w = b if d == sst.depth else np.bincount(sst.ancestor_map(d), weights=b,
+                                                 minlength=lv.size)
+        out[str(d)] = lv.names[int(np.argmax(w))]
+    return out
+
+
+def _episode(world: World, lay: Layout, ep: Episode, belief, path: str) -> dict:
+    import numpy as np
+
+    from khc.show.trace import check_replay, replay_beliefs
+
+    beliefs = replay_beliefs(world.model, ep, belief=belief, path=path)
+    if world.sst is not None:
+        check_replay(world.sst, ep, beliefs, path)
+    start = ep.start
+    steps = [{"step": 0, "action": None, "observation": None,
+              "state": lay.index(start) if start is not None else None,
+              "likely": int(np.argmax(beliefs[0])), "control": [],
+              "most_likely": _most_likely(world, beliefs[0]),
+              "belief": sparse_belief(beliefs[0])}]
+    for k, s in enumerate(ep.steps, start=1):
+        steps.append({"step": s.step, "action": s.action, "observation": s.observation,
+                      "state": lay.index(s.state) if s.state is not None else None,
+                      "likely": lay.index(s.cell), "control": list(s.control),
+                      "most_likely": {str(d): n for d, n in enumerate(s.most_likely, 1)},
+                      "belief": sparse_belief(beliefs[k])})
+    o = ep.outcome
+    return {"episode": ep.index, "start": start, "goal": ep.goal,
+            "outcome": o.outcome if o is not None else "cut short",
+            "failure": (o.failure or (o.detail if o.outcome == "error" else None))
+            if o is not None else None,
+            "steps": steps}
+
+
+def page(world: World, lay: Layout, trace: Trace, **options) -> str:
+    """The viewer's HTML for a trace on a world (``options``: those of :func:`scene`)."""
+    return render(scene(world, lay, trace, **options))
+
+
+def write(out: str | Path, world: World, lay: Layout, trace: Trace, **options) -> Path:
+    """Write :func:`page` to ``out`` (UTF-8) and return its path."""
+    out = Path(out)
+    out.write_text(page(world, lay, trace, **options), encoding="utf-8")
+    return out

@@ -55,7 +55,7 @@
     el("line", {"class": "edge", x1: a[0], y1: a[1], x2: b[0], y2: b[1]}, gEdges);
   });
   var cells = scene.cells.map(function (c, i) {
-    var attrs = {"class": "cell", id: "cell-" + i, "data-name": c.name, "data-belief": "0",
+    var attrs = {"class": c.cut ? "cell cut" : "cell", id: "cell-" + i, "data-name": c.name, "data-belief": "0",
                  fill: "#ffffff"};
     var node;
     if (grid) {
@@ -68,7 +68,8 @@
     }
     var tip = el("title", {}, node);
     var where = (c.path || []).join(" \u203a ");
-    tip.textContent = c.name + (where ? " \u2014 " + where : "");
+    tip.textContent = c.name + (where ? " \u2014 " + where : "") +
+      (c.cut ? "\n(cut off from the rest of the world)" : "");
     node.khcTip = tip.textContent;
     return node;
   });
@@ -84,13 +85,29 @@
   (scene.walls || []).forEach(function (s) {
     el("line", {"class": "wall", x1: s[0] * C, y1: s[1] * C, x2: s[2] * C, y2: s[3] * C}, gWalls);
   });
+  var labels = [];
   if (scene.cells.length <= LABEL_LIMIT) {
-    scene.cells.forEach(function (c, i) {
+    labels = scene.cells.map(function (c, i) {
       var p = centre(i);
-      el("text", {"class": "label", x: p[0], y: p[1] + (grid ? 0.3 * C : 0)}, gLabels)
-        .textContent = c.name;
+      var node = el("text", {"class": "label", x: p[0], y: p[1] + (grid ? 0.32 * C : 0)},
+                    gLabels);
+      node.textContent = c.name;
+      return node;
     });
   }
+  var legend = document.getElementById("outline-legend");
+  (scene.outlines || []).forEach(function (o) {
+    var style = OUTLINE[Math.min(o.level - 1, OUTLINE.length - 1)];
+    var key = document.createElement("span");
+    key.style.cssText = "display:inline-block;width:18px;height:0;border-top:" +
+      Math.max(2, style.width / 2) + "px solid " + style.colour;
+    var words = document.createElement("span");
+    words.textContent = o.name || "level " + o.level;
+    var line = document.createElement("div");
+    line.appendChild(key); line.appendChild(words);
+    legend.appendChild(line);
+  });
+  legend.hidden = !(scene.outlines || []).length;
   var trail = el("polyline", {id: "trail", points: ""}, svg);
   var likely = el("circle", {id: "likely", r: 0.42 * C, visibility: "hidden"}, svg);
   var truth = el("circle", {id: "truth", r: 0.26 * C, visibility: "hidden"}, svg);
@@ -112,6 +129,7 @@
       var n = cells[i];
       n.setAttribute("fill", "#ffffff"); n.setAttribute("data-belief", "0");
       n.firstChild.textContent = n.khcTip;
+      if (labels.length) { labels[i].classList.remove("on-dark"); }
     });
     lit = b.i.slice();
     var top = 0;
@@ -119,6 +137,7 @@
     b.i.forEach(function (i, k) {
       var n = cells[i], p = b.p[k];
       n.setAttribute("fill", colour(top > 0 ? p / top : 0));
+      if (labels.length && p / top > 0.6) { labels[i].classList.add("on-dark"); }
       n.setAttribute("data-belief", String(p));
       n.firstChild.textContent = n.khcTip + "\nbelief " + p.toPrecision(3);
     });
@@ -148,7 +167,7 @@
     text("observation", s.observation === null ? "\u2014" : s.observation);
     text("state", s.state === null ? "not known" : scene.cells[s.state].name);
     var levels = Object.keys(s.most_likely || {}).sort(function (a, z) { return a - z; });
-    text("likely", levels.map(function (l) { return s.most_likely[l]; }).join(" \u203a ") || "\u2014");
+    text("most-likely", levels.map(function (l) { return s.most_likely[l]; }).join(" \u203a ") || "\u2014");
     var control = document.getElementById("control");
     control.textContent = "";
     (s.control || []).forEach(function (name, depth) {
