@@ -120,13 +120,21 @@ def test_scene_text_cannot_end_the_script():
 
 # --- the browser -----------------------------------------------------------------------
 
+def _missing(reason: str):
+    """Skip saying why; fail instead where KHC_REQUIRE_BROWSER is set (.ci/run sets it once
+    it has installed the browser, so the test cannot quietly stop running there)."""
+    if os.environ.get("KHC_REQUIRE_BROWSER"):
+        pytest.fail(f"KHC_REQUIRE_BROWSER is set but {reason}")
+    pytest.skip(reason)
+
+
 def _find_browser() -> tuple[str, str]:
     """The Chromium binary and its chromedriver, or skip saying which is missing."""
     try:
         import selenium  # noqa: F401
     except ImportError:
-        pytest.skip("selenium is not installed (it is in khc's `test` extra: "
-                    "pip install '.[test]')")
+        _missing("selenium is not installed (it is in khc's `test` extra: "
+                 "pip install '.[test]')")
     binary = os.environ.get("KHC_CHROMIUM") or next(
         (p for p in map(shutil.which, ("chromium", "chromium-browser", "google-chrome"))
          if p), None)
@@ -134,7 +142,7 @@ def _find_browser() -> tuple[str, str]:
     missing = [name for name, path in (("chromium", binary), ("chromedriver", driver))
                if not path]
     if missing:
-        pytest.skip(f"no {' and no '.join(missing)} on PATH (Debian: apt-get install chromium "
+        _missing(f"no {' and no '.join(missing)} on PATH (Debian: apt-get install chromium "
                     "chromium-driver; or set KHC_CHROMIUM / KHC_CHROMEDRIVER)")
     return binary, driver
 

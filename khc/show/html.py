@@ -39,6 +39,7 @@ The scene (a JSON object, checked by :func:`check_scene`):
 from __future__ import annotations
 
 import math
+import re
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -264,10 +265,25 @@ def _outlines(lay: Layout) -> list[dict]:
         r, c = np.nonzero(horiz == d)
         segs += [[float(cc - 1), float(rr), float(cc), float(rr)] for rr, cc in zip(r, c)]
         if segs:
-            names = sorted({g.name for g in lay.groups if g.level == d})
-            out.append({"level": d, "name": f"level {d}: {', '.join(names)}",
-                        "segments": segs})
+            names = sorted({g.name for g in lay.groups if g.level == d}, key=_natural)
+            out.append({"level": d, "name": _level_name(d, names), "segments": segs})
     return out
+
+
+#: a level's legend lists its nodes up to this many, then counts them
+LEGEND_NAMES = 6
+
+
+def _natural(name: str) -> list:
+    """``S2`` before ``S10``."""
+    return [(0, int(t), "") if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", name)]
+
+
+def _level_name(level: int, names: list[str]) -> str:
+    """``level 1: B1, B2``; a long level ``level 3: 162 nodes, S1 … S162``."""
+    if len(names) <= LEGEND_NAMES:
+        return f"level {level}: {', '.join(names)}"
+    return f"level {level}: {len(names)} nodes, {names[0]} \u2026 {names[-1]}"
 
 
 def _most_likely(world: World, b: np.ndarray) -> dict[str, str]:
