@@ -424,13 +424,12 @@ def _trace_rows(path: Path) -> list[list[dict]]:
     return [episodes[e] for e in sorted(episodes)]
 
 
-def _viewer(world: Path, trace: Path, out: Path) -> Path:
-    from khc.show import html
-    from khc.show.layout import build_layout, load_world
-    from khc.show.trace import read_trace
+def _viewer(world: Path, trace: Path, out: Path, *options: str) -> Path:
+    """``khc show WORLD --trace TRACE -o OUT``, in this process."""
+    from khc.cli.main import main
 
-    w = load_world(world)
-    return html.write(out, w, build_layout(w), read_trace(trace))
+    assert main(["show", str(world), "--trace", str(trace), "-o", str(out), *options]) == 0
+    return out
 
 
 def check_run_step(d: dict, outcome: dict, row: dict | None) -> None:
@@ -511,16 +510,35 @@ def test_a_trace_of_several_episodes(browser, p12_runs, tmp_path):
     assert not _errors(browser)
 
 
-def test_a_trace_of_another_world_is_refused(p12_runs, tmp_path):
-    from khc.show.trace import TraceError
+@pytest.mark.browser
+def test_the_page_opens_at_the_episode_asked_for(browser, p12_runs, tmp_path):
+    artefact, _, three = p12_runs
+    page = _viewer(artefact, three, tmp_path / "three.html", "--episode", "2")
+    open_page(browser, page)
+    outcome, *rows = _trace_rows(three)[2]
+    d = drawn(browser)
+    assert d["max"] == len(rows)
+    check_run_step(d, outcome, None)
+    assert browser.execute_script("return document.getElementById('episode').value") == "2"
 
-    _, one, _ = p12_runs
+
+def test_cli_refusals(p12_runs, run_khc, tmp_path):
+    artefact, one, three = p12_runs
+    out = tmp_path / "x.html"
     lines = one.read_text().splitlines()
     row = json.loads(lines[1])
     row["most_likely"]["4"] = "C3"                        # not what this world's belief says
     lines[1] = json.dumps(row)
     bad = tmp_path / "bad.jsonl"
     bad.write_text("\n".join(lines) + "\n")
-    with pytest.raises(TraceError, match=":2:"):
-        _viewer(PAPER12, bad, tmp_path / "bad.html")
-    assert not (tmp_path / "bad.html").exists()
+    for argv, words in [
+        ([], "give --trace"),
+        (["--trace", str(three), "--episode", "7"], "no episode 7 in the trace"),
+        (["--trace", str(three), "--steps", "1"], "shows every step"),
+        (["--trace", str(bad)], f"{bad}:2: the replayed belief's most likely node at level 4"),
+    ]:
+        code, _, err = run_khc("show", str(artefact), "-o", str(out), *argv)
+        assert code == 2, err
+        assert words in err
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+        assert not out.exists()

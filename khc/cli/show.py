@@ -48,11 +48,22 @@ def _steps(text: str | None) -> tuple[int, ...] | None:
 
 
 def _html(args: argparse.Namespace, world, lay) -> bytes:
-    """The browser trace viewer's page (khc issue 22, item 3): not built yet."""
+    """The browser trace viewer's page (:mod:`khc.show.html`): every episode of the trace,
+    each step's belief replayed, opening at ``--episode``."""
     from khc.errors import UsageError
+    from khc.show import html
+    from khc.show.trace import read_trace
 
-    raise UsageError(f"{args.output}: the HTML trace viewer is not available yet; write "
-                     ".svg or .png")
+    if not args.trace:
+        raise UsageError(f"{args.output}: the HTML viewer steps through a run: give --trace "
+                         "(the map alone: write .svg or .png)")
+    if args.steps is not None:
+        raise UsageError("--steps chooses the heat maps of an .svg or .png picture; the HTML "
+                         "viewer shows every step")
+    trace = read_trace(args.trace)
+    trace.episode(args.episode)          # refused at once where the trace has no such episode
+    return html.page(world, lay, trace, belief=args.belief, title=args.title,
+                     episode=args.episode).encode("utf-8")
 
 
 #: output suffix → the picture's format for :func:`khc.show.draw.render`; ``.html`` goes to
@@ -99,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
     atomic_write_bytes(args.output, data)
     what = "a graph" if lay.kind == "graph" else "a grid"
     print(f"wrote {args.output}: {len(lay.cells)} states as {what}"
-          + (f", episode {args.episode} of {args.trace}" if args.trace else ""),
+          + ((f", every episode of {args.trace}" if suffix == ".html" else
+              f", episode {args.episode} of {args.trace}") if args.trace else ""),
           file=sys.stderr)
     return 0
 

@@ -27,6 +27,8 @@ The scene (a JSON object, checked by :func:`check_scene`):
 ``outlines``
     ``{"level", "segments", "name"?}``: the boundaries of the hierarchy's regions at a level
     (1 = top), drawn thickest for the top level.
+``open``
+    the index in ``episodes`` of the episode the page shows first (optional, default 0).
 ``episodes``
     one ``{"episode", "start", "goal", "outcome", "failure", "steps"}`` per episode of the
     trace; each step ``{"step", "action", "observation", "state", "likely", "control",
@@ -117,6 +119,8 @@ def check_scene(scene: dict) -> None:
             raise SceneError(f"edge {[i, j]} names a cell out of range (0..{n - 1})")
     if not scene["episodes"]:
         raise SceneError("the scene has no episode")
+    if not 0 <= scene.get("open", 0) < len(scene["episodes"]):
+        raise SceneError(f"the scene opens at episode {scene['open']}, out of range")
     for ep in scene["episodes"]:
         if not ep.get("steps"):
             raise SceneError(f"episode {ep.get('episode')} has no steps")
@@ -152,14 +156,15 @@ def render(scene: dict) -> str:
 
 # ------------------------------------------------------------------------------ the scene
 def scene(world: World, lay: Layout, trace: Trace, *, belief="known",
-          title: str | None = None) -> dict:
+          title: str | None = None, episode: int | None = None) -> dict:
     """The scene of ``trace`` on ``world`` as ``lay`` places it: every episode, each step's
     belief replayed through the run's filter (:func:`khc.show.trace.replay_beliefs`, from
     ``belief``: ``known``, ``uniform`` or a vector) and checked against the trace's most
     likely nodes (:func:`khc.show.trace.check_replay`), so a trace of another world is refused
     at its line (:class:`khc.show.trace.TraceError`) rather than drawn wrong.
 
-    Step 0 of each episode is the belief before the first action (the start, if known)."""
+    Step 0 of each episode is the belief before the first action (the start, if known).
+    The page opens at the trace's episode numbered ``episode`` (default: its first)."""
     cells = [{"name": c.name, "x": c.x, "y": c.y, "path": list(reversed(c.path[1:])),
               "cut": c.cut} for c in lay.cells]
     grid = lay.kind == "grid"
@@ -183,6 +188,8 @@ def scene(world: World, lay: Layout, trace: Trace, *, belief="known",
         "walls": _wall_segments(lay) if grid else [],
         "outlines": _outlines(lay) if grid else [],
         "episodes": [_episode(world, lay, ep, belief, trace.path) for ep in trace.episodes],
+        "open": 0 if episode is None else
+        [ep.index for ep in trace.episodes].index(trace.episode(episode).index),
     }
 
 

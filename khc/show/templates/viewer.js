@@ -247,6 +247,8 @@
   episodeSelect.addEventListener("change", function () { chooseEpisode(Number(episodeSelect.value)); });
   document.getElementById("ramp").style.background = "linear-gradient(to right, " +
     RAMP.map(function (c) { return "rgb(" + c.join(",") + ")"; }).join(",") + ")";
-  chooseEpisode(0);
+  var opening = scene.open || 0;
+  episodeSelect.value = String(opening);
+  chooseEpisode(opening);
   document.body.setAttribute("data-ready", "true");
 })();
