@@ -78,6 +78,9 @@ def test_sparse_belief_drops_zeros_and_rounds():
     b = sparse_belief([0.0, 0.123456, 0.876544, 5e-5])
     assert b == {"i": [1, 2], "p": [0.1235, 0.8765]}
     assert sparse_belief([0.0, 0.0]) == {"i": [], "p": []}
+    # the floor is a share of the largest: a uniform belief over many cells is all written
+    flat = sparse_belief([1 / 50_000] * 50_000)
+    assert flat["i"] == list(range(50_000)) and set(flat["p"]) == {2e-5}
 
 
 @pytest.mark.parametrize("break_it, words", [
@@ -341,22 +344,22 @@ def test_play_advances_to_the_end_and_pause_stops(browser, tmp_path):
     page.write_text(render(scene), encoding="utf-8")
     open_page(browser, page)
     Select(browser.find_element(By.ID, "speed")).select_by_value("20")
+    # every step the page shows, in order, recorded in the page (polling could miss some)
+    browser.execute_script(
+        "window.seen = []; new MutationObserver(() => window.seen.push("
+        "Number(document.body.dataset.step))).observe(document.body, "
+        "{attributes: true, attributeFilter: ['data-step']});")
     play = browser.find_element(By.ID, "play")
     play.click()
-    assert "pause" in play.text
-    seen = set()
-
-    def at_end(d):
-        s = drawn(d)
-        seen.add(s["step"])
-        return s["step"] == 3 and "play" in s["play"]
-    WebDriverWait(browser, 20, poll_frequency=0.01).until(at_end)
+    WebDriverWait(browser, 20, poll_frequency=0.05).until(
+        lambda b: drawn(b)["step"] == 3 and "play" in drawn(b)["play"])
     check_step(drawn(browser), scene, 0, 3)
-    assert max(seen) == 3 and len(seen) >= 2          # it went through steps, not a jump
+    assert browser.execute_script("return window.seen") == [1, 2, 3]   # each step, then stop
     # play at the end starts again from the first step; pause holds the step shown
     Select(browser.find_element(By.ID, "speed")).select_by_value("0.5")
     play.click()
     check_step(drawn(browser), scene, 0, 0)
+    assert "pause" in play.text and play.get_attribute("aria-pressed") == "true"
     play.click()
     assert "play" in play.text
     held = drawn(browser)["step"]
@@ -397,18 +400,20 @@ PAPER12 = ROOT / "examples" / "paper12.kh"
 
 @pytest.fixture(scope="module")
 def p12_runs(compiled_artefact, tmp_path_factory):
-    """paper12 compiled, and two traces of it: one run from C1, three episodes from random
-    starts (one of them arrives elsewhere with seed 3)."""
+    """paper12 compiled, and three traces of it: one run from C1, one from C1 believed
+    anywhere (--belief uniform), three episodes from random starts (one of them arrives
+    elsewhere with seed 3)."""
     from khc.cli.main import main
 
     _, artefact = compiled_artefact(PAPER12)
     d = tmp_path_factory.mktemp("p12-traces")
-    one, three = d / "one.jsonl", d / "three.jsonl"
-    assert main(["run", str(artefact), "--goal", "C12", "--start", "C1", "--seed", "1",
-                 "--trace", str(one)]) == 0
+    one, uniform, three = d / "one.jsonl", d / "uniform.jsonl", d / "three.jsonl"
+    for out, extra in ((one, []), (uniform, ["--belief", "uniform"])):
+        assert main(["run", str(artefact), "--goal", "C12", "--start", "C1", "--seed", "1",
+                     "--trace", str(out), *extra]) == 0
     assert main(["run", str(artefact), "--goal", "C12", "--episodes", "3", "--seed", "3",
                  "--trace", str(three), "--format", "json"]) == 0
-    return artefact, one, three
+    return artefact, one, three, uniform
 
 
 def _trace_rows(path: Path) -> list[list[dict]]:
@@ -432,13 +437,18 @@ def _viewer(world: Path, trace: Path, out: Path, *options: str) -> Path:
     return out
 
 
-def check_run_step(d: dict, outcome: dict, row: dict | None) -> None:
-    """The page shows this trace line (``row``; ``None``: the start, before any step)."""
+def check_run_step(d: dict, outcome: dict, row: dict | None, belief: str = "known") -> None:
+    """The page shows this trace line (``row``; ``None``: the start, before any step, from
+    the start ``belief`` the run had)."""
     if row is None:
         assert d["step"] == 0 and d["action"] == "— (start)"
         assert d["state"] == d["trueCell"] == outcome["start"]
-        # the run starts from a known state: all the belief on it
-        assert [n for n, p in zip(d["names"], d["belief"]) if p > 0] == [outcome["start"]]
+        if belief == "known":      # all the belief on the start
+            assert [n for n, p in zip(d["names"], d["belief"]) if p > 0] == [outcome["start"]]
+        else:                      # the same everywhere, every cell drawn darkest
+            assert d["belief"] == pytest.approx([1 / len(d["names"])] * len(d["names"]),
+                                                rel=1e-3)
+            assert set(d["fill"]) == {DARKEST}
         return
     assert d["label"].startswith(f"step {row['step']} of {outcome['steps']}")
     assert (d["action"], d["observation"]) == (row["action"], row["observation"])
@@ -457,19 +467,22 @@ def check_run_step(d: dict, outcome: dict, row: dict | None) -> None:
 
 
 @pytest.mark.browser
-@pytest.mark.parametrize("world", ["kh", "hpomdp"])
-def test_a_paper12_run_step_by_step(browser, p12_runs, tmp_path, world):
-    artefact, one, _ = p12_runs
-    page = _viewer(PAPER12 if world == "kh" else artefact, one, tmp_path / "run.html")
+@pytest.mark.parametrize("world, belief", [("kh", "known"), ("hpomdp", "known"),
+                                           ("kh", "uniform")])
+def test_a_paper12_run_step_by_step(browser, p12_runs, tmp_path, world, belief):
+    artefact, one, _, uniform = p12_runs
+    trace = one if belief == "known" else uniform
+    page = _viewer(PAPER12 if world == "kh" else artefact, trace, tmp_path / "run.html",
+                   "--belief", belief)
     open_page(browser, page)
     d = drawn(browser)
     assert d["tags"] == ["rect"] * 12
     assert sorted(d["names"]) == sorted(f"C{i}" for i in range(1, 13))
     # the hierarchy's outlines: buildings, rooms, sections
     assert d["outlines"] == 3
-    (outcome, *rows), = _trace_rows(one)
+    (outcome, *rows), = _trace_rows(trace)
     assert d["max"] == len(rows)
-    check_run_step(d, outcome, None)
+    check_run_step(d, outcome, None, belief)
     for k, row in enumerate(rows, start=1):
         set_slider(browser, k)
         check_run_step(drawn(browser), outcome, row)
@@ -491,7 +504,7 @@ def test_a_trace_of_several_episodes(browser, p12_runs, tmp_path):
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import Select
 
-    artefact, _, three = p12_runs
+    artefact, _, three, _ = p12_runs
     page = _viewer(artefact, three, tmp_path / "three.html")
     open_page(browser, page)
     episodes = _trace_rows(three)
@@ -512,7 +525,7 @@ def test_a_trace_of_several_episodes(browser, p12_runs, tmp_path):
 
 @pytest.mark.browser
 def test_the_page_opens_at_the_episode_asked_for(browser, p12_runs, tmp_path):
-    artefact, _, three = p12_runs
+    artefact, _, three, _ = p12_runs
     page = _viewer(artefact, three, tmp_path / "three.html", "--episode", "2")
     open_page(browser, page)
     outcome, *rows = _trace_rows(three)[2]
@@ -523,7 +536,7 @@ def test_the_page_opens_at_the_episode_asked_for(browser, p12_runs, tmp_path):
 
 
 def test_cli_refusals(p12_runs, run_khc, tmp_path):
-    artefact, one, three = p12_runs
+    artefact, one, three, _ = p12_runs
     out = tmp_path / "x.html"
     lines = one.read_text().splitlines()
     row = json.loads(lines[1])

@@ -59,8 +59,10 @@ if TYPE_CHECKING:
 
 __all__ = ["SceneError", "check_scene", "render", "scene", "page", "write"]
 
-# probabilities below this are not written: invisible on the heat map and they would make a
-# long run's page grow with the number of cells times the number of steps
+# probabilities below this share of the step's largest are not written: the heat map's
+# colours are shares of the largest, so they would be white anyway, and they would make a
+# long run's page grow with the number of cells times the number of steps. (A share, not a
+# probability: a uniform belief over 50,000 cells is 2e-5 everywhere, and must be drawn.)
 BELIEF_FLOOR = 1e-4
 # significant digits kept for a written probability
 BELIEF_DIGITS = 4
@@ -83,9 +85,9 @@ def _environment() -> jinja2.Environment:
 
 
 def sparse_belief(b) -> dict:
-    """``{"i": [...], "p": [...]}`` for a belief vector: the cells at or above
-    :data:`BELIEF_FLOOR`, each probability rounded to :data:`BELIEF_DIGITS` significant
-    digits.
+    """``{"i": [...], "p": [...]}`` for a belief vector: the cells holding at least
+    :data:`BELIEF_FLOOR` of the largest belief, each probability rounded to
+    :data:`BELIEF_DIGITS` significant digits.
 
     >>> sparse_belief([0.0, 0.75, 0.25, 0.00001])
     {'i': [1, 2], 'p': [0.75, 0.25]}
@@ -93,7 +95,10 @@ def sparse_belief(b) -> dict:
     import numpy as np
 
     b = np.asarray(b, dtype=float)
-    i = np.flatnonzero(b >= BELIEF_FLOOR)
+    top = b.max() if b.size else 0.0
+    if top <= 0:
+        return {"i": [], "p": []}
+    i = np.flatnonzero(b >= BELIEF_FLOOR * top)
     p = b[i]
     scale = 10.0 ** (BELIEF_DIGITS - 1 - np.floor(np.log10(p)))
     return {"i": i.tolist(), "p": (np.round(p * scale) / scale).tolist()}

@@ -88,9 +88,11 @@
   var labels = [];
   if (scene.cells.length <= LABEL_LIMIT) {
     labels = scene.cells.map(function (c, i) {
+      // a grid cell's name in its top left corner, clear of the markers at its centre
       var p = centre(i);
-      var node = el("text", {"class": "label", x: p[0], y: p[1] + (grid ? 0.32 * C : 0)},
-                    gLabels);
+      var node = el("text", grid ? {"class": "label corner", x: c.x * C + 0.1 * C,
+                                    y: c.y * C + 0.18 * C}
+                                 : {"class": "label", x: p[0], y: p[1]}, gLabels);
       node.textContent = c.name;
       return node;
     });
