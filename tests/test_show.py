@@ -308,7 +308,7 @@ def test_a_run_drawn(p12_run, tmp_path, run_khc) -> None:
 
 @pytest.mark.parametrize("argv,code,words", [
     (["-o", "x.gif"], 2, "suffix"),
-    (["-o", "x.html"], 2, "HTML trace viewer"),
+    (["-o", "x.html"], 2, "the HTML viewer steps through a run: give --trace"),
     (["-o", "x.svg", "--steps", "0,a", "--trace", "t.jsonl"], 2, "--steps"),
     (["-o", "x.svg", "--steps", "1"], 2, "give --trace"),
 ])

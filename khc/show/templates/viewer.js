@@ -3,6 +3,7 @@
 // from file://. The scene's format is documented in khc/show/html.py.
 (function () {
   "use strict";
+  var started = performance.now();   // the opening's cost, on the page (bench/bench_viewer.py)
   var scene = JSON.parse(document.getElementById("scene").textContent);
   var SVGNS = "http://www.w3.org/2000/svg";
   var C = 40;                      // pixels per cell unit in the SVG's own coordinates
@@ -252,5 +253,6 @@
   var opening = scene.open || 0;
   episodeSelect.value = String(opening);
   chooseEpisode(opening);
+  document.body.setAttribute("data-draw-ms", String(performance.now() - started));
   document.body.setAttribute("data-ready", "true");
 })();
