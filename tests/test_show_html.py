@@ -555,3 +555,55 @@ def test_cli_refusals(p12_runs, run_khc, tmp_path):
         assert words in err
         assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
         assert not out.exists()
+
+
+#: a corridor A1 A2 A3, and B1 B2 that no pair joins to it: B1 and B2 are cut off
+CUT_WORLD = """world viewer_cut;
+
+import navigation(sigma = 0.5);
+
+values cell = {A1, A2, A3, B1, B2};
+abstract Left, Right;
+
+pairs is_at_right = {(A2, A1), (A3, A2), (B2, B1)};
+pairs is_in = {(A1, Left), (A2, Left), (A3, Left), (B1, Right), (B2, Right)};
+"""
+
+
+@pytest.mark.browser
+def test_a_world_cut_in_two_and_a_world_drawn_as_a_graph(browser, compiled_artefact,
+                                                         run_khc, tmp_path):
+    """The cut cells hatched (and only they), and carry's states as discs joined by its
+    most likely moves, each step as its trace says."""
+    world = tmp_path / "viewer_cut.kh"
+    world.write_text(CUT_WORLD)
+    for kh, goal, start, form in [(world, "A3", "A1", "grid"),
+                                  (ROOT / "examples" / "carry.kh", "robot_loc=C3,holding=box",
+                                   "robot_loc=C1,holding=nothing", "graph")]:
+        if form == "graph":
+            pytest.importorskip("networkx", reason="the graph form's layout needs networkx "
+                                "(pip install 'khc[show]')")
+        _, artefact = compiled_artefact(kh)
+        trace, page = tmp_path / f"{kh.stem}.jsonl", tmp_path / f"{kh.stem}.html"
+        code, _, err = run_khc("run", str(artefact), "--goal", goal, "--start", start,
+                               "--seed", "1", "--trace", str(trace))
+        assert code == 0, err
+        _viewer(kh, trace, page)
+        open_page(browser, page)
+        d = drawn(browser)
+        (outcome, *rows), = _trace_rows(trace)
+        cut = browser.execute_script(
+            "return [...document.querySelectorAll('#cut .cut-mark')].map(m => m.dataset.name)"
+            ".concat(['|'], [...document.querySelectorAll('#cells .cut')]"
+            ".map(c => c.dataset.name))")
+        legend = browser.execute_script("return document.getElementById('cut-legend').hidden")
+        if form == "grid":
+            assert d["tags"] == ["rect"] * 5
+            assert cut == ["B1", "B2", "|", "B1", "B2"] and legend is False
+        else:
+            assert d["tags"] == ["circle"] * 5 and d["edges"] > 0
+            assert cut == ["|"] and legend is True
+        for k, row in enumerate(rows, start=1):
+            set_slider(browser, k)
+            check_run_step(drawn(browser), outcome, row)
+        assert not _errors(browser)

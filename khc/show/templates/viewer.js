@@ -44,8 +44,14 @@
   // --- the map, drawn once -------------------------------------------------------------
   svg.setAttribute("viewBox", [-PAD, -PAD, scene.width * C + 2 * PAD,
                                scene.height * C + 2 * PAD].join(" "));
+  var defs = el("defs", {}, svg);
+  var hatch = el("pattern", {id: "cut-hatch", width: 8, height: 8, patternUnits: "userSpaceOnUse",
+                             patternTransform: "rotate(45)"}, defs);
+  el("line", {x1: 0, y1: 0, x2: 0, y2: 8, stroke: "#b3261e", "stroke-width": 2.5,
+              "stroke-opacity": 0.7}, hatch);
   var gEdges = el("g", {id: "edges"}, svg);
   var gCells = el("g", {id: "cells"}, svg);
+  var gCut = el("g", {id: "cut"}, svg);
   var gOutlines = el("g", {id: "outlines"}, svg);
   var gWalls = el("g", {id: "walls"}, svg);
   var gLabels = el("g", {id: "labels"}, svg);
@@ -66,6 +72,12 @@
       var p = centre(i);
       attrs.cx = p[0]; attrs.cy = p[1]; attrs.r = 0.35 * C;
       node = el("circle", attrs, gCells);
+    }
+    if (c.cut) {       // hatched over its belief colour: cut off from the rest of the world
+      var mark = grid ? {x: c.x * C, y: c.y * C, width: C, height: C}
+                      : {cx: (c.x + 0.5) * C, cy: (c.y + 0.5) * C, r: 0.35 * C};
+      mark["class"] = "cut-mark"; mark["data-name"] = c.name; mark.fill = "url(#cut-hatch)";
+      el(grid ? "rect" : "circle", mark, gCut);
     }
     var tip = el("title", {}, node);
     var where = (c.path || []).join(" \u203a ");
@@ -111,6 +123,9 @@
     legend.appendChild(line);
   });
   legend.hidden = !(scene.outlines || []).length;
+  document.getElementById("cut-legend").hidden = !scene.cells.some(function (c) {
+    return c.cut;
+  });
   var trail = el("polyline", {id: "trail", points: ""}, svg);
   var likely = el("circle", {id: "likely", r: 0.42 * C, visibility: "hidden"}, svg);
   var truth = el("circle", {id: "truth", r: 0.26 * C, visibility: "hidden"}, svg);
