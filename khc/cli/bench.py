@@ -89,10 +89,13 @@ def _sizes(text: str | None):
 class Progress:
     """One line on stderr: configurations and runs done, elapsed and estimated time left."""
 
-    def __init__(self, total_runs: int, total_rows: int, stream=sys.stderr) -> None:
+    def __init__(self, total_runs: int, total_rows: int, stream=None) -> None:
         self.total, self.rows_total = max(total_runs, 1), total_rows
         self.done = self.rows = 0
         self.t0 = time.perf_counter()
+        # sys.stderr when called, not when this module was imported (a test's captured
+        # stream, closed since, in the full test run)
+        stream = sys.stderr if stream is None else stream
         self.stream = stream
         self.tty = stream.isatty()
         self._last = 0.0
