@@ -193,12 +193,12 @@ def scene(world: World, lay: Layout, trace: Trace, *, belief="known",
         "walls": _wall_segments(lay) if grid else [],
         "outlines": _outlines(lay) if grid else [],
         "episodes": [_episode(world, lay, ep, belief, trace.path) for ep in trace.episodes],
-        "open": 0 if episode is None else
-        [ep.index for ep in trace.episodes].index(trace.episode(episode).index),
+        "open": 0 if episode is None else trace.episodes.index(trace.episode(episode)),
     }
 
 
-#: the graph form's median distance from a state to its nearest one, in disc diameters' units
+#: the graph form's median distance from a state to its nearest one, in the viewer's units
+#: (where a state's disc is 0.7 across)
 GRAPH_SPACING = 1.6
 
 
@@ -245,7 +245,7 @@ def _outlines(lay: Layout) -> list[dict]:
         return []
     xs = np.array([int(c.x) for c in lay.cells])
     ys = np.array([int(c.y) for c in lay.cells])
-    # codes[d - 1, i]: cell i's node at level d, as an integer; row `levels` a "no cell" mark
+    # codes[d - 1, i]: cell i's node at level d, as an integer
     codes = np.empty((levels, len(lay.cells)), dtype=np.int64)
     for d in range(1, levels + 1):
         codes[d - 1] = np.unique(np.array(lay.level_names(d)), return_inverse=True)[1]

@@ -62,7 +62,8 @@
     el("line", {"class": "edge", x1: a[0], y1: a[1], x2: b[0], y2: b[1]}, gEdges);
   });
   var cells = scene.cells.map(function (c, i) {
-    var attrs = {"class": c.cut ? "cell cut" : "cell", id: "cell-" + i, "data-name": c.name, "data-belief": "0",
+    var attrs = {"class": c.cut ? "cell cut" : "cell", id: "cell-" + i, "data-name": c.name,
+                 "data-belief": "0",
                  fill: "#ffffff"};
     var node;
     if (grid) {
@@ -185,7 +186,8 @@
     text("observation", s.observation === null ? "\u2014" : s.observation);
     text("state", s.state === null ? "not known" : scene.cells[s.state].name);
     var levels = Object.keys(s.most_likely || {}).sort(function (a, z) { return a - z; });
-    text("most-likely", levels.map(function (l) { return s.most_likely[l]; }).join(" \u203a ") || "\u2014");
+    text("most-likely", levels.map(function (l) { return s.most_likely[l]; })
+      .join(" \u203a ") || "\u2014");
     var control = document.getElementById("control");
     control.textContent = "";
     (s.control || []).forEach(function (name, depth) {
@@ -236,17 +238,24 @@
   }
 
   slider.addEventListener("input", function () { pause(); show(Number(slider.value)); });
-  playButton.addEventListener("click", function () { if (timer === null) { play(); } else { pause(); } });
+  playButton.addEventListener("click", function () {
+    if (timer === null) { play(); } else { pause(); }
+  });
   speed.addEventListener("change", function () { if (timer !== null) { play(); } });
   document.getElementById("first").addEventListener("click", function () { pause(); show(0); });
-  document.getElementById("prev").addEventListener("click", function () { pause(); show(current - 1); });
-  document.getElementById("next").addEventListener("click", function () { pause(); show(current + 1); });
+  document.getElementById("prev").addEventListener("click", function () {
+    pause(); show(current - 1);
+  });
+  document.getElementById("next").addEventListener("click", function () {
+    pause(); show(current + 1);
+  });
   document.getElementById("last").addEventListener("click", function () {
     pause(); show(episode.steps.length - 1);
   });
   document.addEventListener("keydown", function (ev) {
     // the slider moves itself on arrow keys (and says so with an input event)
     if (ev.target === slider || ev.target === speed || ev.target === episodeSelect) { return; }
+    if (ev.ctrlKey || ev.metaKey || ev.altKey) { return; }      // the browser's own shortcuts
     if (ev.key === "ArrowRight") { pause(); show(current + 1); }
     else if (ev.key === "ArrowLeft") { pause(); show(current - 1); }
     else if (ev.key === "Home") { pause(); show(0); }
@@ -262,7 +271,9 @@
     episodeSelect.appendChild(option);
   });
   episodeSelect.hidden = scene.episodes.length < 2;
-  episodeSelect.addEventListener("change", function () { chooseEpisode(Number(episodeSelect.value)); });
+  episodeSelect.addEventListener("change", function () {
+    chooseEpisode(Number(episodeSelect.value));
+  });
   document.getElementById("ramp").style.background = "linear-gradient(to right, " +
     RAMP.map(function (c) { return "rgb(" + c.join(",") + ")"; }).join(",") + ")";
   var opening = scene.open || 0;
