@@ -607,3 +607,20 @@ def test_a_world_cut_in_two_and_a_world_drawn_as_a_graph(browser, compiled_artef
             set_slider(browser, k)
             check_run_step(drawn(browser), outcome, row)
         assert not _errors(browser)
+
+
+def test_walls_and_outlines_lie_on_the_grid_lines(tmp_path):
+    """paper12 without the pair (C5, C2): its wall is the line between C2 (column 1) and C5
+    (column 2); the hierarchy's lines are drawn once each, at their coarsest level."""
+    from khc.show import html
+    from khc.show.layout import layout
+
+    world = tmp_path / "walled.kh"
+    world.write_text(PAPER12.read_text().replace("(C5, C2), ", ""))
+    lay = layout(world)
+    assert html._wall_segments(lay) == [[2, 0, 2, 1]]
+    outlines = {o["level"]: o["segments"] for o in html._outlines(lay)}
+    # the outer edge (2 rows x 6 columns: 16 unit lines) and B1 | B2 at level 1
+    assert len(outlines[1]) == 16 + 2 and [4.0, 0.0, 4.0, 1.0] in outlines[1]
+    segs = [tuple(s) for lv in outlines.values() for s in lv]
+    assert len(segs) == len(set(segs))
