@@ -215,6 +215,7 @@ return {
       : [Number(c.getAttribute('cx')), Number(c.getAttribute('cy'))]),
   belief: cell.map(c => Number(c.dataset.belief)), fill: cell.map(c => c.getAttribute('fill')),
   tips: cell.map(c => c.querySelector('title').textContent),
+  groups: cell.map(c => c.dataset.group || null),
   walls: document.querySelectorAll('#walls line').length,
   outlines: document.querySelectorAll('#outlines path').length,
   edges: document.querySelectorAll('#edges line').length,
@@ -603,6 +604,11 @@ def test_a_world_cut_in_two_and_a_world_drawn_as_a_graph(browser, compiled_artef
         else:
             assert d["tags"] == ["circle"] * 5 and d["edges"] > 0
             assert cut == ["|"] and legend is True
+            # each disc's edge names its top-level node, the first of its tooltip's path
+            assert d["groups"] == [t.split(" — ")[1].split(" › ")[0].split("\n")[0]
+                                   for t in d["tips"]]
+            assert set(d["groups"]) == {"West-nothing", "East-nothing", "West-box",
+                                        "East-box"}
         for k, row in enumerate(rows, start=1):
             set_slider(browser, k)
             check_run_step(drawn(browser), outcome, row)

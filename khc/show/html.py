@@ -26,7 +26,10 @@ The scene (a JSON object, checked by :func:`check_scene`):
     ``[i, j]`` pairs of cell indices (graph form).
 ``outlines``
     ``{"level", "segments", "name"?}``: the boundaries of the hierarchy's regions at a level
-    (1 = top), drawn thickest for the top level.
+    (1 = top), drawn thickest for the top level (grid form).
+``groups``
+    the top level's node names (graph form; optional): a cell's ``"group"`` indexes them,
+    and its disc's edge has that group's colour.
 ``open``
     the index in ``episodes`` of the episode the page shows first (optional, default 0).
 ``episodes``
@@ -179,6 +182,11 @@ def scene(world: World, lay: Layout, trace: Trace, *, belief="known",
         edges: list[list[int]] = []
     else:
         _spread(cells)
+        if lay.depth > 1:       # the top level's node of each state, as its disc's edge
+            tops = lay.level_names(1)
+            groups = sorted(set(tops), key=_natural)
+            for c, top in zip(cells, tops):
+                c["group"] = groups.index(top)
         width = max(c["x"] for c in cells) + 1
         height = max(c["y"] for c in cells) + 1
         edges = sorted({(min(a, b), max(a, b)) for a, b in lay.edges if a != b})
@@ -192,6 +200,7 @@ def scene(world: World, lay: Layout, trace: Trace, *, belief="known",
         "cells": cells, "edges": edges,
         "walls": _wall_segments(lay) if grid else [],
         "outlines": _outlines(lay) if grid else [],
+        "groups": groups if not grid and lay.depth > 1 else [],
         "episodes": [_episode(world, lay, ep, belief, trace.path) for ep in trace.episodes],
         "open": 0 if episode is None else trace.episodes.index(trace.episode(episode)),
     }

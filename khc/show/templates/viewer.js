@@ -12,6 +12,9 @@
   var OUTLINE = [                  // hierarchy outlines, top level first
     {colour: "#6a3d9a", width: 6}, {colour: "#1f78b4", width: 4},
     {colour: "#33a02c", width: 2.5}, {colour: "#999999", width: 1.5}];
+  // the graph form's groups (the top level's nodes) as disc edges: Tableau 10
+  var GROUPS = ["#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#76b7b2", "#edc948", "#b07aa1",
+                "#ff9da7", "#9c755f", "#bab0ac"];
   // YlOrRd: a belief's share of the step's largest belief, white where it is zero
   var RAMP = [[255, 255, 204], [254, 217, 118], [253, 141, 60], [227, 26, 28], [128, 0, 38]];
 
@@ -72,6 +75,11 @@
     } else {
       var p = centre(i);
       attrs.cx = p[0]; attrs.cy = p[1]; attrs.r = 0.35 * C;
+      if (c.group !== undefined) {
+        // a style, not attributes: the stylesheet's .cell stroke would win over those
+        attrs.style = "stroke: " + GROUPS[c.group % GROUPS.length] + "; stroke-width: 3px";
+        attrs["data-group"] = scene.groups[c.group];
+      }
       node = el("circle", attrs, gCells);
     }
     if (c.cut) {       // hatched over its belief colour: cut off from the rest of the world
@@ -102,11 +110,11 @@
   var labels = [];
   if (scene.cells.length <= LABEL_LIMIT) {
     labels = scene.cells.map(function (c, i) {
-      // a grid cell's name in its top left corner, clear of the markers at its centre
+      // a grid cell's name in its top left corner, a disc's below it: clear of the markers
       var p = centre(i);
       var node = el("text", grid ? {"class": "label corner", x: c.x * C + 0.1 * C,
                                     y: c.y * C + 0.18 * C}
-                                 : {"class": "label", x: p[0], y: p[1]}, gLabels);
+                                 : {"class": "label", x: p[0], y: p[1] + 0.55 * C}, gLabels);
       node.textContent = c.name;
       return node;
     });
@@ -123,7 +131,17 @@
     line.appendChild(key); line.appendChild(words);
     legend.appendChild(line);
   });
-  legend.hidden = !(scene.outlines || []).length;
+  (scene.groups || []).forEach(function (name, g) {
+    var key = document.createElement("span");
+    key.style.cssText = "display:inline-block;width:12px;height:12px;border-radius:50%;" +
+      "border:3px solid " + GROUPS[g % GROUPS.length];
+    var words = document.createElement("span");
+    words.textContent = name;
+    var line = document.createElement("div");
+    line.appendChild(key); line.appendChild(words);
+    legend.appendChild(line);
+  });
+  legend.hidden = !(scene.outlines || []).length && !(scene.groups || []).length;
   document.getElementById("cut-legend").hidden = !scene.cells.some(function (c) {
     return c.cut;
   });
