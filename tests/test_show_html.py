@@ -630,3 +630,24 @@ def test_walls_and_outlines_lie_on_the_grid_lines(tmp_path):
     assert len(outlines[1]) == 16 + 2 and [4.0, 0.0, 4.0, 1.0] in outlines[1]
     segs = [tuple(s) for lv in outlines.values() for s in lv]
     assert len(segs) == len(set(segs))
+
+
+@pytest.mark.browser
+def test_a_step_whose_true_state_is_not_known(browser, tmp_path):
+    """An external environment need not say its state: the ring is hidden, the panel says so,
+    and the path so far leaves the step out."""
+    scene = small_scene()
+    scene["episodes"][0]["steps"][2]["state"] = None
+    page = tmp_path / "unknown.html"
+    page.write_text(render(scene), encoding="utf-8")
+    open_page(browser, page)
+    set_slider(browser, 2)
+    d = drawn(browser)
+    assert d["state"] == "not known" and d["trueCell"] is None
+    assert d["truth"][2] == "hidden" and d["likely"][2] == "visible"
+    assert len(d["trail"].split()) == 2
+    set_slider(browser, 3)
+    d = drawn(browser)
+    assert d["trueCell"] == "F" and d["truth"][2] == "visible"
+    assert len(d["trail"].split()) == 3
+    assert not _errors(browser)
