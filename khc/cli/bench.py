@@ -93,11 +93,10 @@ class Progress:
         self.total, self.rows_total = max(total_runs, 1), total_rows
         self.done = self.rows = 0
         self.t0 = time.perf_counter()
-        # sys.stderr when called, not when this module was imported (a test's captured
-        # stream, closed since, in the full test run)
-        stream = sys.stderr if stream is None else stream
-        self.stream = stream
-        self.tty = stream.isatty()
+        # stderr as it is now, not as it was when this module was imported (a default of
+        # sys.stderr kept the stream of the first import: closed by then in an in-process run)
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
         self._last = 0.0
 
     def tick(self, n: int = 1) -> None:
