@@ -598,12 +598,17 @@ def test_a_world_cut_in_two_and_a_world_drawn_as_a_graph(browser, compiled_artef
             ".concat(['|'], [...document.querySelectorAll('#cells .cut')]"
             ".map(c => c.dataset.name))")
         legend = browser.execute_script("return document.getElementById('cut-legend').hidden")
+        notes = browser.execute_script(
+            "return [...document.querySelectorAll('header .note')].map(n => n.textContent)")
         if form == "grid":
             assert d["tags"] == ["rect"] * 5
             assert cut == ["B1", "B2", "|", "B1", "B2"] and legend is False
+            # the check's warning, located, under the title
+            assert len(notes) == 1 and re.match(r".*viewer_cut\.kh:\d+:\d+: warning\[KH804\]",
+                                                notes[0])
         else:
             assert d["tags"] == ["circle"] * 5 and d["edges"] > 0
-            assert cut == ["|"] and legend is True
+            assert cut == ["|"] and legend is True and notes == []
             # each disc's edge names its top-level node, the first of its tooltip's path
             assert d["groups"] == [t.split(" — ")[1].split(" › ")[0].split("\n")[0]
                                    for t in d["tips"]]

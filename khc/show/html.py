@@ -11,6 +11,8 @@ The scene (a JSON object, checked by :func:`check_scene`):
 
 ``title``, ``subtitle``
     text for the page's header.
+``notes``
+    lines under it (optional): the world's warnings, and why it is not drawn on a grid.
 ``form``
     ``"grid"``: each cell a unit square at column ``x``, row ``y`` (row 0 at the top);
     ``"graph"``: each state a disc centred at ``(x + 0.5, y + 0.5)``, joined by ``edges``.
@@ -196,6 +198,8 @@ def scene(world: World, lay: Layout, trace: Trace, *, belief="known",
         "title": title or f"{Path(world.path).name}: {Path(trace.path).name}",
         "subtitle": f"{world.path} ({len(lay.cells)} states, drawn as a {source}); "
                     f"trace {trace.path}, {len(trace.episodes)} episode(s)",
+        "notes": [f"{d.span}: {d.severity}[{d.code}]: {d.message}" for d in
+                  sorted({*world.diagnostics, *lay.diagnostics}, key=lambda d: d.sort_key())],
         "form": lay.kind, "width": float(width), "height": float(height),
         "cells": cells, "edges": edges,
         "walls": _wall_segments(lay) if grid else [],
