@@ -19,8 +19,9 @@ The scene (a JSON object, checked by :func:`check_scene`):
 ``width``, ``height``
     the drawing's extent in cell units.
 ``cells``
-    one ``{"name", "x", "y", "path"}`` per bottom state, in the bottom POMDP's state order;
-    ``path`` is its hierarchy path, top level first (shown in the tooltip).
+    one ``{"name", "x", "y", "path", "cut"?, "group"?}`` per bottom state, in the bottom
+    POMDP's state order; ``path`` is its hierarchy path, top level first (shown in the
+    tooltip), ``cut`` whether it is cut off from the rest of the world (hatched).
 ``walls``
     ``[x1, y1, x2, y2]`` segments in cell units (grid lines between neighbouring positions
     that are not connected).
@@ -40,7 +41,8 @@ The scene (a JSON object, checked by :func:`check_scene`):
     "most_likely", "belief"}``: ``state`` and ``likely`` are cell indices (or null where not
     known), ``control`` the policies in control top first, ``most_likely`` the trace's most
     likely node per level, ``belief`` ``{"i": [cell indices], "p": [probabilities]}`` with
-    the cells of zero belief left out (a 10,000-cell belief is mostly zeros).
+    the cells under :data:`BELIEF_FLOOR` of the step's largest left out (a 10,000-cell
+    belief is mostly zeros).
 """
 
 from __future__ import annotations
