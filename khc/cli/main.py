@@ -45,7 +45,7 @@ SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
     ("evaluate", "khc.cli.evaluate", "simulate a policy on a .pomdp model"),
     ("compile", "khc.cli.compile", "build the hierarchy of POMDPs of a world (.hpomdp)"),
     ("inspect", "khc.cli.inspect", "summarise a compiled .hpomdp artefact"),
-    ("show", "khc.cli.show", "draw a world's map, or a run on it (SVG, PNG)"),
+    ("show", "khc.cli.show", "draw a world's map, or a run on it (SVG, PNG, an HTML viewer)"),
     ("run", "khc.cli.run", "plan and act on a task request with a compiled hierarchy"),
     ("bench", "khc.cli.bench", "run the paper's experiments: HP against FP and TLP"),
     ("lsp", "khc.cli.lsp", "run the language server (LSP over stdio) for editors"),

@@ -9,16 +9,18 @@ from pathlib import Path
 
 
 def register(sub) -> None:
-    p = sub.add_parser("show", help="draw a world's map, or a run on it (SVG, PNG)",
+    p = sub.add_parser("show", help="draw a world's map, or a run on it (SVG, PNG, an HTML viewer)",
                        description="Draw the bottom states of a world (a .kh, or a compiled "
                        ".hpomdp): on a grid found from its neighbourhood pairs, with walls, "
                        "the hierarchy's nodes and the cells cut off from the rest marked, or "
                        "as a graph of its most likely transitions; with --trace, a run of "
-                       "'khc run --trace' on it (docs/show.md). The output's format is its "
+                       "'khc run --trace' on it, as a picture or as a self-contained HTML page "
+                       "that steps through it (docs/show.md). The output's format is its "
                        "suffix.")
     p.add_argument("file", metavar="WORLD", help="the world: a .kh file or a .hpomdp artefact")
     p.add_argument("-o", "--output", required=True, metavar="FILE",
-                   help="the picture: .svg (with tooltips) or .png")
+                   help="the picture: .svg (with tooltips) or .png; with --trace, .html: "
+                   "a page stepping through the run in a browser")
     p.add_argument("--trace", metavar="FILE", help="a 'khc run --trace' file to draw")
     p.add_argument("--episode", type=int, default=0, metavar="N",
                    help="the trace's episode to draw (default 0)")
