@@ -305,6 +305,16 @@ def test_the_map_of_paper12(tmp_path, run_khc) -> None:
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_the_same_world_gives_the_same_svg_bytes(tmp_path, run_khc) -> None:
+    """matplotlib salts an SVG's clip-path ids at random unless told; khc fixes the salt, so
+    a committed picture changes only when the world or the drawing does."""
+    first, second = tmp_path / "a.svg", tmp_path / "b.svg"
+    assert run_khc("show", str(PAPER12), "-o", str(first))[0] == 0
+    assert run_khc("show", str(PAPER12), "-o", str(second))[0] == 0
+    assert "clip-path" in first.read_text(encoding="utf-8")
+    assert first.read_bytes() == second.read_bytes()
+
+
 def test_the_graph_of_carry(tmp_path, run_khc) -> None:
     out = tmp_path / "carry.svg"
     assert run_khc("show", str(CARRY), "-o", str(out))[0] == 0

@@ -136,8 +136,11 @@ def render(lay: Layout, fmt: str, *, run: Run | None = None, title: str | None =
     _legend(main, lay, run, size=8 * big)
     fig.tight_layout()
     buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=110 if fmt == "png" else 72,
-                metadata={"Date": None} if fmt == "svg" else None)
+    # a fixed salt for the SVG's clip-path ids (random per process otherwise): the same
+    # world and run give the same bytes
+    with plt.rc_context({"svg.hashsalt": "khc"}):
+        fig.savefig(buf, format=fmt, dpi=110 if fmt == "png" else 72,
+                    metadata={"Date": None} if fmt == "svg" else None)
     plt.close(fig)
     data = buf.getvalue()
     return add_svg_titles(data, tips) if fmt == "svg" else data
@@ -324,6 +327,8 @@ def _group_labels(ax, lay: Layout) -> None:
 
     placed: dict[tuple[float, float], int] = {}
     centres = {(c.x, c.y) for c in lay.cells} if len(lay.cells) <= NAMED_CELLS else set()
+    # a cell's width in points, the figure's width over the map's (about: margins aside)
+    cell_points = _width_inches(ax) * 72.0 / max(_extent(lay)[0], 1.0)
     for g in sorted(lay.groups, key=lambda g: g.level):
         if sum(1 for h in lay.groups if h.level == g.level) > NAMED_GROUPS:
             continue
@@ -336,7 +341,10 @@ def _group_labels(ax, lay: Layout) -> None:
         placed[key] = k + 1
         # text is in points: a large world's figure is wider, its labels grow with it
         size = max(6.0, 10.5 - 1.5 * g.level) * max(1.0, _width_inches(ax) / 12.0)
-        ax.text(cx, cy + 0.28 * k, g.name, ha="center", va="center", fontsize=size,
+        # stacked a share of a cell apart, or the label's own height where that is more:
+        # a large world's cells are small and its labels grown (the 3x3x3 map's B1 on R5)
+        step = max(0.28, 1.6 * size / cell_points)
+        ax.text(cx, cy + step * k, g.name, ha="center", va="center", fontsize=size,
                 fontweight="bold" if g.level == 1 else "normal", color="#1f3a68",
                 bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "alpha": 0.75,
                       "edgecolor": "none"}, zorder=4)
