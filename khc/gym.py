@@ -221,7 +221,9 @@ class KhcEnv(gymnasium.Env):
     def _picture(self) -> np.ndarray:
         from khc.show import draw
         from khc.show.layout import build_layout, world_of
-        from khc.show.trace import Episode, Outcome, Step, replay_beliefs
+        from khc.run.policy import BeliefFilter
+        from khc.run.runner import start_belief
+        from khc.show.trace import Episode, Outcome, Step
 
         if not draw.available():
             raise UsageError("render_mode 'rgb_array' draws with matplotlib and networkx: "
@@ -232,20 +234,18 @@ class KhcEnv(gymnasium.Env):
             return self._decode(draw.render(self._layout, "png"))
         m = self.model
         names = m.states
+        # the belief after each move under the filter of what was observed, from the start
+        # belief khc run would give the agent
+        filt = BeliefFilter(m)
+        beliefs = [start_belief(m.n_states, self._start, self.belief)]
+        for a, o, _ in self._history:
+            beliefs.append(filt.step(beliefs[-1], a, o))
         steps = tuple(Step(0, k, m.actions[a], m.observations[o], names[s], ("khc.gym",),
-                           (names[s],), 0)
+                           (names[int(np.argmax(beliefs[k]))],), 0)
                       for k, (a, o, s) in enumerate(self._history, start=1))
         start, goal = names[self._start], names[self.goal]
         head = Outcome(0, "running", len(steps), None, None, start, goal, None, 0)
-        episode = Episode(0, steps, head)
-        uniform = np.full(m.n_states, 1.0 / m.n_states)
-        beliefs = replay_beliefs(m, episode, belief="known" if self.belief == "known"
-                                 else uniform)
-        # the most likely cell after each step, under the filter of what the agent observed
-        likely = tuple(Step(st.episode, st.step, st.action, st.observation, st.state,
-                            st.control, (names[int(np.argmax(beliefs[k]))],), st.line)
-                       for k, st in enumerate(steps, start=1))
-        run = draw.Run(Episode(0, likely, head), beliefs, ())
+        run = draw.Run(Episode(0, steps, head), np.array(beliefs), ())
         title = (f"khc.gym: {start} to {goal}, step {self._moves} of at most "
                  f"{self.max_steps}")
         return self._decode(draw.render(self._layout, "png", run=run, title=title))

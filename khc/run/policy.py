@@ -328,6 +328,40 @@ def filter_step(t_transposed, z: np.ndarray, b: np.ndarray) -> np.ndarray:
     return b / total if total > 0 else np.full(len(b), 1.0 / len(b))
 
 
+class BeliefFilter:
+    """:func:`filter_step` over one model's actions and observations by index, with what each
+    action needs made once: its transposed transition matrix, and its observation matrix as
+    csc (a column of a csr matrix costs a pass over all its entries; the csc copy, ~1 ms at
+    10,000 cells, makes each step read one column). The run's filter
+    (:meth:`PolicyRun._update`) and ``khc show``'s replay of a trace
+    (:func:`khc.show.trace.replay_beliefs`) are both one of these."""
+
+    def __init__(self, model) -> None:
+        self.model = model
+        self._z_csc: dict[int, object] = {}
+        self._t_transposed: dict[int, object] = {}
+
+    def column(self, action: int, observation: int) -> np.ndarray:
+        """``Z[action][:, observation]`` as a dense vector over the states."""
+        z = self.model.Z[action]
+        if not sp.issparse(z):
+            return np.asarray(z)[:, observation]
+        csc = self._z_csc.get(action)
+        if csc is None:
+            csc = self._z_csc[action] = sp.csc_array(z)
+        lo, hi = csc.indptr[observation], csc.indptr[observation + 1]
+        col = np.zeros(csc.shape[0])
+        np.add.at(col, csc.indices[lo:hi], csc.data[lo:hi])
+        return col
+
+    def step(self, b: np.ndarray, action: int, observation: int) -> np.ndarray:
+        """The belief after ``action`` and ``observation`` from ``b``."""
+        t = self._t_transposed.get(action)
+        if t is None:
+            t = self._t_transposed[action] = self.model.T[action].T
+        return filter_step(t, self.column(action, observation), b)
+
+
 def local_belief(level_belief: np.ndarray, states: np.ndarray, n_local: int) -> np.ndarray:
     """``eq:map-b-1`` … ``eq:map-b-3``: the local states keep their mass, ``extra`` gets the
     rest, the absorbing states none."""
@@ -382,8 +416,7 @@ class PolicyRun:
         # indices only: a loaded hierarchy reads an abstract action when it first runs
         self._by_level = {d: h.level_actions(d) for d in range(1, h.sst.depth)}
         self._aa_policies: dict[tuple[int, int], Policy] = {}
-        self._z_csc: dict[int, sp.csc_array] = {}
-        self._t_transposed: dict[int, object] = {}
+        self._filter = BeliefFilter(h.bottom.model)
         self._obs_index: dict[str, int] | None = None
         self.steps = 0
         #: names of the policies in control, outermost first (the run's call stack)
@@ -465,27 +498,12 @@ class PolicyRun:
             self._pending = None
 
     def _z_column(self, action: int, observation: int) -> np.ndarray:
-        """``Z[action][:, observation]`` as a dense vector over the bottom states. A column of
-        a csr matrix costs a pass over all its entries; the action's matrix is turned into
-        csc once per run instead (~1 ms at 10,000 cells), so each step reads one column."""
-        z = self.h.bottom.model.Z[action]
-        if not sp.issparse(z):
-            return np.asarray(z)[:, observation]
-        csc = self._z_csc.get(action)
-        if csc is None:
-            csc = self._z_csc[action] = sp.csc_array(z)
-        lo, hi = csc.indptr[observation], csc.indptr[observation + 1]
-        col = np.zeros(csc.shape[0])
-        np.add.at(col, csc.indices[lo:hi], csc.data[lo:hi])
-        return col
+        """``Z[action][:, observation]`` as a dense vector over the bottom states
+        (:meth:`BeliefFilter.column`)."""
+        return self._filter.column(action, observation)
 
     def _update(self, action: int, observation: int) -> None:
-        m = self.h.bottom.model
-        z = self._z_column(action, observation)
-        t = self._t_transposed.get(action)
-        if t is None:                       # the transposed view, made once per action
-            t = self._t_transposed[action] = m.T[action].T
-        self.bottom_belief = filter_step(t, z, self.bottom_belief)
+        self.bottom_belief = self._filter.step(self.bottom_belief, action, observation)
         self.steps += 1
         self._since_step_bounces = 0
 

@@ -11,7 +11,7 @@ line, exit code 2), so a hand-edited or truncated trace says where it broke.
 The trace does not carry the belief (a line per step of 10,000 probabilities would be most of
 a large world's trace). :func:`replay_beliefs` recomputes it, with no change to the trace's
 format: starting from the run's start belief, it feeds the steps' actions and observations
-through the filter every planner runs (:func:`khc.run.policy.filter_step`, the same
+through the filter every planner runs (:class:`khc.run.policy.BeliefFilter`, the same
 arithmetic), so on the world the run used it gives the beliefs the run had; the trace's
 ``most_likely`` names are checked against them (:func:`check_replay`).
 """
@@ -257,21 +257,19 @@ def replay_beliefs(model, episode: Episode, *, belief="known",
     (:class:`TraceError`) unless another belief is given."""
     import numpy as np
 
-    from khc.run.policy import filter_step
+    from khc.run.policy import BeliefFilter
+    from khc.run.runner import start_belief
 
     check_names(episode, model.states, model.actions, model.observations, path)
     n = model.n_states
     if isinstance(belief, str):
-        if belief == "uniform":
-            b = np.full(n, 1.0 / n)
-        elif belief == "known":
-            if episode.start is None:
-                raise TraceError(f"episode {episode.index} has no outcome line, so its start "
-                                 "is unknown: replay it from --belief uniform", path=path)
-            b = np.zeros(n)
-            b[model.states.index(episode.start)] = 1.0
-        else:
+        if belief not in ("known", "uniform"):
             raise InputError(f"unknown start belief {belief!r} (known, uniform)", path=path)
+        if belief == "known" and episode.start is None:
+            raise TraceError(f"episode {episode.index} has no outcome line, so its start "
+                             "is unknown: replay it from --belief uniform", path=path)
+        start = model.states.index(episode.start) if episode.start is not None else 0
+        b = start_belief(n, start, belief)         # as the run made it (khc run, khc bench)
     else:
         b = np.asarray(belief, dtype=np.float64)
         if b.shape != (n,) or not np.isfinite(b).all() or (b < 0).any() or b.sum() <= 0:
@@ -280,42 +278,13 @@ def replay_beliefs(model, episode: Episode, *, belief="known",
         b = b / b.sum()
     action_of = {a: i for i, a in enumerate(model.actions)}
     obs_of = {o: i for i, o in reversed(list(enumerate(model.observations)))}
-    transposed: dict[int, object] = {}
-    z_columns: dict[int, object] = {}
+    filt = BeliefFilter(model)
     out = np.empty((len(episode.steps) + 1, n))
     out[0] = b
     for k, s in enumerate(episode.steps, start=1):
-        a, o = action_of[s.action], obs_of[s.observation]
-        t = transposed.get(a)
-        if t is None:
-            t = transposed[a] = model.T[a].T
-        z = z_columns.get(a)
-        if z is None:
-            z = z_columns[a] = _csc(model.Z[a])
-        b = filter_step(t, _column(z, o), b)
+        b = filt.step(b, action_of[s.action], obs_of[s.observation])
         out[k] = b
     return out
-
-
-def _csc(z):
-    """An observation matrix as csc (one column per observation read per step), or dense."""
-    import numpy as np
-    import scipy.sparse as sp
-
-    return sp.csc_array(z) if sp.issparse(z) else np.asarray(z)
-
-
-def _column(z, o: int):
-    """Column ``o`` as a dense vector, as the run reads it (:meth:`PolicyRun._z_column`)."""
-    import numpy as np
-    import scipy.sparse as sp
-
-    if not sp.issparse(z):
-        return z[:, o]
-    lo, hi = z.indptr[o], z.indptr[o + 1]
-    col = np.zeros(z.shape[0])
-    np.add.at(col, z.indices[lo:hi], z.data[lo:hi])
-    return col
 
 
 def check_replay(sst, episode: Episode, beliefs: np.ndarray, path: str = "<trace>") -> None:
