@@ -94,12 +94,12 @@ class Solver:
         if ok is not True:
             cls = InputError if str(ok).startswith("the model is invalid") else UsageError
             raise cls(str(ok))
-        clock = Clock(settings.time_limit)
         r = constant_reward(model)
         if r is not None:
-            return self._constant(model, r, settings, clock, progress or (lambda p: None))
-        self.load_compiled()
-        clock = Clock(settings.time_limit)  # restarted: loading code is not solving
+            return self._constant(model, r, settings, Clock(settings.time_limit),
+                                  progress or (lambda p: None))
+        self.load_compiled()              # (before the clock: loading code is not solving)
+        clock = Clock(settings.time_limit)
         prep = self.prepare(model)
         return self._solve(model, prep, settings, clock, progress or (lambda p: None))
 
