@@ -186,6 +186,12 @@ def open_page(driver, path: Path) -> None:
     assert not _errors(driver), _errors(driver)
 
 
+def open_scene(driver, scene: dict, page: Path) -> None:
+    """Write ``scene``'s page (:func:`render`) to ``page`` and open it."""
+    page.write_text(render(scene), encoding="utf-8")
+    open_page(driver, page)
+
+
 def _errors(driver) -> list[str]:
     return [e["message"] for e in driver.get_log("browser") if e["level"] == "SEVERE"]
 
@@ -277,9 +283,7 @@ def check_step(d: dict, scene: dict, episode: int, k: int) -> None:
 @pytest.mark.browser
 def test_slider_shows_each_step(browser, tmp_path):
     scene = small_scene()
-    page = tmp_path / "small.html"
-    page.write_text(render(scene), encoding="utf-8")
-    open_page(browser, page)
+    open_scene(browser, scene, tmp_path / "small.html")
     d = drawn(browser)
     # the map: one SVG rect per cell, in the state order, named; the wall and the outline
     assert d["tags"] == ["rect"] * 6
@@ -301,9 +305,7 @@ def test_keyboard_and_buttons_step(browser, tmp_path):
     from selenium.webdriver.common.keys import Keys
 
     scene = small_scene()
-    page = tmp_path / "small.html"
-    page.write_text(render(scene), encoding="utf-8")
-    open_page(browser, page)
+    open_scene(browser, scene, tmp_path / "small.html")
     body = browser.find_element(By.TAG_NAME, "body")
     body.send_keys(Keys.ARROW_RIGHT)
     check_step(drawn(browser), scene, 0, 1)
@@ -341,9 +343,7 @@ def test_play_advances_to_the_end_and_pause_stops(browser, tmp_path):
     from selenium.webdriver.support.ui import Select, WebDriverWait
 
     scene = small_scene()
-    page = tmp_path / "small.html"
-    page.write_text(render(scene), encoding="utf-8")
-    open_page(browser, page)
+    open_scene(browser, scene, tmp_path / "small.html")
     Select(browser.find_element(By.ID, "speed")).select_by_value("20")
     # every step the page shows, in order, recorded in the page (polling could miss some)
     browser.execute_script(
@@ -378,9 +378,7 @@ def test_play_advances_to_the_end_and_pause_stops(browser, tmp_path):
 def test_graph_form_and_escaped_names(browser, tmp_path):
     scene = graph_scene()
     scene["cells"][2]["name"] = "C</script><b>x"
-    page = tmp_path / "graph.html"
-    page.write_text(render(scene), encoding="utf-8")
-    open_page(browser, page)
+    open_scene(browser, scene, tmp_path / "graph.html")
     d = drawn(browser)
     assert d["tags"] == ["circle"] * 6
     assert (d["walls"], d["outlines"], d["edges"]) == (0, 0, 6)
@@ -643,9 +641,7 @@ def test_a_step_whose_true_state_is_not_known(browser, tmp_path):
     and the path so far leaves the step out."""
     scene = small_scene()
     scene["episodes"][0]["steps"][2]["state"] = None
-    page = tmp_path / "unknown.html"
-    page.write_text(render(scene), encoding="utf-8")
-    open_page(browser, page)
+    open_scene(browser, scene, tmp_path / "unknown.html")
     set_slider(browser, 2)
     d = drawn(browser)
     assert d["state"] == "not known" and d["trueCell"] is None
