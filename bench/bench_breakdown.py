@@ -72,6 +72,14 @@ class Breakdown:
     #: the distance still to go at the end of the episodes that never reached the goal: their
     #: causes add up to their steps beyond the shortest path *plus* this
     left: float = 0.0
+    #: each episode's steps beyond its shortest path (for the interval on their mean)
+    per_episode: list = field(default_factory=list)
+
+    def extra_interval(self) -> float:
+        """The half-width of the 95 % interval on the mean extra steps per episode (normal
+        approximation; 0 below two episodes)."""
+        x = np.asarray(self.per_episode, dtype=np.float64)
+        return 1.96 * float(x.std(ddof=1)) / np.sqrt(len(x)) if len(x) > 1 else 0.0
 
     def row(self, levels: int) -> list[str]:
         n = max(self.episodes, 1)
@@ -80,7 +88,7 @@ class Breakdown:
         by = [f"{self.choice_by_level[k] / n:.2f}" for k in range(1, levels + 1)]
         return [self.label, str(self.episodes), f"{self.successes / n:.3f}",
                 f"{self.steps / n:.2f}", f"{self.shortest / n:.2f}",
-                f"{(self.steps - self.shortest) / n:.2f}", *per, f"{self.left / n:.2f}", *by]
+                f"{(self.steps - self.shortest) / n:.2f} ± {self.extra_interval():.2f}", *per, f"{self.left / n:.2f}", *by]
 
 
 class World:
@@ -167,6 +175,7 @@ def breakdown(world: World, lines: list[dict], label: str) -> Breakdown:
         b.successes += end["outcome"] == "success"
         b.steps += len(steps)
         b.shortest += world.distance(start, goal)
+        b.per_episode.append(len(steps) - world.distance(start, goal))
         here, believed, arrived = start, start, start == goal
         for line in steps:
             if line["state"] is None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -129,8 +130,15 @@ def test_the_causes_add_up_to_the_extra_steps_of_real_runs(p12, run_khc, tmp_pat
         assert b.episodes == 6
         assert b.steps - b.shortest + b.left == pytest.approx(
             sum(b.extra[c] for c in B.CAUSES) + b.extra["toward"])
+        # one entry per episode, summing to the extra steps; the interval is the normal
+        # approximation's on their mean, and the table prints it beside the mean
+        assert len(b.per_episode) == 6
+        assert sum(b.per_episode) == pytest.approx(b.steps - b.shortest)
+        x = np.asarray(b.per_episode, dtype=float)
+        assert b.extra_interval() == pytest.approx(1.96 * x.std(ddof=1) / np.sqrt(6))
         rows.append(b)
     text = B.table(rows, p12[0].sst.depth)
+    assert f"{(rows[0].steps - rows[0].shortest) / 6:.2f} ± {rows[0].extra_interval():.2f}" in text
     assert text.splitlines()[0].startswith("| trace | episodes | success |")
     assert len(text.splitlines()) == 4
 
