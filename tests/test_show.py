@@ -409,3 +409,28 @@ def test_bench_draws_a_typical_run_per_configuration(tmp_path, run_khc, monkeypa
     rows, _ = read_rows(out)
     assert bench.run_pictures(out, rows, 0) == []
     assert "no pictures of the runs (pip install 'khc[show]')" in capsys.readouterr().err
+
+
+def test_a_typical_run_without_steps_is_said_not_drawn(tmp_path) -> None:
+    """A configuration none of whose runs took a step (TLP at 1,458 cells bounces between its
+    policies at once) has a typical run of no steps: the bench's report says so in words
+    instead of failing to draw it (the thirteenth session's full bench stopped there)."""
+    from khc.cli import bench
+    from khc.experiments import run_name
+
+    out = tmp_path / "bench"
+    (out / "runs").mkdir(parents=True)
+    row = {"set": 3, "section": 2, "room": 2, "building": 2, "sigma": 0.2, "cells": 128,
+           "belief": "known", "planner": "tlp"}
+    end = {"episode": 0, "outcome": "failure", "failure": "bouncing",
+           "detail": "control passed between policies 17 times without a concrete step",
+           "steps": 0, "start": "C1", "goal": "C100", "final": "C1"}
+    (out / "runs" / f"{run_name(row)}.jsonl").write_text(json.dumps(end) + "\n")
+    (label, path, why), = bench.run_pictures(out, [row], 0)
+    assert path is None and not (out / "runs" / f"{run_name(row)}.png").exists()
+    assert "ended before its first concrete step (bouncing: control passed" in why
+    meta = {"khc_version": "x", "machine": "m", "compiled": "c", "commands": ["khc bench"],
+            "elapsed_s": 1.0, "options": {"runs": 1, "seed": 0, "solver": "dense",
+                                          "time_limit": 2.0, "precision": 5.0}}
+    text = bench.report([], meta, [], [(label, path, why)])
+    assert f"### {label}\n\nNo picture: {why}." in text

@@ -314,11 +314,14 @@ def _parallel(todo, opts, jobs: int, progress: Progress, save) -> None:
                 save(new_rows)
 
 
-def run_pictures(out: Path, rows: list[dict], seed: int) -> list[tuple[str, str]]:
+def run_pictures(out: Path, rows: list[dict], seed: int) -> list[tuple[str, str | None, str]]:
     """Draw each row's typical run (``runs/NAME.jsonl``, written as the row was) on its world,
     regenerated as the bench made it, into ``runs/NAME.png`` (``khc show``'s picture); the
-    (row's label, picture's path under ``out``) of each. Nothing, and one line saying so,
-    without matplotlib and networkx (the ``show`` extra)."""
+    (row's label, picture's path under ``out``, "") of each. A typical run that ended before
+    its first concrete step (a configuration none of whose runs succeeded, e.g. TLP at 1,458
+    cells, whose runs bounce between its policies at once) has nothing to draw: its entry is
+    (label, ``None``, how it ended), which the report says in words. Nothing, and one line
+    saying so, without matplotlib and networkx (the ``show`` extra)."""
     import tempfile
 
     from khc.experiments import run_name
@@ -335,31 +338,40 @@ def run_pictures(out: Path, rows: list[dict], seed: int) -> list[tuple[str, str]
     from khc.experiments import world_file
     from khc.fsutil import atomic_write_bytes
     from khc.show.layout import build_layout, load_world
+    from khc.show.trace import read_trace
 
     made = []
     worlds: dict[tuple, tuple] = {}
     with tempfile.TemporaryDirectory(prefix="khc-bench-show-") as tmp:
         for r in todo:
+            name = run_name(r)
+            label = (f"set {r['set']}, {r['section']},{r['room']},{r['building']} "
+                     f"({r['cells']} cells), σ {float(r['sigma']):g}, {r['belief']} belief, "
+                     f"{str(r['planner']).upper()}")
+            trace = out / "runs" / f"{name}.jsonl"
+            run = read_trace(trace).episode(0)
+            if not run.steps:
+                end = run.outcome
+                how = f"{end.failure}: {end.detail}" if end is not None and end.failure \
+                    else "no outcome line"
+                made.append((label, None, f"its typical run ({trace.name}) ended before its "
+                             f"first concrete step ({how}), so there is nothing to draw"))
+                continue
             key = (int(r["section"]), int(r["room"]), int(r["building"]), float(r["sigma"]))
             if key not in worlds:
                 world = load_world(world_file(key, seed, Path(tmp)))
                 worlds[key] = (world, build_layout(world))
             world, lay = worlds[key]
-            name = run_name(r)
-            label = (f"set {r['set']}, {r['section']},{r['room']},{r['building']} "
-                     f"({r['cells']} cells), σ {float(r['sigma']):g}, {r['belief']} belief, "
-                     f"{str(r['planner']).upper()}")
-            picture = run_picture(world, str(out / "runs" / f"{name}.jsonl"),
-                                  belief=r["belief"])
+            picture = run_picture(world, str(trace), belief=r["belief"])
             atomic_write_bytes(out / "runs" / f"{name}.png",
                                draw.render(lay, "png", run=picture,
                                            title=f"a typical run: {label}"))
-            made.append((label, f"runs/{name}.png"))
+            made.append((label, f"runs/{name}.png", ""))
     return made
 
 
 def report(rows: list[dict], meta: dict, figures: list[str],
-           pictures: list[tuple[str, str]] = ()) -> str:
+           pictures: list[tuple[str, str | None, str]] = ()) -> str:
     from khc.experiments import summary, table
 
     s = summary(rows)
@@ -418,8 +430,9 @@ def report(rows: list[dict], meta: dict, figures: list[str],
                   "docs/show.md): the true path, the most likely cell per step, where control "
                   "passed between policies, and the belief at the start, the middle and the "
                   "end.", ""]
-        for label, path in pictures:
-            lines += [f"### {label}", "", f"![{label}]({path})", ""]
+        for label, path, why in pictures:
+            lines += [f"### {label}", "", f"![{label}]({path})" if path else f"No picture: {why}.",
+                      ""]
     lines += ["See docs/experiments.md for how these compare with the paper's claims and with "
               "the reference implementation.", ""]
     return "\n".join(lines)
