@@ -121,7 +121,12 @@ class POMDP:
         return any(sp.issparse(m) for m in self.T)
 
     def expected_reward(self) -> np.ndarray:
-        """``(A, S)`` array: ``sum_{s2,o} T[a][s,s2] Z[a][s2,o] R(s,a,s2,o)``, in reward sense."""
+        """``(A, S)`` array: ``sum_{s2,o} T[a][s,s2] Z[a][s2,o] R(s,a,s2,o)``, in reward sense.
+        A model built from stacked dense arrays (a local POMDP: every request solves four) is
+        one product over the stacks; action by action it cost ~130 µs of a request's ~1 ms."""
+        if self.R_obs is None and self.has_stack("T") and self.has_stack("R"):
+            out = np.einsum("aij,aij->ai", self._stacks["T"], self._stacks["R"])
+            return -out if self.values == "cost" else out
         out = np.empty((self.n_actions, self.n_states))
         for a in range(self.n_actions):
             if self.R_obs is not None:

@@ -45,3 +45,23 @@ def test_a_sparse_model_pickles_as_it_is() -> None:
     assert not back.has_stack("T") and back.is_sparse()
     assert all((x != y).nnz == 0 for x, y in zip(back.T, m.T))
     assert np.array_equal(back.stack("Z"), m.stack("Z"))
+
+
+def test_expected_reward_from_the_stacks_is_the_per_action_sum() -> None:
+    """A model built from stacked arrays takes its expected rewards in one product over the
+    stacks; a model of the same matrices without stacks, one action at a time: the same numbers,
+    in the cost sense too."""
+    rng = np.random.default_rng(3)
+    m = _dense(rng)
+    assert m.has_stack("T") and m.has_stack("R")
+    loose = POMDP(m.states, m.actions, m.observations, tuple(np.array(t) for t in m.T),
+                  tuple(np.array(z) for z in m.Z), tuple(np.array(r) for r in m.R),
+                  m.discount, m.start)
+    assert not loose.has_stack("T")
+    want = np.array([(np.asarray(m.T[a]) * np.asarray(m.R[a])).sum(axis=1)
+                     for a in range(m.n_actions)])
+    np.testing.assert_allclose(m.expected_reward(), want, rtol=1e-12)
+    np.testing.assert_allclose(loose.expected_reward(), want, rtol=1e-12)
+    cost = from_dense(m.states, m.actions, m.observations, m.stack("T"), m.stack("Z"),
+                      m.stack("R"), m.discount, m.start, values="cost")
+    np.testing.assert_allclose(cost.expected_reward(), -want, rtol=1e-12)
