@@ -33,11 +33,15 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
+#: how HP's abstract actions end (``interrupt``, ``abstract_arrival``: khc.run.policy.RunLimits)
+#: and what a slip out of their area is worth (``slip_delay``: the compile's option). ``paper``
+#: is the paper's letter; ``slip`` the default since the thirteenth session (``arrival`` before)
 VARIANTS = {
-    "paper": {"interrupt": False, "abstract_arrival": None},
-    "interrupt": {"interrupt": True, "abstract_arrival": None},
-    "arrival": {"interrupt": False, "abstract_arrival": 0.5},
-    "both": {"interrupt": True, "abstract_arrival": 0.5},
+    "paper": {"interrupt": False, "abstract_arrival": None, "slip_delay": None},
+    "interrupt": {"interrupt": True, "abstract_arrival": None, "slip_delay": None},
+    "arrival": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": None},
+    "both": {"interrupt": True, "abstract_arrival": 0.5, "slip_delay": None},
+    "slip": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": 6.0},
 }
 
 

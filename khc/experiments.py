@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from khc.errors import UsageError
+from khc.hierarchy.options import Options
 from khc.run import ABSTRACT_ARRIVAL, CONFIDENCE
 
 SETS = (1, 2, 3)
@@ -125,6 +126,10 @@ def units(configs: list[Config], done: set[tuple] = frozenset()) -> list[Unit]:
     return sorted(out, key=lambda u: -u.cost)
 
 
+#: the compile's default slip delay (``Options.slip_delay``), which the bench's worlds use
+SLIP_DELAY = Options().slip_delay
+
+
 @dataclass(frozen=True, slots=True)
 class BenchOptions:
     runs: int = 233
@@ -137,10 +142,13 @@ class BenchOptions:
     confidence: float = CONFIDENCE
     interrupt: bool = False
     abstract_arrival: float | None = ABSTRACT_ARRIVAL
+    #: the compile's slip delay (:attr:`khc.hierarchy.options.Options.slip_delay`; ``None``:
+    #: the paper's eq:aa-t-6)
+    slip_delay: float | None = SLIP_DELAY
 
     def compile_options(self) -> dict:
         return {"solver": self.solver, "time_limit": self.time_limit,
-                "precision": self.precision, "seed": self.seed}
+                "precision": self.precision, "seed": self.seed, "slip_delay": self.slip_delay}
 
     def run_options(self) -> dict:
         return {"confidence": self.confidence, "interrupt": self.interrupt,

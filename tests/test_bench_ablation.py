@@ -30,15 +30,24 @@ def test_variants_are_the_run_options() -> None:
     from khc.experiments import BenchOptions
     from khc.run import ABSTRACT_ARRIVAL
 
+    from khc.hierarchy.options import Options
+
     default = BenchOptions()
-    assert A.VARIANTS["arrival"] == {"interrupt": default.interrupt,
-                                     "abstract_arrival": ABSTRACT_ARRIVAL}
-    assert A.VARIANTS["paper"] == {"interrupt": False, "abstract_arrival": None}
+    # the default (bench and compile): the arrival rule and the slip delay
+    assert A.VARIANTS["slip"] == {"interrupt": default.interrupt,
+                                  "abstract_arrival": ABSTRACT_ARRIVAL,
+                                  "slip_delay": default.slip_delay}
+    assert default.slip_delay == Options().slip_delay is not None
+    assert A.VARIANTS["arrival"] == {**A.VARIANTS["slip"], "slip_delay": None}
+    assert A.VARIANTS["paper"] == {"interrupt": False, "abstract_arrival": None,
+                                   "slip_delay": None}
     assert {v["interrupt"] for v in A.VARIANTS.values()} == {True, False}
+    for v in A.VARIANTS.values():           # every variant is a set of bench options
+        assert BenchOptions(**v).compile_options()["slip_delay"] == v["slip_delay"]
 
 
 def test_a_short_run_prints_a_row_per_variant(capsys) -> None:
     assert A.main(["--runs", "2", "--sets", "1", "--sigmas", "0.2",
-                   "--variants", "paper,arrival", "--fp", ""]) == 0
+                   "--variants", "paper,slip", "--fp", ""]) == 0
     rows = [x for x in capsys.readouterr().out.splitlines() if x.startswith("| 1 | 0.2 |")]
-    assert [r.split("|")[3].strip() for r in rows] == ["paper", "arrival"]
+    assert [r.split("|")[3].strip() for r in rows] == ["paper", "slip"]

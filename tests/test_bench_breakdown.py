@@ -177,3 +177,32 @@ def test_generate_writes_the_traces_of_bench_runs(tmp_path) -> None:
         assert got.episodes == 3 and got.successes == 3
         assert got.steps - got.shortest + got.left == pytest.approx(
             sum(got.extra[c] for c in B.CAUSES) + got.extra["toward"])
+
+
+def test_with_sigma_sets_the_navigation_import() -> None:
+    """``--world``: the σ of a hand-drawn world's ``import navigation(...)`` is set per row;
+    a world without that import is refused in one line."""
+    text = "world w;\nimport navigation(sigma = 0.5, p_move = 0.8);\nvalues cell = {C1};\n"
+    got = B.with_sigma(text, "1.0", Path("w.kh"))
+    assert "import navigation(sigma = 1.0, p_move = 0.8);" in got
+    assert got.replace("1.0", "0.5", 1) == text
+    with pytest.raises(SystemExit, match="no 'import navigation"):
+        B.with_sigma("world w;\nvalues cell = {C1};\n", "1.0", Path("w.kh"))
+
+
+def test_generate_on_a_hand_drawn_world(tmp_path) -> None:
+    """``--generate --world``: bench-style runs on ``bench/data/clinic.kh`` (drawn by hand) at
+    the σ asked for, a cell of each top-level node the start and the goal; the causes add up."""
+    world = B.ROOT / "bench" / "data" / "clinic.kh"
+    made = B.generate(tmp_path, ["0.3"], 3, ["hp"], "2x2x2", 0, 0.95,
+                      world_file=world)
+    (label, w, path), = made
+    assert label == "hp σ=0.3"
+    assert "sigma = 0.3" in (tmp_path / "world-0.3.kh").read_text(encoding="utf-8")
+    b = B.breakdown(w, B.read_trace(path), label)
+    assert b.episodes == 3
+    top = w.sst.ancestor_map(1)
+    for end, _ in B.episodes_of(B.read_trace(path)):
+        assert top[w.index[end["start"]]] != top[w.index[end["goal"]]]
+    assert b.steps - b.shortest + b.left == pytest.approx(
+        sum(b.extra[c] for c in B.CAUSES) + b.extra["toward"])

@@ -147,6 +147,85 @@ def test_local_rewards(paper12) -> None:
     assert R[a["up"], s["C1"], s["C1"]] == -100
 
 
+def test_a_slip_out_is_a_late_arrival(paper12) -> None:
+    """``slip_delay`` d (issue 21, docs/hierarchy.md "A slip out is a late arrival"): an
+    abstract action's ``terminate`` from ``extra`` leads to ``absb_g`` and is rewarded so that
+    it is worth an arrival d steps late, ``gamma^d R+ / (1 - gamma)``; everything else is the
+    paper's. ``None`` is the paper's eq:aa-t-6 (``absb_ng``, R+ once: the test above)."""
+    from khc.hierarchy.local import slip_reward
+
+    bottom, sst = paper12
+    sections, cells = sst.levels[3], sst.levels[4]
+    children = sections.children_of(cells)
+    i, j = sections.names.index("S1"), sections.names.index("S2")
+
+    def local(rw):
+        return build_local(bottom_level(bottom), children[i], set(children[j].tolist()),
+                           cells.neighbours, rw, 0.95, ("S1", "S2")).model
+
+    paper, late = local(Rewards()), local(Rewards(slip_delay=4.0))
+    s, a = {n: k for k, n in enumerate(late.states)}, {n: k for k, n in enumerate(late.actions)}
+    t, x = a[TERMINATE], s[EXTRA]
+    T, R = np.stack(late.T), np.stack(late.R)
+    assert T[t, x, s[ABSB_G]] == 1.0 and T[t, x].sum() == 1.0
+    assert R[t, x, s[ABSB_G]] == pytest.approx((0.95 ** 4 - 0.95) * 100 / 0.05)
+    assert slip_reward(Rewards(slip_delay=0.0), 0.95) == pytest.approx(100.0)  # = arriving
+    # the value of terminating there: the reward, then absb_g's R+ at every step
+    v_goal = 100 / 0.05
+    assert R[t, x, s[ABSB_G]] + 0.95 * v_goal == pytest.approx(0.95 ** 4 * v_goal)
+    # nothing else differs from the paper's construction
+    T0, R0 = np.stack(paper.T), np.stack(paper.R)
+    T0[t, x], R0[t, x] = T[t, x], R[t, x]
+    np.testing.assert_array_equal(T0, T)
+    np.testing.assert_array_equal(R0, R)
+    assert np.stack(paper.T)[t, x, s[ABSB_NG]] == 1.0
+    # a request's local policies keep their own extra (help leaves it: eq:help-T-mod-1)
+    goal = {int(children[j][0])}
+    skel_r = Rewards(slip_delay=4.0)
+    from khc.hierarchy.local import local_skeleton
+    req = local_skeleton(bottom_level(bottom), children[i], cells.neighbours, 0.95,
+                         with_help=True).with_goal(goal, skel_r, ("S1", "S1"),
+                                                   local_policy=True).model
+    req0 = local_skeleton(bottom_level(bottom), children[i], cells.neighbours, 0.95,
+                          with_help=True).with_goal(goal, Rewards(), ("S1", "S1"),
+                                                    local_policy=True).model
+    np.testing.assert_array_equal(np.stack(req.T), np.stack(req0.T))
+    np.testing.assert_array_equal(np.stack(req.R), np.stack(req0.R))
+
+
+def test_slip_delay_is_recorded_and_an_older_artefact_reads_as_the_papers(
+        tmp_path, run_khc) -> None:
+    """The compile records ``slip_delay`` (6 by default, ``null`` for ``--slip-delay paper``);
+    an artefact written before the option existed has no such key and was compiled the paper's
+    way, so it loads as ``None`` and its abstract actions (rebuilt from the level below and
+    checked against their digests when used) are accepted."""
+    out = tmp_path / "p.hpomdp"
+    code, _, err = run_khc("compile", str(PAPER12), "-o", str(out), "--no-cache", "-M", "5",
+                           "--slip-delay", "paper")
+    assert code == 0, err
+    assert artefact.read(out).manifest["options"]["slip_delay"] is None
+    with zipfile.ZipFile(out) as z:
+        members = {i.filename: z.read(i.filename) for i in z.infolist()}
+    manifest = json.loads(members.pop("manifest.json"))
+    del manifest["members"], manifest["options"]["slip_delay"]
+    old = tmp_path / "old.hpomdp"
+    old.write_bytes(artefact.to_bytes(members, manifest))
+    h = khc.load(old)
+    assert h.options.slip_delay is None
+    assert all(a.alphas is not None for a in h.actions)     # each one rebuilt and checked
+    code, _, err = run_khc("run", str(old), "--goal", "C12", "--start", "C1")
+    assert code == 0, err
+    code, _, err = run_khc("compile", str(PAPER12), "-o", str(out), "--no-cache", "-M", "5")
+    assert code == 0, err
+    assert artefact.read(out).manifest["options"]["slip_delay"] == Options().slip_delay == 6.0
+    for bad in ("-1", "x", "inf"):
+        with pytest.raises(SystemExit) as exc:                 # argparse's usage error
+            run_khc("compile", str(PAPER12), "-o", str(out), f"--slip-delay={bad}")
+        assert exc.value.code == 2
+    with pytest.raises(khc.errors.UsageError, match="slip delay"):
+        khc.compile_file(PAPER12, cache_dir=False, slip_delay=-2.0)
+
+
 def test_abstract_rewards_eq_r8(compiled_p12) -> None:
     h, _ = compiled_p12
     r1_r2 = next(aa for aa in h.actions if aa.name == "R1_to_R2")

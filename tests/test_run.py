@@ -583,7 +583,7 @@ def test_an_episode_succeeds_exactly_without_a_reason() -> None:
 
 @pytest.mark.parametrize("extra", [["--max-steps", "5"],
                                    ["--confidence", "0", "--belief", "uniform", "--max-steps",
-                                    "8"]])
+                                    "6"]])
 def test_cli_failures_count_every_unsuccessful_episode(extra, p12, run_khc, tmp_path) -> None:
     """Counted over the episodes' own outcomes in the trace: the failures sum to the
     unsuccessful episodes, each under its one reason."""

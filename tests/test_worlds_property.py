@@ -220,8 +220,10 @@ def test_drawn_regressions(path: Path) -> None:
 #: run's arrival rule), carry the reason and are marked xfail (strict) until they do. The
 #: file's header says why each failed.
 REQUESTS = [
-    ("box_corridor_arrival", "C2-nothing", "C1-nothing", "known",
-     "the arrival lookahead has no action that looks at the robot's cell without leaving it"),
+    # ended at the step bound in 19 of 20 episodes (the file's header) until abstract actions
+    # valued a slip out of their area as a late arrival (docs/hierarchy.md, thirteenth
+    # session): 18-19 of 20 over three seeds since, 1-2 of 20 with --slip-delay paper
+    ("box_corridor_arrival", "C2-nothing", "C1-nothing", "known", None),
     # fixed by planning a split node of the state space tree as its parts (docs/hierarchy.md)
     ("box_split_siblings", "C3-box", "C1-nothing", "known", None),
     ("box_split_siblings", "C3-box", "C1-nothing", "uniform", None),

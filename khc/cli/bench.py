@@ -13,8 +13,12 @@ from pathlib import Path
 
 
 def register(sub) -> None:
+    from khc.cli.compile import _slip_delay
     from khc.cli.run import add_abstract_action_args
+    from khc.hierarchy.options import Options
     from khc.run import CONFIDENCE
+
+    SLIP_DELAY = Options().slip_delay
 
     p = sub.add_parser("bench", help="run the paper's experiments: HP against FP and TLP",
                        description="Generate each configuration of the paper's table, compile "
@@ -39,6 +43,9 @@ def register(sub) -> None:
                    help="belief at the goal every planner's run must reach before it may end "
                    f"(default {CONFIDENCE}; 0: the paper's letter)")
     add_abstract_action_args(p)
+    p.add_argument("--slip-delay", type=_slip_delay, default=SLIP_DELAY, metavar="D|paper",
+                   help="the compile's slip delay (khc compile --slip-delay; default "
+                   f"{SLIP_DELAY:g}; paper: the paper's construction)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(run=run)
 
@@ -203,7 +210,8 @@ def run(args: argparse.Namespace) -> int:
     opts = BenchOptions(runs=args.runs, seed=args.seed, solver=args.solver,
                         time_limit=args.time_limit, confidence=args.confidence,
                         interrupt=args.interrupt,
-                        abstract_arrival=abstract_arrival_arg(args.abstract_arrival))
+                        abstract_arrival=abstract_arrival_arg(args.abstract_arrival),
+                        slip_delay=args.slip_delay)
     out = Path(args.output)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -410,6 +418,10 @@ def report(rows: list[dict], meta: dict, figures: list[str],
            "their level's belief")
         + ("; every level decides again at each step (--interrupt)" if o.get("interrupt")
            else "") + " (docs/run.md, \"Executing a policy\").",
+        "* HP's (and TLP's legs') abstract actions value a slip out of their area as "
+        + ("a wrong terminate, as the paper does (eq:aa-t-6)" if o.get("slip_delay") is None
+           else f"an arrival {o['slip_delay']:g} steps late")
+        + " (docs/hierarchy.md, \"A slip out is a late arrival\").",
         "",
         "## Targets",
         "",

@@ -44,6 +44,10 @@ def register(sub) -> None:
     p.add_argument("--absb-ng-reward", type=float, default=d.absb_ng_reward,
                    help="reward of each step in absb_ng (default 0; R- makes a wrong "
                    "terminate as costly as a right one is worth, docs/hierarchy.md)")
+    p.add_argument("--slip-delay", type=_slip_delay, default=d.slip_delay, metavar="D|paper",
+                   help="an abstract action's slip out of its area is worth an arrival D "
+                   f"steps late (default {d.slip_delay:g}); paper: the paper's eq:aa-t-6, "
+                   "worth a wrong terminate (docs/hierarchy.md)")
     p.add_argument("--seed", type=int, default=d.seed, help=f"({d.seed})")
     p.add_argument("--jobs", "-j", type=int, default=None,
                    help="processes solving abstract actions (default: all cores)")
@@ -64,6 +68,19 @@ def register(sub) -> None:
     p.set_defaults(run=run)
 
 
+def _slip_delay(text: str) -> float | None:
+    """``--slip-delay``: ``paper`` (``None``) or a number of steps, at least 0."""
+    if text == "paper":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a number of steps or 'paper', not {text!r}") from None
+    if not 0.0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"a number of steps, at least 0, not {text!r}")
+    return value
+
+
 def run(args: argparse.Namespace) -> int:
     from khc.cli._report import print_diagnostics
     from khc.errors import UsageError
@@ -75,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         r_plus=args.r_plus, r_minus=args.r_minus, step_cost=args.step_cost,
         discount=args.discount, simulations=args.simulations, max_steps=args.max_steps,
         seed=args.seed, nonexec_penalty=not args.no_nonexec_penalty,
-        absb_ng_reward=args.absb_ng_reward)
+        absb_ng_reward=args.absb_ng_reward, slip_delay=args.slip_delay)
     from khc.solvers import get
     get(options.solver)  # an unknown solver is a usage error before any work
     jobs = args.jobs or os.cpu_count() or 1

@@ -501,6 +501,13 @@ def _is(value, kind: str) -> bool:
     raise AssertionError(kind)
 
 
+#: options that are a number or ``None`` (the paper's construction)
+OPTIONAL_NUMBERS = frozenset({"slip_delay"})
+
+#: what an artefact written before an option existed was compiled with: its manifest lacks it
+OPTIONS_BEFORE = {"slip_delay": None}
+
+
 def manifest_problem(m: dict) -> str | None:
     """What is wrong with a (format 3) manifest's fields, in words, or ``None``: every field
     known, of its type (the options those of :class:`khc.hierarchy.options.Options`), the
@@ -532,6 +539,8 @@ def manifest_problem(m: dict) -> str | None:
         default = known[key]
         want = (int, type(None)) if default is None else \
             (int, float) if type(default) is float else type(default)
+        if key in OPTIONAL_NUMBERS:
+            want = (int, float, type(None))
         if not isinstance(value, want) or (type(default) is not bool and type(value) is bool):
             return f"option {key} is {type(value).__name__}, not {type(default).__name__}"
     if set(m["bottom"]) != {"states", "actions", "observations"} or \

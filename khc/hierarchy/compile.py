@@ -42,6 +42,10 @@ def options_from(**kw) -> Options:
         raise UsageError("simulations and max_steps must be at least 1")
     if not 0.0 <= opts.discount < 1.0:
         raise UsageError(f"discount {opts.discount} must be in [0, 1) for abstract actions")
+    if opts.slip_delay is not None and not (isinstance(opts.slip_delay, (int, float))
+                                            and 0.0 <= opts.slip_delay < float("inf")):
+        raise UsageError(f"the slip delay is a number of steps, at least 0, not "
+                         f"{opts.slip_delay!r}")
     return opts
 
 

@@ -106,7 +106,8 @@ def from_artefact(art: artefact.Artefact) -> Hierarchy:
                                 np.asarray(doc["parent"], dtype=np.int64),
                                 tuple(np.asarray(nb, dtype=np.int64) for nb in doc["neighbours"])))
         sst = SST(tuple(levels), m["hierarchy_variable"])
-        options = Options(**m["options"])
+        # an artefact from before an option existed was compiled without it
+        options = Options(**{**artefact.OPTIONS_BEFORE, **m["options"]})
         by_level: dict[int, list[ActionSummary]] = {}
         for entry in m["levels"]:
             d = entry["depth"]

@@ -168,6 +168,9 @@ class Rewards:
     #: reward of every step in ``absb_ng`` (0: a neutral sink; R- makes a wrong ``terminate``
     #: cost as much, discounted, as a right one gains in ``absb_g``)
     absb_ng: float = 0.0
+    #: an abstract action's ``terminate`` from ``extra`` leads to ``absb_g`` and is worth an
+    #: arrival this many steps late (:func:`slip_reward`); ``None``: eq:aa-t-6 (``absb_ng``)
+    slip_delay: float | None = None
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -255,6 +258,11 @@ class LocalSkeleton:
         T = self.T.copy()
         T[term, np.arange(n), np.where(is_goal[:n], n + 1, n + 2)] = 1.0  # eq:aa-t-5, eq:aa-t-6
         helper = self.helper
+        # an abstract action's slip out of its area is a late arrival (docs/hierarchy.md)
+        late = not local_policy and helper is None and rewards.slip_delay is not None
+        if late:
+            T[term, n, :] = 0.0
+            T[term, n, n + 1] = 1.0
         if local_policy and not is_goal[self.n_children:].any():
             # a request's goal is among the children: only terminate's rewards depend on it
             # (eq:help-R-mod-1), the rest is the same for every goal of the sibling group
@@ -263,6 +271,8 @@ class LocalSkeleton:
         else:
             R = _rewards(level, self.acts, states, self.local_pos, self.n_children, is_goal,
                          rewards, nA, nS, local_policy, helper)
+        if late:
+            R[term, n, :] = slip_reward(rewards, self.discount)
         shared = self._shared()
         model = with_stacks(POMDP(*self.names, tuple(T), shared["Z"], tuple(R), self.discount,
                                   shared["start"], "reward", None,
@@ -441,6 +451,16 @@ def _rows(m, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     idx = offsets + np.arange(total)
     local_rows = np.repeat(np.arange(len(rows)), counts)
     return local_rows, m.indices[idx].astype(np.int64), m.data[idx]
+
+
+def slip_reward(rw: Rewards, discount: float) -> float:
+    """The reward of an abstract action's ``terminate`` from ``extra`` when a slip out of its
+    area is a late arrival (``rw.slip_delay`` = d steps): it leads to ``absb_g``, worth
+    ``V_g = R+ / (1 - gamma)`` (``terminate`` there earns R+ at every step, eq:aa-r-6), and
+    this reward makes it worth ``gamma^d V_g``, an arrival d steps late: ``(gamma^d - gamma)
+    V_g``. d = 0 would make leaving the area in any direction as good as arriving."""
+    v_goal = rw.plus / (1.0 - discount)
+    return float((discount ** rw.slip_delay - discount) * v_goal)
 
 
 def terminate_rewards(is_goal: np.ndarray, rw: Rewards) -> np.ndarray:

@@ -29,6 +29,10 @@ class Options:
     seed: int = 0
     nonexec_penalty: bool = True
     absb_ng_reward: float = 0.0
+    #: an abstract action's slip out of its local states (into ``extra``) is valued as an
+    #: arrival this many steps late (docs/hierarchy.md, "A slip out is a late arrival");
+    #: ``None``: the paper's eq:aa-t-6, a terminate there that ends the action in ``absb_ng``
+    slip_delay: float | None = 6.0
 
     def settings(self):
         """The solver settings of every local POMDP (abstract actions and local policies)."""
@@ -42,7 +46,7 @@ class Options:
         from khc.hierarchy.local import Rewards
 
         return Rewards(self.r_plus, self.r_minus, self.step_cost, self.nonexec_penalty,
-                       self.absb_ng_reward)
+                       self.absb_ng_reward, self.slip_delay)
 
     def solve_key(self) -> dict:
         """What a solved-and-simulated abstract action depends on besides its local POMDP."""
