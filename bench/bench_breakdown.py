@@ -3,17 +3,19 @@ files.
 
     python bench/bench_breakdown.py ARTEFACT TRACE [TRACE ...]
     python bench/bench_breakdown.py --generate DIR [--sigmas 0.5,1.0] [--runs 60]
-        [--planners hp,fp] [--config 2x2x2] [--seed 0] [--confidence 0.95]
-        [--variant both|paper|interrupt|arrival] [--belief known|uniform]
+        [--planners hp,fp] [--config 2x2x2 | --world FILE] [--seed 0] [--confidence 0.95]
+        [--variant slip|paper|interrupt|arrival|both] [--belief known|uniform]
 
 The first form reads traces of runs on the world of ARTEFACT (the true state must be in them:
 the simulator's, or an external environment's ``"state"``) and prints one row per trace. The
-second generates the bench's world for each σ (``khc gen --config``, seed), compiles it, runs
+second generates the bench's world for each σ (``khc gen --config``, seed; or ``--world
+FILE``, a world of one's own whose ``import navigation(sigma = ...)`` is set to each σ, as
+``bench/data/clinic.kh``, drawn by hand), compiles it, runs
 each planner on the bench's start/goal pairs (``khc.experiments.draw_pairs``; a known start,
 or ``--belief uniform`` as set 2),
 writes ``DIR/<planner>-<sigma>.jsonl`` (the lines ``khc run --trace`` writes) and prints the
-breakdown of each; ``--variant`` is how HP ends its abstract actions (``bench_ablation.py``'s
-variants: ``paper`` is Algorithm 4 as written, ``arrival`` the default).
+breakdown of each; ``--variant`` is how HP ends its abstract actions and values a slip out of
+them (``bench_ablation.py``'s variants: ``paper`` is the paper's letter, ``slip`` the default).
 
 Every step beyond the shortest path is put under one cause (docs/experiments.md, "Where the
 steps go"). With ``d`` the true distance to the goal (``khc.run.episodes.ShortestPaths``), a
@@ -42,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 from collections import Counter
@@ -227,10 +230,11 @@ def read_trace(path: Path) -> list[dict]:
 
 
 def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], config: str,
-             seed: int, confidence: float, variant: str = "arrival", belief: str = "known"
-             ) -> list[tuple[str, World, Path]]:
+             seed: int, confidence: float, variant: str = "slip", belief: str = "known",
+             world_file: Path | None = None) -> list[tuple[str, World, Path]]:
     """Bench-style runs written as traces (see the module's doc); returns (label, world,
-    trace) for each."""
+    trace) for each. ``world_file``: a .kh world of one's own instead of ``khc gen``'s, its
+    ``import navigation(sigma = ...)`` set to each σ (:func:`with_sigma`)."""
     import khc
     from khc.experiments import draw_pairs, seed_of
     from khc.gen import PRESETS
@@ -240,18 +244,25 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
     from khc.run.runner import run_episode
     from bench_ablation import VARIANTS
 
-    limits = RunLimits(confidence=confidence, **VARIANTS[variant])
+    how = dict(VARIANTS[variant])
+    slip_delay = how.pop("slip_delay")
+    limits = RunLimits(confidence=confidence, **how)
     preset = PRESETS[config]
     folder.mkdir(parents=True, exist_ok=True)
     out = []
     for sigma in sigmas:
         kh = folder / f"world-{sigma}.kh"
-        subprocess.run([sys.executable, "-m", "khc", "gen", "--config", config, "--sigma",
-                        sigma, "--seed", str(seed), "-o", str(kh)], check=True,
-                       stdout=subprocess.DEVNULL)
-        h = khc.compile_file(kh, cache_dir=False, seed=seed)
+        if world_file is None:
+            subprocess.run([sys.executable, "-m", "khc", "gen", "--config", config, "--sigma",
+                            sigma, "--seed", str(seed), "-o", str(kh)], check=True,
+                           stdout=subprocess.DEVNULL)
+            key = (preset.section, preset.room, preset.building, float(sigma))
+        else:
+            kh.write_text(with_sigma(world_file.read_text(encoding="utf-8"), sigma,
+                                     world_file), encoding="utf-8")
+            key = (world_file.stem, float(sigma))
+        h = khc.compile_file(kh, cache_dir=False, seed=seed, slip_delay=slip_delay)
         world = World(h)
-        key = (preset.section, preset.room, preset.building, float(sigma))
         pairs = draw_pairs(h, runs, seed, key)
         for kind in planners:
             chosen = make_planner(kind, h)
@@ -270,6 +281,15 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
     return out
 
 
+def with_sigma(text: str, sigma: str, path: Path) -> str:
+    """``text`` (a .kh world) with the σ of its ``import navigation(...)`` set to ``sigma``."""
+    got, n = re.subn(r"(import\s+navigation\s*\([^)]*?\bsigma\s*=\s*)[0-9.eE+-]+",
+                     lambda m: m.group(1) + sigma, text, count=1)
+    if not n:
+        raise SystemExit(f"{path}: no 'import navigation(sigma = ...)' to set σ in")
+    return got
+
+
 def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(ROOT))
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -279,16 +299,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=60)
     ap.add_argument("--planners", default="hp,fp")
     ap.add_argument("--config", default="2x2x2")
+    ap.add_argument("--world", metavar="FILE", help="with --generate: this .kh world (one "
+                    "importing navigation(sigma = ...), σ set from --sigmas) instead of "
+                    "khc gen's --config")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--confidence", type=float, default=0.95)
     ap.add_argument("--belief", default="known", choices=("known", "uniform"))
-    ap.add_argument("--variant", default="arrival", help="how HP ends abstract actions: "
-                    "paper, interrupt, arrival (the default) or both")
+    ap.add_argument("--variant", default="slip", help="how HP ends abstract actions and "
+                    "values a slip out of them: paper, interrupt, arrival, both or slip (the "
+                    "default; bench_ablation.py's VARIANTS)")
     args = ap.parse_args(argv)
     if args.generate:
         made = generate(Path(args.generate), args.sigmas.split(","), args.runs,
                         args.planners.split(","), args.config, args.seed, args.confidence,
-                        args.variant, args.belief)
+                        args.variant, args.belief,
+                        Path(args.world) if args.world else None)
         rows = [breakdown(w, read_trace(p), label) for label, w, p in made]
         levels = made[0][1].depth if made else 0
     else:
