@@ -212,6 +212,13 @@ def test_slip_delay_is_recorded_and_an_older_artefact_reads_as_the_papers(
     old.write_bytes(artefact.to_bytes(members, manifest))
     h = khc.load(old)
     assert h.options.slip_delay is None
+    for bad in (-1.0, "6"):                  # a damaged manifest's option: one line
+        manifest["options"]["slip_delay"] = bad
+        forged = tmp_path / "forged.hpomdp"
+        forged.write_bytes(artefact.to_bytes(members, manifest))
+        with pytest.raises(khc.errors.InputError, match="option slip_delay"):
+            khc.load(forged)
+    del manifest["options"]["slip_delay"]
     assert all(a.alphas is not None for a in h.actions)     # each one rebuilt and checked
     code, _, err = run_khc("run", str(old), "--goal", "C12", "--start", "C1")
     assert code == 0, err

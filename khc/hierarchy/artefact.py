@@ -543,6 +543,8 @@ def manifest_problem(m: dict) -> str | None:
             want = (int, float, type(None))
         if not isinstance(value, want) or (type(default) is not bool and type(value) is bool):
             return f"option {key} is {type(value).__name__}, not {type(default).__name__}"
+        if key in OPTIONAL_NUMBERS and value is not None and not 0.0 <= value < float("inf"):
+            return f"option {key} is {value!r}, not a number of steps at least 0"
     if set(m["bottom"]) != {"states", "actions", "observations"} or \
             not all(_is(v, _INT) for v in m["bottom"].values()):
         return "bottom is not its states', actions' and observations' counts"
