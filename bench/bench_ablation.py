@@ -32,6 +32,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from khc.experiments import SLIP_DELAY  # noqa: E402  (the compile's default)
 
 #: how HP's abstract actions end (``interrupt``, ``abstract_arrival``: khc.run.policy.RunLimits)
 #: and what a slip out of their area is worth (``slip_delay``: the compile's option). ``paper``
@@ -41,7 +44,7 @@ VARIANTS = {
     "interrupt": {"interrupt": True, "abstract_arrival": None, "slip_delay": None},
     "arrival": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": None},
     "both": {"interrupt": True, "abstract_arrival": 0.5, "slip_delay": None},
-    "slip": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": 6.0},
+    "slip": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": SLIP_DELAY},
 }
 
 
@@ -77,7 +80,6 @@ def fp_rows(folder: Path | None, seed: int, runs: int, confidence: float) -> dic
 
 
 def main(argv: list[str] | None = None) -> int:
-    sys.path.insert(0, str(ROOT))
     from khc.experiments import BenchOptions, configurations, run_unit, units
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

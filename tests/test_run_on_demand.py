@@ -172,7 +172,7 @@ def test_the_filters_observation_column_is_zs(world) -> None:
             want = m.Z[a][:, [o]]
             want = want.toarray().ravel() if hasattr(want, "toarray") else \
                 np.asarray(want).ravel()
-            assert run._z_column(a, o).tobytes() == want.astype(np.float64).tobytes()
+            assert run._filter.column(a, o).tobytes() == want.astype(np.float64).tobytes()
 
 
 class _Draw:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 
 def register(sub) -> None:
-    from khc.cli.compile import _slip_delay
+    from khc.cli.compile import slip_delay_arg
     from khc.cli.run import add_abstract_action_args
     from khc.hierarchy.options import Options
     from khc.run import CONFIDENCE
@@ -43,7 +43,7 @@ def register(sub) -> None:
                    help="belief at the goal every planner's run must reach before it may end "
                    f"(default {CONFIDENCE}; 0: the paper's letter)")
     add_abstract_action_args(p)
-    p.add_argument("--slip-delay", type=_slip_delay, default=SLIP_DELAY, metavar="D|paper",
+    p.add_argument("--slip-delay", type=slip_delay_arg, default=SLIP_DELAY, metavar="D|paper",
                    help="the compile's slip delay (khc compile --slip-delay; default "
                    f"{SLIP_DELAY:g}; paper: the paper's construction)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")

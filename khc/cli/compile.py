@@ -44,7 +44,7 @@ def register(sub) -> None:
     p.add_argument("--absb-ng-reward", type=float, default=d.absb_ng_reward,
                    help="reward of each step in absb_ng (default 0; R- makes a wrong "
                    "terminate as costly as a right one is worth, docs/hierarchy.md)")
-    p.add_argument("--slip-delay", type=_slip_delay, default=d.slip_delay, metavar="D|paper",
+    p.add_argument("--slip-delay", type=slip_delay_arg, default=d.slip_delay, metavar="D|paper",
                    help="an abstract action's slip out of its area is worth an arrival D "
                    f"steps late (default {d.slip_delay:g}); paper: the paper's eq:aa-t-6, "
                    "worth a wrong terminate (docs/hierarchy.md)")
@@ -68,16 +68,20 @@ def register(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _slip_delay(text: str) -> float | None:
-    """``--slip-delay``: ``paper`` (``None``) or a number of steps, at least 0."""
+def slip_delay_arg(text: str) -> float | None:
+    """``--slip-delay`` (compile and bench): ``paper`` (``None``) or a number of steps, at
+    least 0 (:func:`khc.hierarchy.options.slip_delay_problem`)."""
+    from khc.hierarchy.options import slip_delay_problem
+
     if text == "paper":
         return None
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"a number of steps or 'paper', not {text!r}") from None
-    if not 0.0 <= value < float("inf"):
-        raise argparse.ArgumentTypeError(f"a number of steps, at least 0, not {text!r}")
+    problem = slip_delay_problem(value)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
     return value
 
 

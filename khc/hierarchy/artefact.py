@@ -501,9 +501,6 @@ def _is(value, kind: str) -> bool:
     raise AssertionError(kind)
 
 
-#: options that are a number or ``None`` (the paper's construction)
-OPTIONAL_NUMBERS = frozenset({"slip_delay"})
-
 #: what an artefact written before an option existed was compiled with: its manifest lacks it
 OPTIONS_BEFORE = {"slip_delay": None}
 
@@ -514,7 +511,7 @@ def manifest_problem(m: dict) -> str | None:
     levels numbered from the root. The values' meaning is checked where they are used."""
     from dataclasses import fields
 
-    from khc.hierarchy.options import Options
+    from khc.hierarchy.options import Options, slip_delay_problem
 
     top = {"format": _STR, "format_version": _INT, "khc_version": _STR, "sources": "a list",
            "options": "an object", "hierarchy_variable": _STR, "bottom": "an object",
@@ -536,15 +533,15 @@ def manifest_problem(m: dict) -> str | None:
     for key, value in m["options"].items():
         if key not in known:
             return f"unknown option {key!r}"
+        if key == "slip_delay":                      # a number of steps, or None (paper)
+            if slip_delay_problem(value):
+                return f"option {key} is {value!r}, not a number of steps at least 0"
+            continue
         default = known[key]
         want = (int, type(None)) if default is None else \
             (int, float) if type(default) is float else type(default)
-        if key in OPTIONAL_NUMBERS:
-            want = (int, float, type(None))
         if not isinstance(value, want) or (type(default) is not bool and type(value) is bool):
             return f"option {key} is {type(value).__name__}, not {type(default).__name__}"
-        if key in OPTIONAL_NUMBERS and value is not None and not 0.0 <= value < float("inf"):
-            return f"option {key} is {value!r}, not a number of steps at least 0"
     if set(m["bottom"]) != {"states", "actions", "observations"} or \
             not all(_is(v, _INT) for v in m["bottom"].values()):
         return "bottom is not its states', actions' and observations' counts"

@@ -12,6 +12,7 @@ from khc.errors import KhcError, UsageError
 from khc.hierarchy.artefact import report_path
 from khc.hierarchy.build import Cache, Hierarchy, Options, ProgressFn, SolversFactory, \
     build_hierarchy, default_cache_dir
+from khc.hierarchy.options import slip_delay_problem
 from khc.pipeline import Timings, bottom_pomdp
 
 
@@ -42,10 +43,9 @@ def options_from(**kw) -> Options:
         raise UsageError("simulations and max_steps must be at least 1")
     if not 0.0 <= opts.discount < 1.0:
         raise UsageError(f"discount {opts.discount} must be in [0, 1) for abstract actions")
-    if opts.slip_delay is not None and not (isinstance(opts.slip_delay, (int, float))
-                                            and 0.0 <= opts.slip_delay < float("inf")):
-        raise UsageError(f"the slip delay is a number of steps, at least 0, not "
-                         f"{opts.slip_delay!r}")
+    problem = slip_delay_problem(opts.slip_delay)
+    if problem:
+        raise UsageError(problem)
     return opts
 
 

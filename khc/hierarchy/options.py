@@ -11,6 +11,17 @@ if TYPE_CHECKING:
     from khc.hierarchy.local import Rewards
 
 
+def slip_delay_problem(value) -> str | None:
+    """What is wrong with ``value`` as :attr:`Options.slip_delay` (``None``, the paper's, or
+    a number of steps at least 0), in words, or ``None``."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+            not 0.0 <= value < float("inf"):
+        return f"the slip delay is a number of steps, at least 0, or 'paper', not {value!r}"
+    return None
+
+
 @dataclass(frozen=True, slots=True)
 class Options:
     """Compile options; every field is recorded in the artefact (docs/hierarchy.md)."""

@@ -125,8 +125,7 @@ class POMDP:
         A model built from stacked dense arrays (a local POMDP: every request solves four) is
         one product over the stacks; action by action it cost ~130 µs of a request's ~1 ms."""
         if self.R_obs is None and self.has_stack("T") and self.has_stack("R"):
-            out = np.einsum("aij,aij->ai", self._stacks["T"], self._stacks["R"])
-            return -out if self.values == "cost" else out
+            return stacked_expected_reward(self._stacks["T"], self._stacks["R"], self.values)
         out = np.empty((self.n_actions, self.n_states))
         for a in range(self.n_actions):
             if self.R_obs is not None:
@@ -182,6 +181,13 @@ class POMDP:
         elif (self.start < 0).any() or abs(float(self.start.sum()) - 1.0) > ROW_SUM_TOLERANCE:
             problems.append(ModelProblem(f"start sums to {float(self.start.sum())!r}, not 1"))
         return problems
+
+
+def stacked_expected_reward(T: np.ndarray, R: np.ndarray, values: str = "reward") -> np.ndarray:
+    """:meth:`POMDP.expected_reward` from stacked dense ``T`` and ``R`` ``(A, S, S)``, all
+    actions in one product (no observation-dependent rewards)."""
+    out = np.einsum("ast,ast->as", T, R)
+    return -out if values == "cost" else out
 
 
 def _row_dot(t: Matrix, r: Matrix) -> np.ndarray:

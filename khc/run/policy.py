@@ -497,11 +497,6 @@ class PolicyRun:
             self.done = True
             self._pending = None
 
-    def _z_column(self, action: int, observation: int) -> np.ndarray:
-        """``Z[action][:, observation]`` as a dense vector over the bottom states
-        (:meth:`BeliefFilter.column`)."""
-        return self._filter.column(action, observation)
-
     def _update(self, action: int, observation: int) -> None:
         self.bottom_belief = self._filter.step(self.bottom_belief, action, observation)
         self.steps += 1

@@ -46,6 +46,7 @@ from functools import cached_property, lru_cache
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
 
+from khc.pomdp.model import stacked_expected_reward
 from khc.solvers._core import PROB_EPS
 from khc.solvers.base import Solver
 from khc.solvers.result import Progress
@@ -417,9 +418,9 @@ class _Dense:
         self.Z = model.stack("Z")                                               # (A, S, O)
         if model.R_obs is None and (model.has_stack("R") or
                                     all(type(r) is np.ndarray for r in model.R)):
-            # POMDP.expected_reward, all actions in one product
-            R = np.einsum("ast,ast->as", self.T, model.stack("R"))
-            self.R = -R if model.values == "cost" else R
+            # POMDP.expected_reward, all actions in one product (also without stacks: T is
+            # stacked here already)
+            self.R = stacked_expected_reward(self.T, model.stack("R"), model.values)
         else:
             self.R = np.ascontiguousarray(model.expected_reward(), dtype=float)
         self.Zt = np.ascontiguousarray(self.Z.transpose(0, 2, 1))               # (A, O, S)
