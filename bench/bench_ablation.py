@@ -36,15 +36,24 @@ sys.path.insert(0, str(ROOT))
 
 from khc.experiments import SLIP_DELAY  # noqa: E402  (the compile's default)
 
-#: how HP's abstract actions end (``interrupt``, ``abstract_arrival``: khc.run.policy.RunLimits)
-#: and what a slip out of their area is worth (``slip_delay``: the compile's option). ``paper``
-#: is the paper's letter; ``slip`` the default since the thirteenth session (``arrival`` before)
+#: how HP's abstract actions end (``interrupt``, ``abstract_arrival``: khc.run.policy.RunLimits),
+#: what a slip out of their area is worth (``slip_delay``) and whether a request's policies
+#: wait where a move cannot be made (``nonexec_wait``; both the compile's options). ``paper`` is
+#: the paper's letter; ``wait`` the default since the fourteenth session (``slip`` in the
+#: thirteenth, ``arrival`` before). ``nonexec_wait`` changes FP's and TLP's final policies too.
 VARIANTS = {
-    "paper": {"interrupt": False, "abstract_arrival": None, "slip_delay": None},
-    "interrupt": {"interrupt": True, "abstract_arrival": None, "slip_delay": None},
-    "arrival": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": None},
-    "both": {"interrupt": True, "abstract_arrival": 0.5, "slip_delay": None},
-    "slip": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": SLIP_DELAY},
+    "paper": {"interrupt": False, "abstract_arrival": None, "slip_delay": None,
+              "nonexec_wait": False},
+    "interrupt": {"interrupt": True, "abstract_arrival": None, "slip_delay": None,
+                  "nonexec_wait": False},
+    "arrival": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": None,
+                "nonexec_wait": False},
+    "both": {"interrupt": True, "abstract_arrival": 0.5, "slip_delay": None,
+             "nonexec_wait": False},
+    "slip": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": SLIP_DELAY,
+             "nonexec_wait": False},
+    "wait": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": SLIP_DELAY,
+             "nonexec_wait": True},
 }
 
 

@@ -4,7 +4,7 @@ files.
     python bench/bench_breakdown.py ARTEFACT TRACE [TRACE ...]
     python bench/bench_breakdown.py --generate DIR [--sigmas 0.5,1.0] [--runs 60]
         [--planners hp,fp] [--config 2x2x2 | --world FILE] [--seed 0] [--confidence 0.95]
-        [--variant slip|paper|interrupt|arrival|both] [--belief known|uniform]
+        [--variant wait|slip|paper|interrupt|arrival|both] [--belief known|uniform]
 
 The first form reads traces of runs on the world of ARTEFACT (the true state must be in them:
 the simulator's, or an external environment's ``"state"``) and prints one row per trace. The
@@ -15,7 +15,8 @@ each planner on the bench's start/goal pairs (``khc.experiments.draw_pairs``; a 
 or ``--belief uniform`` as set 2),
 writes ``DIR/<planner>-<sigma>.jsonl`` (the lines ``khc run --trace`` writes) and prints the
 breakdown of each; ``--variant`` is how HP ends its abstract actions and values a slip out of
-them (``bench_ablation.py``'s variants: ``paper`` is the paper's letter, ``slip`` the default).
+them, and whether the requests' policies wait where a move cannot be made
+(``bench_ablation.py``'s variants: ``paper`` is the paper's letter, ``wait`` the default).
 
 Every step beyond the shortest path is put under one cause (docs/experiments.md, "Where the
 steps go"). With ``d`` the true distance to the goal (``khc.run.episodes.ShortestPaths``), a
@@ -230,7 +231,7 @@ def read_trace(path: Path) -> list[dict]:
 
 
 def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], config: str,
-             seed: int, confidence: float, variant: str = "slip", belief: str = "known",
+             seed: int, confidence: float, variant: str = "wait", belief: str = "known",
              world_file: Path | None = None) -> list[tuple[str, World, Path]]:
     """Bench-style runs written as traces (see the module's doc); returns (label, world,
     trace) for each. ``world_file``: a .kh world of one's own instead of ``khc gen``'s, its
@@ -245,7 +246,8 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
     from bench_ablation import VARIANTS
 
     how = dict(VARIANTS[variant])
-    slip_delay = how.pop("slip_delay")
+    compile_options = {"slip_delay": how.pop("slip_delay"),
+                       "nonexec_wait": how.pop("nonexec_wait")}
     limits = RunLimits(confidence=confidence, **how)
     preset = PRESETS[config]
     folder.mkdir(parents=True, exist_ok=True)
@@ -261,7 +263,7 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
             kh.write_text(with_sigma(world_file.read_text(encoding="utf-8"), sigma,
                                      world_file), encoding="utf-8")
             key = (world_file.stem, float(sigma))
-        h = khc.compile_file(kh, cache_dir=False, seed=seed, slip_delay=slip_delay)
+        h = khc.compile_file(kh, cache_dir=False, seed=seed, **compile_options)
         world = World(h)
         pairs = draw_pairs(h, runs, seed, key)
         for kind in planners:
@@ -305,9 +307,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--confidence", type=float, default=0.95)
     ap.add_argument("--belief", default="known", choices=("known", "uniform"))
-    ap.add_argument("--variant", default="slip", help="how HP ends abstract actions and "
-                    "values a slip out of them: paper, interrupt, arrival, both or slip (the "
-                    "default; bench_ablation.py's VARIANTS)")
+    ap.add_argument("--variant", default="wait", help="how HP ends abstract actions and "
+                    "values a slip out of them, and whether requests wait where a move cannot "
+                    "be made: paper, interrupt, arrival, both, slip or wait (the default; "
+                    "bench_ablation.py's VARIANTS)")
     args = ap.parse_args(argv)
     if args.generate:
         made = generate(Path(args.generate), args.sigmas.split(","), args.runs,

@@ -145,10 +145,13 @@ class BenchOptions:
     #: the compile's slip delay (:attr:`khc.hierarchy.options.Options.slip_delay`; ``None``:
     #: the paper's eq:aa-t-6)
     slip_delay: float | None = SLIP_DELAY
+    #: the compile's :attr:`khc.hierarchy.options.Options.nonexec_wait`
+    nonexec_wait: bool = Options().nonexec_wait
 
     def compile_options(self) -> dict:
         return {"solver": self.solver, "time_limit": self.time_limit,
-                "precision": self.precision, "seed": self.seed, "slip_delay": self.slip_delay}
+                "precision": self.precision, "seed": self.seed, "slip_delay": self.slip_delay,
+                "nonexec_wait": self.nonexec_wait}
 
     def run_options(self) -> dict:
         return {"confidence": self.confidence, "interrupt": self.interrupt,

@@ -299,7 +299,7 @@ def task_rewards(h: Hierarchy, goal: int) -> np.ndarray:
     n, m = model.n_states, model.n_actions
     level = h.models[h.sst.depth]
     every = np.arange(n)
-    bad = punished_rows(level, np.arange(m), every, every, n, rw)
+    bad = punished_rows(level, np.arange(m), every, every, n, rw, request=True)
     moves = np.where(bad, rw.minus, rw.step)
     return np.vstack([moves, terminate_rewards(every == goal, rw)[None, :]])
 

@@ -33,21 +33,26 @@ def test_variants_are_the_run_options() -> None:
     from khc.hierarchy.options import Options
 
     default = BenchOptions()
-    # the default (bench and compile): the arrival rule and the slip delay
-    assert A.VARIANTS["slip"] == {"interrupt": default.interrupt,
+    # the default (bench and compile): the arrival rule, the slip delay, requests that wait
+    assert A.VARIANTS["wait"] == {"interrupt": default.interrupt,
                                   "abstract_arrival": ABSTRACT_ARRIVAL,
-                                  "slip_delay": default.slip_delay}
+                                  "slip_delay": default.slip_delay,
+                                  "nonexec_wait": default.nonexec_wait}
     assert default.slip_delay == Options().slip_delay is not None
+    assert default.nonexec_wait is Options().nonexec_wait is True
+    assert A.VARIANTS["slip"] == {**A.VARIANTS["wait"], "nonexec_wait": False}
     assert A.VARIANTS["arrival"] == {**A.VARIANTS["slip"], "slip_delay": None}
     assert A.VARIANTS["paper"] == {"interrupt": False, "abstract_arrival": None,
-                                   "slip_delay": None}
+                                   "slip_delay": None, "nonexec_wait": False}
     assert {v["interrupt"] for v in A.VARIANTS.values()} == {True, False}
     for v in A.VARIANTS.values():           # every variant is a set of bench options
-        assert BenchOptions(**v).compile_options()["slip_delay"] == v["slip_delay"]
+        compiled = BenchOptions(**v).compile_options()
+        assert (compiled["slip_delay"], compiled["nonexec_wait"]) == \
+            (v["slip_delay"], v["nonexec_wait"])
 
 
 def test_a_short_run_prints_a_row_per_variant(capsys) -> None:
     assert A.main(["--runs", "2", "--sets", "1", "--sigmas", "0.2",
-                   "--variants", "paper,slip", "--fp", ""]) == 0
+                   "--variants", "paper,wait", "--fp", ""]) == 0
     rows = [x for x in capsys.readouterr().out.splitlines() if x.startswith("| 1 | 0.2 |")]
-    assert [r.split("|")[3].strip() for r in rows] == ["paper", "slip"]
+    assert [r.split("|")[3].strip() for r in rows] == ["paper", "wait"]

@@ -4,6 +4,7 @@ steps), rewards as FP's task POMDP does, and says what to install when gymnasium
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 import os
@@ -11,6 +12,7 @@ import subprocess
 import sys
 import warnings
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -217,9 +219,15 @@ def test_rewards_are_fps_task_pomdp(p12) -> None:
         assert (R[local.terminate, :n, 0] == table[-1]).all()
         assert table[-1, goal] == h.options.r_plus
         assert (np.delete(table[-1], goal) == h.options.r_minus).all()
-        # a move into a wall (paper12: no cell above C1) costs R-, an open one the step cost
-        assert table[m.actions.index("up"), m.states.index("C1")] == h.options.r_minus
-        assert table[m.actions.index("down"), m.states.index("C1")] == h.options.step_cost
+        # a move into a wall (paper12: no cell above C1) is a wait, at the step cost as an
+        # open one (nonexec_wait, the default); with --no-nonexec-wait it costs R-
+        up, down, c1 = m.actions.index("up"), m.actions.index("down"), m.states.index("C1")
+        assert h.options.nonexec_wait
+        assert table[up, c1] == table[down, c1] == h.options.step_cost
+        strict = SimpleNamespace(options=dataclasses.replace(h.options, nonexec_wait=False),
+                                 bottom=h.bottom, models=h.models, sst=h.sst)
+        assert task_rewards(strict, goal)[up, c1] == h.options.r_minus
+        assert task_rewards(strict, goal)[down, c1] == h.options.step_cost
 
 
 # ---- render, errors ---------------------------------------------------------------------------

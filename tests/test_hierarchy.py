@@ -193,6 +193,91 @@ def test_a_slip_out_is_a_late_arrival(paper12) -> None:
     np.testing.assert_array_equal(np.stack(req.R), np.stack(req0.R))
 
 
+def test_a_request_waits_where_a_move_cannot_be_made(paper12) -> None:
+    """``nonexec_wait``: in a request's local policy a move that cannot be made (paper12: no
+    cell above C1) is a wait at the step cost, as an open move is; an abstract action still
+    gives it R-, as both do without the option; ``nonexec_penalty`` off frees it everywhere.
+    Only those rewards differ."""
+    from khc.hierarchy.local import local_skeleton
+
+    bottom, sst = paper12
+    sections, cells = sst.levels[3], sst.levels[4]
+    children = sections.children_of(cells)
+    i, j = sections.names.index("S1"), sections.names.index("S2")
+    level = bottom_level(bottom)
+
+    def request(rw):
+        return local_skeleton(level, children[i], cells.neighbours, 0.95,
+                              with_help=True).with_goal({int(children[i][0])}, rw,
+                                                        ("S1", "S1"), local_policy=True).model
+
+    def abstract(rw):
+        return build_local(level, children[i], set(children[j].tolist()), cells.neighbours,
+                           rw, 0.95, ("S1", "S2")).model
+
+    wait, strict = Rewards(nonexec_wait=True), Rewards()
+    free = Rewards(nonexec_penalty=False)
+    m = request(wait)
+    s, a = {n: k for k, n in enumerate(m.states)}, {n: k for k, n in enumerate(m.actions)}
+    up, down, c1 = a["up"], a["down"], s["C1"]
+    assert np.stack(m.T)[up, c1, c1] == 1.0                      # it stays where it is
+    for rw, want in ((wait, -1.0), (strict, -100.0), (free, -1.0)):
+        R = np.stack(request(rw).R)
+        assert R[up, c1, c1] == want, rw                        # where it leads (C1)
+        assert R[down, c1, s["C2"]] == -1.0                      # an open move: the step
+    # the rows that differ are exactly those of a move where it cannot be made
+    m = request(wait)
+    R_wait, R_strict = np.stack(m.R), np.stack(request(strict).R)
+    bm = bottom.model
+    differ = (R_wait != R_strict).any(axis=2)
+    cannot = np.zeros_like(differ)
+    for k, act in enumerate(m.actions):
+        for t, state in enumerate(m.states):
+            if act in bm.actions and state in bm.states:
+                cannot[k, t] = bottom.nonexec[bm.actions.index(act), bm.states.index(state)]
+    assert cannot[up, c1] and np.array_equal(differ, cannot)
+    np.testing.assert_array_equal(np.stack(request(wait).T), np.stack(request(strict).T))
+    for rw, want in ((wait, -100.0), (strict, -100.0), (free, -1.0)):
+        m = abstract(rw)
+        s, a = {n: k for k, n in enumerate(m.states)}, {n: k for k, n in enumerate(m.actions)}
+        assert np.stack(m.R)[a["up"], s["C1"], s["C1"]] == want, rw
+    assert Options().rewards().nonexec_wait is Options().nonexec_wait is True
+
+
+def test_nonexec_wait_is_recorded_and_an_older_artefact_reads_as_strict(
+        tmp_path, run_khc) -> None:
+    """The compile records ``nonexec_wait`` (``--no-nonexec-wait`` for False); an artefact
+    written before the option existed has no such key and planned its requests with R- for a
+    move that cannot be made, so it loads as False."""
+    out = tmp_path / "p.hpomdp"
+    code, _, err = run_khc("compile", str(PAPER12), "-o", str(out), "--no-cache", "-M", "5",
+                           "--no-nonexec-wait")
+    assert code == 0, err
+    assert artefact.read(out).manifest["options"]["nonexec_wait"] is False
+    assert khc.load(out).options.nonexec_wait is False
+    with zipfile.ZipFile(out) as z:
+        members = {i.filename: z.read(i.filename) for i in z.infolist()}
+    manifest = json.loads(members.pop("manifest.json"))
+    manifest["options"]["nonexec_wait"] = "yes"                  # damaged: one line
+    forged = tmp_path / "forged.hpomdp"
+    forged.write_bytes(artefact.to_bytes(members, manifest))
+    with pytest.raises(khc.errors.InputError, match="option nonexec_wait"):
+        khc.load(forged)
+    code, _, err = run_khc("compile", str(PAPER12), "-o", str(out), "--no-cache", "-M", "5")
+    assert code == 0, err
+    manifest = json.loads(zipfile.ZipFile(out).read("manifest.json"))
+    assert manifest["options"]["nonexec_wait"] is True
+    del manifest["members"], manifest["options"]["nonexec_wait"]
+    with zipfile.ZipFile(out) as z:
+        members = {i.filename: z.read(i.filename) for i in z.infolist()
+                   if i.filename != "manifest.json"}
+    old = tmp_path / "old.hpomdp"
+    old.write_bytes(artefact.to_bytes(members, manifest))
+    assert khc.load(old).options.nonexec_wait is False
+    code, _, err = run_khc("run", str(old), "--goal", "C12", "--start", "C1")
+    assert code == 0, err
+
+
 def test_slip_delay_is_recorded_and_an_older_artefact_reads_as_the_papers(
         tmp_path, run_khc) -> None:
     """The compile records ``slip_delay`` (6 by default, ``null`` for ``--slip-delay paper``);

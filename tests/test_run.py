@@ -3,6 +3,7 @@ weighting, help/terminate control flow, episodes and metrics, external environme
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -300,15 +301,19 @@ def test_every_run_ends(p12) -> None:
 
 
 def test_a_run_ends_only_once_confident_of_the_goal(p12) -> None:
-    """The bottom policy terminates at 0.9 on the goal; with the default arrival confidence
-    (0.95) the robot acts on until its belief at the goal is high enough; with 0 (the paper's
-    letter) the run ends at once."""
+    """Where a move into a wall costs R- (``--no-nonexec-wait``) the bottom policy terminates
+    at 0.9 on the goal; with the default arrival confidence (0.95) the robot acts on until its
+    belief at the goal is high enough; with 0 (the paper's letter) the run ends at once. By
+    default C12's policy waits there by itself: in a corner a move into the wall keeps the
+    robot where it is at the step cost."""
     from khc.run import CONFIDENCE
     from khc.run.env import Simulator
 
     h, _ = p12
     b = np.zeros(12)
     b[_idx(h, "C12")], b[_idx(h, "C11")] = 0.9, 0.1
+    assert not khc.plan(h, "C12", belief=b, confidence=0.0).done
+    h = dataclasses.replace(h, options=dataclasses.replace(h.options, nonexec_wait=False))
     assert khc.plan(h, "C12", belief=b, confidence=0.0).done
     policy = khc.plan(h, "C12", belief=b)
     assert not policy.done and policy.act() is not None

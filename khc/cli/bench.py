@@ -46,6 +46,9 @@ def register(sub) -> None:
     p.add_argument("--slip-delay", type=slip_delay_arg, default=SLIP_DELAY, metavar="D|paper",
                    help="the compile's slip delay (khc compile --slip-delay; default "
                    f"{SLIP_DELAY:g}; paper: the paper's construction)")
+    p.add_argument("--no-nonexec-wait", action="store_true",
+                   help="the compile's --no-nonexec-wait: a non-executable move costs R- in "
+                   "the requests' policies too, as before the fourteenth session")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(run=run)
 
@@ -211,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
                         time_limit=args.time_limit, confidence=args.confidence,
                         interrupt=args.interrupt,
                         abstract_arrival=abstract_arrival_arg(args.abstract_arrival),
-                        slip_delay=args.slip_delay)
+                        slip_delay=args.slip_delay, nonexec_wait=not args.no_nonexec_wait)
     out = Path(args.output)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -422,6 +425,10 @@ def report(rows: list[dict], meta: dict, figures: list[str],
         + ("a wrong terminate, as the paper does (eq:aa-t-6)" if o.get("slip_delay") is None
            else f"an arrival {o['slip_delay']:g} steps late")
         + " (docs/hierarchy.md, \"A slip out is a late arrival\").",
+        "* In the requests' policies (HP's, FP's, TLP's final) a move that cannot be made "
+        + ("is a wait at the step cost; abstract actions give it R−"
+           if o.get("nonexec_wait", False) else "costs R−, as in the abstract actions")
+        + " (docs/hierarchy.md, \"Waiting where a move cannot be made\").",
         "",
         "## Targets",
         "",

@@ -41,6 +41,9 @@ def register(sub) -> None:
                    help=f"step bound of each simulation ({d.max_steps})")
     p.add_argument("--no-nonexec-penalty", action="store_true",
                    help="do not give R- to actions that are not executable in a state")
+    p.add_argument("--no-nonexec-wait", action="store_true",
+                   help="give R- to a non-executable action in a request's policies too (by "
+                   "default there it is a wait at the step cost: docs/hierarchy.md)")
     p.add_argument("--absb-ng-reward", type=float, default=d.absb_ng_reward,
                    help="reward of each step in absb_ng (default 0; R- makes a wrong "
                    "terminate as costly as a right one is worth, docs/hierarchy.md)")
@@ -96,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
         r_plus=args.r_plus, r_minus=args.r_minus, step_cost=args.step_cost,
         discount=args.discount, simulations=args.simulations, max_steps=args.max_steps,
         seed=args.seed, nonexec_penalty=not args.no_nonexec_penalty,
-        absb_ng_reward=args.absb_ng_reward, slip_delay=args.slip_delay)
+        absb_ng_reward=args.absb_ng_reward, slip_delay=args.slip_delay,
+        nonexec_wait=not args.no_nonexec_wait)
     from khc.solvers import get
     get(options.solver)  # an unknown solver is a usage error before any work
     jobs = args.jobs or os.cpu_count() or 1

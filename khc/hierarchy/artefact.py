@@ -502,7 +502,7 @@ def _is(value, kind: str) -> bool:
 
 
 #: what an artefact written before an option existed was compiled with: its manifest lacks it
-OPTIONS_BEFORE = {"slip_delay": None}
+OPTIONS_BEFORE = {"slip_delay": None, "nonexec_wait": False}
 
 
 def manifest_problem(m: dict) -> str | None:

@@ -171,6 +171,9 @@ class Rewards:
     #: an abstract action's ``terminate`` from ``extra`` leads to ``absb_g`` and is worth an
     #: arrival this many steps late (:func:`slip_reward`); ``None``: eq:aa-t-6 (``absb_ng``)
     slip_delay: float | None = None
+    #: in a request's local policies a non-executable concrete action is a wait, at the step
+    #: cost, whatever ``nonexec_penalty`` (:func:`punished_rows`)
+    nonexec_wait: bool = False
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -471,13 +474,15 @@ def terminate_rewards(is_goal: np.ndarray, rw: Rewards) -> np.ndarray:
 
 
 def punished_rows(level: LevelModel, a: np.ndarray, states: np.ndarray, local_pos: np.ndarray,
-                  nS: int, rw: Rewards) -> np.ndarray:
+                  nS: int, rw: Rewards, request: bool = False) -> np.ndarray:
     """``(len(a), nS)``: where taking level action ``a[k]`` in local state ``s`` costs ``R-``
     whatever follows, in place of the step cost (``eq:aa-r-7``). An abstract action (one
     with a source node, ``eq:aa-r-8``) is punished in every row but its source's own; a
-    concrete one where it cannot be executed (with ``nonexec_penalty``). The local POMDPs'
-    rewards (:func:`_rewards`) and the task rewards of :mod:`khc.gym` (the bottom level, every
-    state local) both read it."""
+    concrete one where it cannot be executed (with ``nonexec_penalty``), unless ``request``
+    (a request's local policy) with ``nonexec_wait``: there it leaves the state as it is at
+    the step cost, a wait (docs/hierarchy.md, "Waiting where a move cannot be made"). The
+    local POMDPs' rewards (:func:`_rewards`) and the task rewards of :mod:`khc.gym` (a
+    request at the bottom level, every state local) both read it."""
     n = len(states)
     bad = np.zeros((len(a), nS), dtype=bool)
     src = level.source[a]
@@ -486,7 +491,7 @@ def punished_rows(level: LevelModel, a: np.ndarray, states: np.ndarray, local_po
     src_local = np.where(has_src, local_pos[np.maximum(src, 0)], -1)
     own = np.flatnonzero(src_local >= 0)
     bad[own, src_local[own]] = False
-    if rw.nonexec_penalty and level.nonexec is not None:
+    if rw.nonexec_penalty and not (request and rw.nonexec_wait) and level.nonexec is not None:
         free = np.flatnonzero(~has_src)
         bad[free, :n] = level.nonexec[a[free]][:, states]
     return bad
@@ -511,7 +516,7 @@ def _rewards(level: LevelModel, acts: list[int], states: np.ndarray, local_pos: 
         a = np.asarray(acts, dtype=np.int64)
         Rm = R[:m]
         Rm[:] = rw.step                                                  # eq:aa-r-7
-        Rm[punished_rows(level, a, states, local_pos, nS, rw)] = rw.minus
+        Rm[punished_rows(level, a, states, local_pos, nS, rw, local_policy)] = rw.minus
         Rm[:, :, avoid] = rw.minus                                       # eq:aa-r-3
         Rm[:, :, x_extra] = rw.minus                                     # eq:aa-r-4
         Rm[:, x_extra, :] = rw.minus                                     # eq:aa-r-5

@@ -44,6 +44,10 @@ class Options:
     #: arrival this many steps late (docs/hierarchy.md, "A slip out is a late arrival");
     #: ``None``: the paper's eq:aa-t-6, a terminate there that ends the action in ``absb_ng``
     slip_delay: float | None = 6.0
+    #: a request's local policies (HP's, FP's, TLP's final policy) treat an action that is not
+    #: executable in a state as a wait at the step cost, not ``R-`` (docs/hierarchy.md,
+    #: "Waiting where a move cannot be made"); abstract actions keep ``nonexec_penalty``
+    nonexec_wait: bool = True
 
     def settings(self):
         """The solver settings of every local POMDP (abstract actions and local policies)."""
@@ -57,9 +61,13 @@ class Options:
         from khc.hierarchy.local import Rewards
 
         return Rewards(self.r_plus, self.r_minus, self.step_cost, self.nonexec_penalty,
-                       self.absb_ng_reward, self.slip_delay)
+                       self.absb_ng_reward, self.slip_delay, self.nonexec_wait)
 
     def solve_key(self) -> dict:
-        """What a solved-and-simulated abstract action depends on besides its local POMDP."""
+        """What a solved-and-simulated abstract action depends on besides its local POMDP
+        (the cache key and each simulation's random stream, :func:`khc.hierarchy.build.
+        content_key`): every option but ``nonexec_wait``, which only a request's policies
+        read, so that it leaves the abstract actions as they were."""
         d = asdict(self)
+        del d["nonexec_wait"]
         return d
