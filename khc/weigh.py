@@ -8,7 +8,8 @@ The rules (docs/semantics.md has an example of each):
   probability is the sum of the entries of ``a`` whose relation holds for ``(s[k], s2[k])``;
   an explicit ``v -> w = p`` entry replaces what the relations give that pair (KH904);
 * an action that is not executable in ``s`` leaves ``s`` unchanged with probability 1, and is
-  marked in :attr:`Bottom.nonexec` (the hierarchy penalises it);
+  marked in :attr:`Bottom.nonexec` (abstract actions penalise it, a request's policies count
+  it as a wait: :func:`khc.hierarchy.local.punished_rows`);
 * an executable action whose laws give no outcome leaves the state unchanged (inertia) with
   probability 1; one whose every outcome breaks a state constraint is an error (KH905);
 * an outcome the dynamics allow but no entry weighs is dropped with a warning (KH903);

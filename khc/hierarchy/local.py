@@ -15,8 +15,10 @@ Decisions the paper leaves open (docs/hierarchy.md has the reasons):
 * ``eq:aa-r-3`` (entering a state outside ``C(s_i) ∪ C(s_j)``) applies to the non-special
   states; the absorbing states are entered only by ``terminate``, which ``eq:aa-r-1-2`` rewards;
 * ``terminate`` from ``absb_ng`` has reward 0: once there, nothing more can be won or lost;
-* a bottom action that is not executable in a state costs ``R-`` there (the marking the
-  weighing stage keeps, "the hierarchy penalises it"), unless ``nonexec_penalty`` is off.
+* a bottom action that is not executable in a state (the weighing stage's marking) costs ``R-``
+  there in an abstract action, unless ``nonexec_penalty`` is off; in a request's local policy
+  it is a wait at the step cost, unless ``nonexec_wait`` is off (docs/hierarchy.md, "Waiting
+  where a move cannot be made").
 """
 
 from __future__ import annotations
