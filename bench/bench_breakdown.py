@@ -244,7 +244,9 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
     from khc.run.policy import RunLimits
     from khc.run.runner import run_episode
     from bench_ablation import VARIANTS
+    from khc.cli import _loops
 
+    _loops.build()           # every planner's solves run the compiled loops, as in khc bench
     how = dict(VARIANTS[variant])
     compile_options = {"slip_delay": how.pop("slip_delay"),
                        "nonexec_wait": how.pop("nonexec_wait")}

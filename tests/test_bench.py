@@ -142,11 +142,26 @@ def test_resume_after_a_kill_gives_the_same_csv(tmp_path) -> None:
     assert len(_without_times(killed_dir / "results.csv")) == 3
     report = (killed_dir / "report.md").read_text()
     assert "Rules every planner follows" in report and report.count("--resume") == 1
+    assert "a move that cannot be made is a wait at the step cost" in report
     from khc.solvers.dense import compiled_loops
 
     meta = json.loads((killed_dir / "results.json").read_text())["meta"]
     assert meta["compiled"] == (compiled_loops() or "none (numba is not installed: numpy only)")
     assert f"compiled loops where they apply: {meta['compiled']}." in report
+
+
+def test_no_nonexec_wait_reaches_the_compile_and_the_report(run_khc, tmp_path) -> None:
+    """``khc bench --no-nonexec-wait`` compiles the worlds with a move into a wall costing R- in
+    the requests' policies too, records it with the results, and says so in the report."""
+    code, _, err = run_khc("bench", "--set", "1", "--sigmas", "0.2", "--runs", "1",
+                           "--no-plots", "--no-nonexec-wait", "-o", str(tmp_path))
+    assert code == 0, err
+    meta = json.loads((tmp_path / "results.json").read_text())["meta"]
+    assert meta["options"]["nonexec_wait"] is False
+    row = next(csv.DictReader(io.StringIO((tmp_path / "results.csv").read_text())))
+    assert json.loads(row["options"])["nonexec_wait"] is False
+    report = (tmp_path / "report.md").read_text()
+    assert "a move that cannot be made costs R−, as in the abstract actions" in report
 
 
 def test_argument_errors(run_khc, tmp_path) -> None:
