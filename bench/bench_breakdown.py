@@ -92,7 +92,8 @@ class Breakdown:
         by = [f"{self.choice_by_level[k] / n:.2f}" for k in range(1, levels + 1)]
         return [self.label, str(self.episodes), f"{self.successes / n:.3f}",
                 f"{self.steps / n:.2f}", f"{self.shortest / n:.2f}",
-                f"{(self.steps - self.shortest) / n:.2f} ± {self.extra_interval():.2f}", *per, f"{self.left / n:.2f}", *by]
+                f"{(self.steps - self.shortest) / n:.2f} ± {self.extra_interval():.2f}", *per,
+                f"{self.left / n:.2f}", *by]
 
 
 class World:

@@ -226,8 +226,8 @@ def test_a_request_waits_where_a_move_cannot_be_made(paper12) -> None:
         assert R[up, c1, c1] == want, rw                        # where it leads (C1)
         assert R[down, c1, s["C2"]] == -1.0                      # an open move: the step
     # the rows that differ are exactly those of a move where it cannot be made
-    m = request(wait)
-    R_wait, R_strict = np.stack(m.R), np.stack(request(strict).R)
+    strict_m = request(strict)
+    R_wait, R_strict = np.stack(m.R), np.stack(strict_m.R)
     bm = bottom.model
     differ = (R_wait != R_strict).any(axis=2)
     cannot = np.zeros_like(differ)
@@ -236,7 +236,7 @@ def test_a_request_waits_where_a_move_cannot_be_made(paper12) -> None:
             if act in bm.actions and state in bm.states:
                 cannot[k, t] = bottom.nonexec[bm.actions.index(act), bm.states.index(state)]
     assert cannot[up, c1] and np.array_equal(differ, cannot)
-    np.testing.assert_array_equal(np.stack(request(wait).T), np.stack(request(strict).T))
+    np.testing.assert_array_equal(np.stack(m.T), np.stack(strict_m.T))
     for rw, want in ((wait, -100.0), (strict, -100.0), (free, -1.0)):
         m = abstract(rw)
         s, a = {n: k for k, n in enumerate(m.states)}, {n: k for k, n in enumerate(m.actions)}
@@ -265,12 +265,11 @@ def test_nonexec_wait_is_recorded_and_an_older_artefact_reads_as_strict(
         khc.load(forged)
     code, _, err = run_khc("compile", str(PAPER12), "-o", str(out), "--no-cache", "-M", "5")
     assert code == 0, err
-    manifest = json.loads(zipfile.ZipFile(out).read("manifest.json"))
+    with zipfile.ZipFile(out) as z:
+        members = {i.filename: z.read(i.filename) for i in z.infolist()}
+    manifest = json.loads(members.pop("manifest.json"))
     assert manifest["options"]["nonexec_wait"] is True
     del manifest["members"], manifest["options"]["nonexec_wait"]
-    with zipfile.ZipFile(out) as z:
-        members = {i.filename: z.read(i.filename) for i in z.infolist()
-                   if i.filename != "manifest.json"}
     old = tmp_path / "old.hpomdp"
     old.write_bytes(artefact.to_bytes(members, manifest))
     assert khc.load(old).options.nonexec_wait is False
