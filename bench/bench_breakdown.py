@@ -39,6 +39,13 @@ An episode that never reached the goal has its steps' causes add up to its steps
 shortest path plus the distance it had still to go (**left**). Choices are also split by the
 request policy in control (``LP1`` … ``LPn``: which level of the
 request was running, with its abstract actions below it), where the steps are lost.
+
+``--relative`` prints the same causes in the bench's unit, the path relative cost
+(``eq:ev-rc``: steps over the shortest path, over the successful runs only): each successful
+episode's extra steps are divided by its shortest path, so ``steps`` is the bench's path
+relative cost of the trace, ``extra`` that minus 1, and the causes add up to it. The bench's
+mean weighs a step lost on a short run more than one on a long run; this shows which causes
+its figures are made of.
 """
 
 from __future__ import annotations
@@ -66,7 +73,8 @@ class Breakdown:
     label: str
     episodes: int = 0
     successes: int = 0
-    steps: int = 0
+    #: the episodes' steps (with ``relative``: the sum of their path relative costs)
+    steps: float = 0
     shortest: float = 0.0
     extra: Counter = field(default_factory=Counter)
     #: the extra steps of ``choice``, by the request policy in control (its level)
@@ -78,6 +86,8 @@ class Breakdown:
     left: float = 0.0
     #: each episode's steps beyond its shortest path (for the interval on their mean)
     per_episode: list = field(default_factory=list)
+    #: in the bench's unit (:func:`breakdown`'s ``relative``)
+    relative: bool = False
 
     def extra_interval(self) -> float:
         """The half-width of the 95 % interval on the mean extra steps per episode (normal
@@ -87,13 +97,14 @@ class Breakdown:
 
     def row(self, levels: int) -> list[str]:
         n = max(self.episodes, 1)
-        per = [f"{self.extra[c] / n:.2f}" for c in CAUSES]
-        per += [f"{self.choice_kind[c] / n:.2f}" for c in ("detour", "local")]
-        by = [f"{self.choice_by_level[k] / n:.2f}" for k in range(1, levels + 1)]
+        d = 3 if self.relative else 2            # path relative costs differ in the third
+        per = [f"{self.extra[c] / n:.{d}f}" for c in CAUSES]
+        per += [f"{self.choice_kind[c] / n:.{d}f}" for c in ("detour", "local")]
+        by = [f"{self.choice_by_level[k] / n:.{d}f}" for k in range(1, levels + 1)]
         return [self.label, str(self.episodes), f"{self.successes / n:.3f}",
-                f"{self.steps / n:.2f}", f"{self.shortest / n:.2f}",
-                f"{(self.steps - self.shortest) / n:.2f} ± {self.extra_interval():.2f}", *per,
-                f"{self.left / n:.2f}", *by]
+                f"{self.steps / n:.{d}f}", f"{self.shortest / n:.{d}f}",
+                f"{(self.steps - self.shortest) / n:.{d}f} ± {self.extra_interval():.{d}f}",
+                *per, f"{self.left / n:.{d}f}", *by]
 
 
 class World:
@@ -166,9 +177,12 @@ def episodes_of(lines: list[dict]) -> list[tuple[dict, list[dict]]]:
     return out
 
 
-def breakdown(world: World, lines: list[dict], label: str) -> Breakdown:
-    """:class:`Breakdown` of every episode in ``lines`` (a trace's JSON objects)."""
-    b = Breakdown(label)
+def breakdown(world: World, lines: list[dict], label: str, relative: bool = False
+              ) -> Breakdown:
+    """:class:`Breakdown` of every episode in ``lines`` (a trace's JSON objects).
+    ``relative``: in the bench's unit (the module's doc): successful episodes only, each
+    one's steps divided by its shortest path."""
+    b = Breakdown(label, relative=relative)
     for end, steps in episodes_of(lines):
         if end["outcome"] == "error":
             continue                       # stopped by an environment that misbehaved
@@ -176,11 +190,15 @@ def breakdown(world: World, lines: list[dict], label: str) -> Breakdown:
             raise ValueError("the trace has no start state in its outcome lines (written by "
                              "a khc before issue 21): run it again")
         start, goal = world.index[end["start"]], world.index[end["goal"]]
+        shortest = world.distance(start, goal)
+        if relative and (end["outcome"] != "success" or not 0 < shortest < np.inf):
+            continue                       # no path relative cost (khc.run.episodes)
+        unit = 1.0 / shortest if relative else 1.0
         b.episodes += 1
         b.successes += end["outcome"] == "success"
-        b.steps += len(steps)
-        b.shortest += world.distance(start, goal)
-        b.per_episode.append(len(steps) - world.distance(start, goal))
+        b.steps += len(steps) * unit
+        b.shortest += shortest * unit
+        b.per_episode.append((len(steps) - shortest) * unit)
         here, believed, arrived = start, start, start == goal
         for line in steps:
             if line["state"] is None:
@@ -188,10 +206,10 @@ def breakdown(world: World, lines: list[dict], label: str) -> Breakdown:
                                  "true state: the breakdown needs the simulator's or an "
                                  "environment's \"state\"")
             there = world.index[line["state"]]
-            cost = 1.0 - (world.distance(here, goal) - world.distance(there, goal))
+            cost = unit * (1.0 - (world.distance(here, goal) - world.distance(there, goal)))
             a = world.actions[line["action"]]
             if arrived:
-                b.extra["dwell"] += 1.0            # every step once the goal was reached
+                b.extra["dwell"] += unit           # every step once the goal was reached
             elif cost > 0:
                 if world.right(a, here, goal):
                     cause = "slip"
@@ -310,6 +328,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--confidence", type=float, default=0.95)
     ap.add_argument("--belief", default="known", choices=("known", "uniform"))
+    ap.add_argument("--relative", action="store_true", help="in the bench's unit: the path "
+                    "relative cost of the successful runs, by cause")
     ap.add_argument("--variant", default="wait", help="how HP ends abstract actions and "
                     "values a slip out of them, and whether requests wait where a move cannot "
                     "be made: paper, interrupt, arrival, both, slip or wait (the default; "
@@ -320,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
                         args.planners.split(","), args.config, args.seed, args.confidence,
                         args.variant, args.belief,
                         Path(args.world) if args.world else None)
-        rows = [breakdown(w, read_trace(p), label) for label, w, p in made]
+        rows = [breakdown(w, read_trace(p), label, args.relative) for label, w, p in made]
         levels = made[0][1].depth if made else 0
     else:
         if len(args.files) < 2:
@@ -328,9 +348,11 @@ def main(argv: list[str] | None = None) -> int:
         import khc
 
         world = World(khc.load(args.files[0]))
-        rows = [breakdown(world, read_trace(Path(p)), Path(p).stem) for p in args.files[1:]]
+        rows = [breakdown(world, read_trace(Path(p)), Path(p).stem, args.relative)
+                for p in args.files[1:]]
         levels = world.depth
-    print("extra steps per episode, by cause (bench/bench_breakdown.py; docs/experiments.md)")
+    print("path relative cost of the successful runs, by cause" if args.relative else
+          "extra steps per episode, by cause", "(bench/bench_breakdown.py; docs/experiments.md)")
     print(table(rows, levels))
     return 0
 

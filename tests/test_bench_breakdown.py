@@ -206,3 +206,35 @@ def test_generate_on_a_hand_drawn_world(tmp_path) -> None:
         assert top[w.index[end["start"]]] != top[w.index[end["goal"]]]
     assert b.steps - b.shortest + b.left == pytest.approx(
         sum(b.extra[c] for c in B.CAUSES) + b.extra["toward"])
+
+
+def test_relative_is_the_benchs_path_relative_cost_by_cause(p12, run_khc, tmp_path,
+                                                            capsys) -> None:
+    """``--relative``: the successful episodes only, each one's steps over its shortest path,
+    so ``steps`` is the mean path relative cost ``khc bench`` reports (eq:ev-rc) and the
+    causes add up to it minus 1; episodes on short paths weigh more."""
+    _, artefact = p12
+    trace = tmp_path / "hp.jsonl"
+    code, _, err = run_khc("run", str(artefact), "--goal", "C12", "--episodes", "8",
+                           "--seed", "5", "--planner", "hp", "--trace", str(trace))
+    assert code in (0, 1), err
+    w = B.World(p12[0])
+    lines = B.read_trace(trace)
+    ends = [e for e, _ in B.episodes_of(lines)]
+    prc = [e["steps"] / w.distance(w.index[e["start"]], w.index[e["goal"]]) for e in ends
+           if e["outcome"] == "success" and e["start"] != e["goal"]]
+    assert len(prc) >= 3 and len(set(prc)) > 1
+    b = B.breakdown(w, lines, "hp", relative=True)
+    assert b.episodes == b.successes == len(prc)
+    assert b.steps / b.episodes == pytest.approx(np.mean(prc))
+    assert b.shortest == pytest.approx(b.episodes)
+    assert b.steps - b.shortest == pytest.approx(
+        sum(b.extra[c] for c in B.CAUSES) + b.extra["toward"])
+    assert sorted(b.per_episode) == pytest.approx(sorted(x - 1 for x in prc))
+    # the same trace in steps: every cause is the relative one times its episodes' paths
+    plain = B.breakdown(w, lines, "hp")
+    assert plain.extra["dwell"] >= b.extra["dwell"] and plain.steps > b.steps
+    assert B.main(["--relative", str(artefact), str(trace)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("path relative cost of the successful runs, by cause")
+    assert f"| hp | {len(prc)} | 1.000 | {np.mean(prc):.3f} | 1.000 |" in out
