@@ -1,7 +1,7 @@
 """Where a planner's steps go beyond the shortest path (issue 21), from ``khc run --trace``
 files.
 
-    python bench/bench_breakdown.py ARTEFACT TRACE [TRACE ...]
+    python bench/bench_breakdown.py [--relative] [--declared [--belief uniform]] ARTEFACT TRACE ...
     python bench/bench_breakdown.py --generate DIR [--sigmas 0.5,1.0] [--runs 60]
         [--planners hp,fp] [--config 2x2x2 | --world FILE] [--seed 0] [--confidence 0.95]
         [--variant wait|slip|paper|interrupt|arrival|both] [--belief known|uniform]
@@ -46,6 +46,12 @@ episode's extra steps are divided by its shortest path, so ``steps`` is the benc
 relative cost of the trace, ``extra`` that minus 1, and the causes add up to it. The bench's
 mean weighs a step lost on a short run more than one on a long run; this shows which causes
 its figures are made of.
+
+``--declared`` adds, for each trace, the belief at the goal when its runs declared arrival
+(the run's filter replayed over the trace's actions and observations, from a known start or,
+with ``--belief uniform``, a uniform one). The filter is exact, so its mean is the expected
+success ratio of those runs, with an interval about a tenth as wide as that of the success
+ratio counted over the same runs.
 """
 
 from __future__ import annotations
@@ -115,6 +121,7 @@ class World:
         from khc.run.episodes import ShortestPaths, most_likely_successors
 
         model = h.bottom.model
+        self.model = model
         self.depth = h.sst.depth
         self.states = model.states
         self.index = {s: i for i, s in enumerate(model.states)}
@@ -235,6 +242,41 @@ def breakdown(world: World, lines: list[dict], label: str, relative: bool = Fals
     return b
 
 
+def declared_beliefs(world: World, lines: list[dict], belief: str = "known") -> np.ndarray:
+    """The belief at the goal at the end of each episode in ``lines`` that declared arrival
+    (a success, or ``arrived_elsewhere``), replayed with the run's filter from the start
+    belief (``known``: a point mass on the trace's start; ``uniform``)."""
+    from khc.run.policy import BeliefFilter
+    from khc.run.runner import start_belief
+
+    model = world.model
+    filt = BeliefFilter(model)
+    obs = {o: i for i, o in reversed(list(enumerate(model.observations)))}
+    out = []
+    for end, steps in episodes_of(lines):
+        if end["outcome"] != "success" and end["failure"] != "arrived_elsewhere":
+            continue
+        b = start_belief(model.n_states, world.index[end["start"]], belief)
+        for line in steps:
+            b = filt.step(b, world.actions[line["action"]], obs[line["observation"]])
+        out.append(float(b[world.index[end["goal"]]]))
+    return np.asarray(out, dtype=np.float64)
+
+
+def declared_line(label: str, lines: list[dict], got: np.ndarray) -> str:
+    """One trace's expected success (the mean of :func:`declared_beliefs`) ± its 95 %
+    interval, beside the success ratio counted over the same runs."""
+    ends = [e for e, _ in episodes_of(lines) if e["outcome"] != "error"]
+    wins = sum(e["outcome"] == "success" for e in ends)
+    if not ends:
+        return f"| {label} | 0 | 0 | – | – |"
+    # the runs that never declared arrival are failures: a belief of 0 in the mean
+    x = np.concatenate([got, np.zeros(len(ends) - len(got))])
+    half = 1.96 * float(x.std(ddof=1)) / np.sqrt(len(x)) if len(x) > 1 else 0.0
+    return (f"| {label} | {len(ends)} | {len(got)} | {x.mean():.4f} ± {half:.4f} | "
+            f"{wins / len(ends):.3f} |")
+
+
 def table(rows: list[Breakdown], levels: int) -> str:
     head = ["trace", "episodes", "success", "steps", "shortest", "extra", *CAUSES,
             "detour", "local", "left",
@@ -328,6 +370,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--confidence", type=float, default=0.95)
     ap.add_argument("--belief", default="known", choices=("known", "uniform"))
+    ap.add_argument("--declared", action="store_true", help="the belief at the goal when "
+                    "the runs declared arrival: the expected success ratio (with --belief "
+                    "uniform for traces from a uniform start)")
     ap.add_argument("--relative", action="store_true", help="in the bench's unit: the path "
                     "relative cost of the successful runs, by cause")
     ap.add_argument("--variant", default="wait", help="how HP ends abstract actions and "
@@ -340,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
                         args.planners.split(","), args.config, args.seed, args.confidence,
                         args.variant, args.belief,
                         Path(args.world) if args.world else None)
-        rows = [breakdown(w, read_trace(p), label, args.relative) for label, w, p in made]
+        traces = [(label, w, read_trace(p)) for label, w, p in made]
         levels = made[0][1].depth if made else 0
     else:
         if len(args.files) < 2:
@@ -348,12 +393,19 @@ def main(argv: list[str] | None = None) -> int:
         import khc
 
         world = World(khc.load(args.files[0]))
-        rows = [breakdown(world, read_trace(Path(p)), Path(p).stem, args.relative)
-                for p in args.files[1:]]
+        traces = [(Path(p).stem, world, read_trace(Path(p))) for p in args.files[1:]]
         levels = world.depth
+    rows = [breakdown(w, lines, label, args.relative) for label, w, lines in traces]
     print("path relative cost of the successful runs, by cause" if args.relative else
           "extra steps per episode, by cause", "(bench/bench_breakdown.py; docs/experiments.md)")
     print(table(rows, levels))
+    if args.declared:
+        print("\nexpected success: the mean belief at the goal where arrival was declared "
+              "(0 for runs that never declared)")
+        print("| trace | episodes | declared | expected success ± 95 % | success |")
+        print("|---|---|---|---|---|")
+        for label, w, lines in traces:
+            print(declared_line(label, lines, declared_beliefs(w, lines, args.belief)))
     return 0
 
 

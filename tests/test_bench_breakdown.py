@@ -4,6 +4,7 @@ from the lines ``khc run --trace`` writes."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -238,3 +239,50 @@ def test_relative_is_the_benchs_path_relative_cost_by_cause(p12, run_khc, tmp_pa
     out = capsys.readouterr().out
     assert out.startswith("path relative cost of the successful runs, by cause")
     assert f"| hp | {len(prc)} | 1.000 | {np.mean(prc):.3f} | 1.000 |" in out
+
+
+@pytest.mark.parametrize("belief", ["known", "uniform"])
+def test_declared_beliefs_replay_the_runs_filter(p12, run_khc, tmp_path, capsys,
+                                                 belief) -> None:
+    """``--declared``: the belief at the goal where each run declared arrival, replayed from
+    the trace, is the run's own belief at its end (recorded here from the policy), and a
+    replay from the other start belief is not; the table line and the command print it."""
+    from khc.run.episodes import outcome_record, step_record
+    from khc.run.policy import RunLimits
+    from khc.run.runner import run_episode
+
+    h, artefact = p12
+    w = B.World(h)
+    goal = w.index["C12"]
+    rng = np.random.default_rng(5)
+    lines, recorded = [], []
+    for k in range(8):
+        start = int(rng.integers(len(w.states)))
+
+        def on_step(policy, stack, action, obs, state, k=k):
+            lines.append(step_record(k, policy, stack, action, obs, state))
+        ep, policy = run_episode(h, goal, start, belief=belief, rng=rng, on_step=on_step,
+                                 limits=RunLimits(confidence=0.9))
+        lines.append(outcome_record(k, ep, h.bottom.model))
+        if ep.success or ep.failure == "arrived_elsewhere":
+            recorded.append(policy.bottom_belief[goal])
+    lines = [json.loads(json.dumps(x)) for x in lines]       # as a trace file reads back
+    got = B.declared_beliefs(w, lines, belief)
+    assert len(got) == len(recorded) >= 4
+    assert got == pytest.approx(recorded, abs=1e-12)
+    assert (got >= 0.9 - 1e-9).all()
+    other = B.declared_beliefs(w, lines, "uniform" if belief == "known" else "known")
+    assert not np.allclose(got, other)
+    ends = [e for e, _ in B.episodes_of(lines)]
+    line = B.declared_line("t", lines, got)
+    x = np.concatenate([got, np.zeros(len(ends) - len(got))])
+    wins = sum(e["outcome"] == "success" for e in ends)
+    assert line == (f"| t | 8 | {len(got)} | {x.mean():.4f} ± "
+                    f"{1.96 * x.std(ddof=1) / np.sqrt(8):.4f} | {wins / 8:.3f} |")
+    trace = tmp_path / f"{belief}.jsonl"
+    code, _, err = run_khc("run", str(artefact), "--goal", "C12", "--episodes", "4",
+                           "--seed", "5", "--belief", belief, "--trace", str(trace))
+    assert code in (0, 1), err
+    assert B.main(["--declared", "--belief", belief, str(artefact), str(trace)]) == 0
+    out = capsys.readouterr().out
+    assert "expected success" in out and f"| {belief} | 4 | " in out
