@@ -35,10 +35,10 @@ PLANNER_ORDER = ("hp", "tlp", "fp")
 
 #: the columns of results.csv, in order (results.json holds the same rows, plus the failures)
 COLUMNS = ("set", "sigma", "section", "room", "building", "cells", "belief", "planner", "runs",
-           "success_ratio", "path_relative_cost_mean", "path_relative_cost_std",
-           "relative_error_mean", "relative_error_std", "init_time_s", "planning_time_s_mean",
-           "planning_time_s_std", "planning_time_s_median", "steps_mean", "wall_s",
-           "khc_version", "seed", "options")
+           "success_ratio", "expected_success_mean", "expected_success_std",
+           "path_relative_cost_mean", "path_relative_cost_std", "relative_error_mean",
+           "relative_error_std", "init_time_s", "planning_time_s_mean", "planning_time_s_std",
+           "planning_time_s_median", "steps_mean", "wall_s", "khc_version", "seed", "options")
 #: the columns that are measured times (they differ between any two runs)
 TIME_COLUMNS = ("init_time_s", "planning_time_s_mean", "planning_time_s_std",
                 "planning_time_s_median", "wall_s")
@@ -250,6 +250,8 @@ def run_unit(unit: Unit, opts: BenchOptions, tick: Tick | None = None) -> list[d
                "building": c.building, "cells": h.bottom.model.n_states, "belief": c.belief,
                "planner": unit.planner, "runs": len(episodes),
                "success_ratio": s["success_ratio"],
+               "expected_success_mean": s["expected_success_mean"],
+               "expected_success_std": s["expected_success_std"],
                "path_relative_cost_mean": s["path_relative_cost_mean"],
                "path_relative_cost_std": s["path_relative_cost_std"],
                "relative_error_mean": s["relative_error_mean"],
@@ -348,8 +350,9 @@ def table(rows: list[dict]) -> str:
         return "–" if v is None else format(v, fmt)
 
     out = ["| set | section, room, building (cells) | σ | belief | planner | success | "
-           "path rel. cost | rel. error | init (s) | planning per request (s) | steps |",
-           "|---|---|---:|---|---|---:|---:|---:|---:|---:|---:|"]
+           "expected success | path rel. cost | rel. error | init (s) | "
+           "planning per request (s) | steps |",
+           "|---|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in sorted(rows, key=order_key):
         prc = "–" if r["path_relative_cost_mean"] is None else \
             f"{r['path_relative_cost_mean']:.2f} ± {r['path_relative_cost_std']:.2f}"
@@ -358,7 +361,8 @@ def table(rows: list[dict]) -> str:
         plan = f"{r['planning_time_s_mean']:.4f} ± {r['planning_time_s_std']:.4f}"
         out.append(f"| {r['set']} | {r['section']},{r['room']},{r['building']} ({r['cells']}) | "
                    f"{r['sigma']:g} | {r['belief']} | {r['planner'].upper()} | "
-                   f"{r['success_ratio']:.3f} | {prc} | {rel} | {f(r['init_time_s'], '.2f')} | "
+                   f"{r['success_ratio']:.3f} | {f(r.get('expected_success_mean'), '.3f')} | "
+                   f"{prc} | {rel} | {f(r['init_time_s'], '.2f')} | "
                    f"{plan} | {r['steps_mean']:.1f} |")
     return "\n".join(out) + "\n"
 

@@ -71,7 +71,8 @@ def test_outputs_are_in_the_tables_order_with_the_issues_columns() -> None:
     assert [(r["sigma"], r["planner"]) for r in got] == \
         [("0.2", "hp"), ("0.2", "tlp"), ("0.2", "fp"), ("1.0", "hp")]
     for col in ("set", "sigma", "section", "room", "building", "belief", "planner", "runs",
-                "success_ratio", "path_relative_cost_mean", "path_relative_cost_std",
+                "success_ratio", "expected_success_mean", "expected_success_std",
+                "path_relative_cost_mean", "path_relative_cost_std",
                 "relative_error_mean", "relative_error_std", "init_time_s",
                 "planning_time_s_mean", "planning_time_s_std", "steps_mean", "khc_version",
                 "seed", "options"):
@@ -160,6 +161,8 @@ def test_no_nonexec_wait_reaches_the_compile_and_the_report(run_khc, tmp_path) -
     assert meta["options"]["nonexec_wait"] is False
     row = next(csv.DictReader(io.StringIO((tmp_path / "results.csv").read_text())))
     assert json.loads(row["options"])["nonexec_wait"] is False
+    # the run's belief at the goal where it declared arrival: the expected success
+    assert 0.95 <= float(row["expected_success_mean"]) <= 1.0
     report = (tmp_path / "report.md").read_text()
     assert "a move that cannot be made costs R−, as in the abstract actions" in report
 

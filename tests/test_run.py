@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -17,7 +18,7 @@ import khc
 from khc.errors import UsageError
 from khc.hierarchy.local import EXTRA, HELP, TERMINATE
 from khc.run.episodes import Episode, ShortestPaths, summarise
-from khc.run.policy import entropy_weighted, hierarchical_state, local_belief, plan
+from khc.run.policy import RunLimits, entropy_weighted, hierarchical_state, local_belief, plan
 from khc.run.runner import run_episode
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -378,6 +379,50 @@ def test_metric_formulas_by_hand() -> None:
     assert s["relative_error_mean"] == pytest.approx((0 + 2 / 5 + 0) / 3)     # eq:ev-re
     assert s["planning_time_s_mean"] == pytest.approx(0.02)
     assert s["failures"] == {"bouncing": 1}
+
+
+def test_expected_success_by_hand() -> None:
+    """A declared arrival counts its belief at the goal, a guard's stop 0; the mean is over
+    every episode, and there is none where an episode did not record its belief."""
+    eps = [Episode(0, 5, 5, 8, True, 4.0, 0.0, 0.01, None, goal_belief=0.97),
+           Episode(1, 5, 4, 9, False, 4.0, 1.0, 0.01, "arrived_elsewhere", goal_belief=0.96),
+           Episode(2, 5, 3, 20, False, 5.0, 2.0, 0.03, "step_bound", goal_belief=0.4)]
+    assert [e.expected_success for e in eps] == [0.97, 0.96, 0.0]
+    s = summarise(eps)
+    assert s["expected_success_mean"] == pytest.approx((0.97 + 0.96) / 3)
+    assert s["expected_success_std"] == pytest.approx(np.std([0.97, 0.96, 0.0]))
+    old = Episode(3, 5, 5, 8, True, 4.0, 0.0, 0.01, None)
+    assert old.expected_success is None
+    assert summarise([*eps, old])["expected_success_mean"] is None
+    assert summarise([])["expected_success_mean"] is None
+
+
+def test_expected_success_is_the_runs_final_belief(p12, run_khc) -> None:
+    """``run_episode`` records the policy's belief at the goal when the run ended; every
+    success passed the arrival confidence, so its expected success is at least that; and
+    ``khc run`` prints the mean."""
+    h, out = p12
+    goal = _idx(h, "C12")
+    rng = np.random.default_rng(4)
+    got = []
+    for start in range(h.bottom.model.n_states):
+        if start == goal:
+            continue
+        ep, policy = run_episode(h, goal, start, belief="uniform", rng=rng,
+                                 limits=RunLimits(confidence=0.9))
+        assert ep.goal_belief == policy.bottom_belief[goal]
+        if ep.success:
+            assert 0.9 <= ep.expected_success < 1.0
+        got.append(ep)
+    assert summarise(got)["expected_success_mean"] == pytest.approx(
+        np.mean([e.expected_success for e in got]))
+    code, text, err = run_khc("run", str(out), "--goal", "C12", "--episodes", "5",
+                              "--seed", "2")
+    assert code in (0, 1), err
+    assert re.search(r"^expected success +[01]\.\d{3} \(the belief at the goal", text, re.M)
+    code, text, err = run_khc("run", str(out), "--goal", "C12", "--episodes", "5",
+                              "--seed", "2", "--format", "json")
+    assert 0.0 < json.loads(text)["expected_success_mean"] <= 1.0
 
 
 def test_shortest_paths_by_bfs(p12) -> None:

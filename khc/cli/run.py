@@ -254,6 +254,9 @@ def _print_summary(s: dict, out) -> None:
         f" (initialisation {s['init_time_s']:.2f} s)" if s["init_time_s"] else ""), file=out)
     print(f"episodes            {s['episodes']}", file=out)
     print(f"success ratio       {f(s['success_ratio'])}", file=out)
+    if s.get("expected_success_mean") is not None:
+        print(f"expected success    {f(s['expected_success_mean'])} (the belief at the goal "
+              "where arrival was declared)", file=out)
     print(f"path relative cost  {f(s['path_relative_cost_mean'])} "
           f"(std {f(s['path_relative_cost_std'])})", file=out)
     print(f"relative error      {f(s['relative_error_mean'])} "

@@ -16,7 +16,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import shortest_path
 
 from khc.pomdp.model import POMDP
-from khc.run import FAILURES
+from khc.run import ARRIVED_ELSEWHERE, FAILURES
 
 
 def most_likely_successors(t) -> np.ndarray:
@@ -105,6 +105,8 @@ class Episode:
     planning_time_s: float
     failure: str | None
     detail: str | None = None
+    #: the bottom belief at the goal when the run ended (``None``: not recorded)
+    goal_belief: float | None = None
 
     def __post_init__(self) -> None:
         if self.success == (self.failure is not None) or \
@@ -119,6 +121,18 @@ class Episode:
         if not self.success or self.sp_initial <= 0:
             return None
         return self.steps / self.sp_initial
+
+    @property
+    def expected_success(self) -> float | None:
+        """The probability, under the model, that this run ended at the goal given all it
+        saw: the belief at the goal where it declared arrival (a success, or
+        ``arrived_elsewhere``), 0 where a guard stopped it. The filter is exact, so over
+        simulated runs its mean estimates the success ratio with a far smaller spread
+        (docs/run.md, "Why a run fails")."""
+        if self.goal_belief is None:
+            return None
+        declared = self.success or self.failure == ARRIVED_ELSEWHERE
+        return float(self.goal_belief) if declared else 0.0
 
     @property
     def relative_error(self) -> float | None:
@@ -139,6 +153,9 @@ def summarise(episodes: list[Episode]) -> dict:
     n = len(episodes)
     prc = [e.path_relative_cost for e in episodes if e.path_relative_cost is not None]
     rel = [e.relative_error for e in episodes if e.relative_error is not None]
+    # every episode or none: a mean over some would not be the success ratio's estimate
+    expected = [e.expected_success for e in episodes]
+    exp_m, exp_s = _mean_std(expected) if n and None not in expected else (None, None)
     plan = [e.planning_time_s for e in episodes]
     prc_m, prc_s = _mean_std(prc)
     rel_m, rel_s = _mean_std(rel)
@@ -150,6 +167,7 @@ def summarise(episodes: list[Episode]) -> dict:
     return {
         "episodes": n,
         "success_ratio": sum(e.success for e in episodes) / n if n else None,  # eq:ev-sr
+        "expected_success_mean": exp_m, "expected_success_std": exp_s,
         "path_relative_cost_mean": prc_m, "path_relative_cost_std": prc_s,
         "relative_error_mean": rel_m, "relative_error_std": rel_s,
         "planning_time_s_mean": plan_m, "planning_time_s_std": plan_s,

@@ -56,7 +56,8 @@ def run_episode(h, goal: int, start: int, *, belief="known", env: Environment | 
     sp_initial, sp_final = paths(start, goal), paths(final, goal)
     failure, detail = outcome(policy, final)
     return Episode(start, goal, final, policy.steps, failure is None, sp_initial, sp_final,
-                   policy.planning_time, failure, detail), policy
+                   policy.planning_time, failure, detail,
+                   float(policy.bottom_belief[goal])), policy
 
 
 def outcome(policy: PolicyRun, final: int) -> tuple[str | None, str | None]:
