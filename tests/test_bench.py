@@ -165,6 +165,8 @@ def test_no_nonexec_wait_reaches_the_compile_and_the_report(run_khc, tmp_path) -
     assert 0.95 <= float(row["expected_success_mean"]) <= 1.0
     report = (tmp_path / "report.md").read_text()
     assert "a move that cannot be made costs R−, as in the abstract actions" in report
+    assert "*Expected success* is the mean over a row's runs" in report
+    assert "| success | expected success | path rel. cost |" in report
 
 
 def test_argument_errors(run_khc, tmp_path) -> None:

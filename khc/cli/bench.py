@@ -438,6 +438,11 @@ def report(rows: list[dict], meta: dict, figures: list[str],
         "",
         "## Results",
         "",
+        "*Expected success* is the mean over a row's runs of the belief at the goal where the run "
+        "declared arrival (0 where a guard stopped it): under the model, the chance that the run "
+        "succeeded. It estimates the success ratio with about a tenth of its spread "
+        "(docs/run.md).",
+        "",
         table(rows),
     ]
     for f in figures:
