@@ -128,7 +128,7 @@ class Episode:
         saw: the belief at the goal where it declared arrival (a success, or
         ``arrived_elsewhere``), 0 where a guard stopped it. The filter is exact, so over
         simulated runs its mean estimates the success ratio with a far smaller spread
-        (docs/run.md, "Why a run fails")."""
+        (docs/run.md, "Expected success")."""
         if self.goal_belief is None:
             return None
         declared = self.success or self.failure == ARRIVED_ELSEWHERE
