@@ -54,6 +54,11 @@ VARIANTS = {
              "nonexec_wait": False},
     "wait": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": SLIP_DELAY,
              "nonexec_wait": True},
+    # the fifteenth session's lead: abstract actions solved from a start belief with 0.3 of
+    # it on their area's other cells (docs/hierarchy.md, "The start an abstract action is
+    # solved from")
+    "spread": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": SLIP_DELAY,
+               "nonexec_wait": True, "start_spread": 0.3},
 }
 
 

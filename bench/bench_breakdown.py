@@ -4,7 +4,7 @@ files.
     python bench/bench_breakdown.py [--relative] [--declared [--belief uniform]] ARTEFACT TRACE ...
     python bench/bench_breakdown.py --generate DIR [--sigmas 0.5,1.0] [--runs 60]
         [--planners hp,fp] [--config 2x2x2 | --world FILE] [--seed 0] [--confidence 0.95]
-        [--variant wait|slip|paper|interrupt|arrival|both] [--belief known|uniform]
+        [--variant wait|spread|slip|paper|interrupt|arrival|both] [--belief known|uniform]
 
 The first form reads traces of runs on the world of ARTEFACT (the true state must be in them:
 the simulator's, or an external environment's ``"state"``) and prints one row per trace. The
@@ -310,7 +310,8 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
     _loops.build()           # every planner's solves run the compiled loops, as in khc bench
     how = dict(VARIANTS[variant])
     compile_options = {"slip_delay": how.pop("slip_delay"),
-                       "nonexec_wait": how.pop("nonexec_wait")}
+                       "nonexec_wait": how.pop("nonexec_wait"),
+                       "start_spread": how.pop("start_spread", 0.0)}
     limits = RunLimits(confidence=confidence, **how)
     preset = PRESETS[config]
     folder.mkdir(parents=True, exist_ok=True)
@@ -377,7 +378,8 @@ def main(argv: list[str] | None = None) -> int:
                     "relative cost of the successful runs, by cause")
     ap.add_argument("--variant", default="wait", help="how HP ends abstract actions and "
                     "values a slip out of them, and whether requests wait where a move cannot "
-                    "be made: paper, interrupt, arrival, both, slip or wait (the default; "
+                    "be made: paper, interrupt, arrival, both, slip, wait (the default) or "
+                    "spread (its abstract actions solved from a wider start; "
                     "bench_ablation.py's VARIANTS)")
     args = ap.parse_args(argv)
     if args.generate:

@@ -147,11 +147,17 @@ class BenchOptions:
     slip_delay: float | None = SLIP_DELAY
     #: the compile's :attr:`khc.hierarchy.options.Options.nonexec_wait`
     nonexec_wait: bool = Options().nonexec_wait
+    #: the compile's :attr:`khc.hierarchy.options.Options.start_spread`
+    start_spread: float = Options().start_spread
 
     def compile_options(self) -> dict:
-        return {"solver": self.solver, "time_limit": self.time_limit,
-                "precision": self.precision, "seed": self.seed, "slip_delay": self.slip_delay,
-                "nonexec_wait": self.nonexec_wait}
+        out = {"solver": self.solver, "time_limit": self.time_limit,
+               "precision": self.precision, "seed": self.seed, "slip_delay": self.slip_delay,
+               "nonexec_wait": self.nonexec_wait}
+        if self.start_spread:
+            # only where it is set: benches made before it existed resume as they were
+            out["start_spread"] = self.start_spread
+        return out
 
     def run_options(self) -> dict:
         return {"confidence": self.confidence, "interrupt": self.interrupt,

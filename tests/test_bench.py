@@ -169,6 +169,26 @@ def test_no_nonexec_wait_reaches_the_compile_and_the_report(run_khc, tmp_path) -
     assert "| success | expected success | path rel. cost |" in report
 
 
+def test_start_spread_reaches_the_compile_and_the_report(run_khc, tmp_path) -> None:
+    """``khc bench --start-spread P`` compiles the worlds with it, records it with the results
+    and says so in the report; a bench without it records no such option, so one made before
+    it existed resumes as it was."""
+    code, _, err = run_khc("bench", "--set", "1", "--sigmas", "0.2", "--runs", "1",
+                           "--no-plots", "--start-spread", "0.3", "-o", str(tmp_path / "w"))
+    assert code == 0, err
+    meta = json.loads((tmp_path / "w" / "results.json").read_text())["meta"]
+    assert meta["options"]["start_spread"] == 0.3
+    row = next(csv.DictReader(io.StringIO((tmp_path / "w" / "results.csv").read_text())))
+    assert json.loads(row["options"])["start_spread"] == 0.3
+    report = (tmp_path / "w" / "report.md").read_text()
+    assert "solved from a start belief with 0.3 of it on their area's cells" in report
+    assert "start_spread" not in experiments.BenchOptions().compile_options()
+    with pytest.raises(SystemExit) as exc:                     # argparse's usage error
+        run_khc("bench", "--set", "1", "--sigmas", "0.2", "--start-spread", "1",
+                "-o", str(tmp_path / "x"))
+    assert exc.value.code == 2
+
+
 def test_argument_errors(run_khc, tmp_path) -> None:
     for args, message in ((("--set", "5"), "--set takes"), (("--runs", "0"), "--runs"),
                           (("--sizes", "3x2"), "--sizes takes"),

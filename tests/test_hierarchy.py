@@ -317,6 +317,102 @@ def test_slip_delay_is_recorded_and_an_older_artefact_reads_as_the_papers(
         khc.compile_file(PAPER12, cache_dir=False, slip_delay=-2.0)
 
 
+def test_an_abstract_action_may_be_solved_from_a_wider_start(paper12) -> None:
+    """``start_spread`` p (docs/hierarchy.md, "The start an abstract action is solved from"):
+    an abstract action's start belief keeps 1 - p on its source's children, uniform as
+    before, and puts p uniformly on its area's other cells (neither the source's nor the
+    target's); nothing else of its local POMDP changes, and a request's policies keep their
+    start. The solve key leaves it out: the start is in the local POMDP's own digest."""
+    from khc.hierarchy.local import local_skeleton, spread_start
+
+    bottom, sst = paper12
+    sections, cells = sst.levels[3], sst.levels[4]
+    children = sections.children_of(cells)
+    i, j = sections.names.index("S1"), sections.names.index("S2")
+
+    def local(rw, **kw):
+        return local_skeleton(bottom_level(bottom), children[i], cells.neighbours, 0.95,
+                              **kw).with_goal(set(children[j].tolist()), rw, ("S1", "S2"))
+
+    plain, wide = local(Rewards()), local(Rewards(start_spread=0.3))
+    n, k = len(wide.states), wide.n_children
+    other = np.setdiff1d(np.arange(k, n), wide.goal)
+    assert len(other) and len(wide.goal)
+    start = wide.model.start
+    assert start.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(start[:k], 0.7 / k)
+    np.testing.assert_allclose(start[other], 0.3 / len(other))
+    assert not start[wide.goal].any() and not start[n:].any()
+    np.testing.assert_allclose(plain.model.start[:k], 1.0 / k)
+    for which in ("T", "Z", "R"):
+        np.testing.assert_array_equal(np.stack(getattr(plain.model, which)),
+                                      np.stack(getattr(wide.model, which)))
+    # a request's local policy is solved from its own start, whatever the option
+    goal = {int(children[i][0])}
+    req = [local_skeleton(bottom_level(bottom), children[i], cells.neighbours, 0.95,
+                          with_help=True).with_goal(goal, rw, ("S1", "S1"),
+                                                    local_policy=True).model.start
+           for rw in (Rewards(), Rewards(start_spread=0.3))]
+    np.testing.assert_array_equal(*req)
+    # an area with no cells but the source's and the target's keeps the start it had
+    base = np.array([0.5, 0.5, 0.0, 0.0, 0.0])
+    assert spread_start(base, 2, 3, np.array([2]), 0.3) is base
+    assert Options(start_spread=0.3).solve_key() == Options().solve_key()
+    assert "start_spread" not in Options().solve_key()
+
+
+def test_start_spread_is_recorded_checked_and_rebuilt(tmp_path, run_khc) -> None:
+    """``khc compile --start-spread P`` records P; loading rebuilds every abstract action with
+    that start and checks it against the digest the compile recorded; an artefact from before
+    the option loads as 0 (its abstract actions were solved from the source alone); a share
+    outside [0, 1) is refused at the command line, by the API and in a manifest."""
+    out = tmp_path / "p.hpomdp"
+    code, _, err = run_khc("compile", str(PAPER12), "-o", str(out), "--no-cache", "-M", "5",
+                           "--start-spread", "0.3")
+    assert code == 0, err
+    assert artefact.read(out).manifest["options"]["start_spread"] == 0.3
+    h = khc.load(out)
+    assert h.options.start_spread == 0.3
+    assert all(a.alphas is not None for a in h.actions)     # each one rebuilt and checked
+    wide = next(a for a in h.actions if a.level == h.sst.depth - 1).local
+    assert wide.model.start[wide.n_children:len(wide.states)].sum() == pytest.approx(0.3)
+    code, _, err = run_khc("run", str(out), "--goal", "C12", "--start", "C1")
+    assert code == 0, err
+    with zipfile.ZipFile(out) as z:
+        members = {i.filename: z.read(i.filename) for i in z.infolist()}
+    manifest = json.loads(members.pop("manifest.json"))
+    del manifest["members"]
+    for bad in (1.0, -0.1, "0.3"):
+        manifest["options"]["start_spread"] = bad
+        forged = tmp_path / "forged.hpomdp"
+        forged.write_bytes(artefact.to_bytes(members, manifest))
+        with pytest.raises(khc.errors.InputError, match="option start_spread"):
+            khc.load(forged)
+    # the same artefact said to be compiled without it: its abstract actions do not rebuild
+    # to their digests, which loading says in one line
+    manifest["options"]["start_spread"] = 0.0
+    forged.write_bytes(artefact.to_bytes(members, manifest))
+    with pytest.raises(khc.errors.InputError, match="recompile"):
+        [a.alphas for a in khc.load(forged).actions]
+    code, _, err = run_khc("compile", str(PAPER12), "-o", str(out), "--no-cache", "-M", "5")
+    assert code == 0, err
+    with zipfile.ZipFile(out) as z:
+        members = {i.filename: z.read(i.filename) for i in z.infolist()}
+    manifest = json.loads(members.pop("manifest.json"))
+    assert manifest["options"]["start_spread"] == 0.0
+    del manifest["members"], manifest["options"]["start_spread"]
+    old = tmp_path / "old.hpomdp"
+    old.write_bytes(artefact.to_bytes(members, manifest))
+    h = khc.load(old)
+    assert h.options.start_spread == 0.0 and all(a.alphas is not None for a in h.actions)
+    for bad in ("1", "-0.5", "x"):
+        with pytest.raises(SystemExit) as exc:                 # argparse's usage error
+            run_khc("compile", str(PAPER12), "-o", str(out), f"--start-spread={bad}")
+        assert exc.value.code == 2
+    with pytest.raises(khc.errors.UsageError, match="start spread"):
+        khc.compile_file(PAPER12, cache_dir=False, start_spread=1.0)
+
+
 def test_abstract_rewards_eq_r8(compiled_p12) -> None:
     h, _ = compiled_p12
     r1_r2 = next(aa for aa in h.actions if aa.name == "R1_to_R2")

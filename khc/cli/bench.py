@@ -13,7 +13,7 @@ from pathlib import Path
 
 
 def register(sub) -> None:
-    from khc.cli.compile import slip_delay_arg
+    from khc.cli.compile import slip_delay_arg, start_spread_arg
     from khc.cli.run import add_abstract_action_args
     from khc.hierarchy.options import Options
     from khc.run import CONFIDENCE
@@ -49,6 +49,9 @@ def register(sub) -> None:
     p.add_argument("--no-nonexec-wait", action="store_true",
                    help="the compile's --no-nonexec-wait: a non-executable move costs R- in "
                    "the requests' policies too, as before the fourteenth session")
+    p.add_argument("--start-spread", type=start_spread_arg, default=0.0, metavar="P",
+                   help="the compile's start spread (khc compile --start-spread; default 0, "
+                   "the paper's)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(run=run)
 
@@ -214,7 +217,8 @@ def run(args: argparse.Namespace) -> int:
                         time_limit=args.time_limit, confidence=args.confidence,
                         interrupt=args.interrupt,
                         abstract_arrival=abstract_arrival_arg(args.abstract_arrival),
-                        slip_delay=args.slip_delay, nonexec_wait=not args.no_nonexec_wait)
+                        slip_delay=args.slip_delay, nonexec_wait=not args.no_nonexec_wait,
+                        start_spread=args.start_spread)
     out = Path(args.output)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -429,6 +433,10 @@ def report(rows: list[dict], meta: dict, figures: list[str],
         + ("is a wait at the step cost; abstract actions give it R−"
            if o.get("nonexec_wait", False) else "costs R−, as in the abstract actions")
         + " (docs/hierarchy.md, \"Waiting where a move cannot be made\").",
+        *([f"* HP's (and TLP's legs') abstract actions are solved from a start belief with "
+           f"{o['start_spread']:g} of it on their area's cells outside the source and the "
+           "target (docs/hierarchy.md, \"The start an abstract action is solved from\")."]
+          if o.get("start_spread") else []),
         "",
         "## Targets",
         "",

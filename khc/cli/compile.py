@@ -51,6 +51,10 @@ def register(sub) -> None:
                    help="an abstract action's slip out of its area is worth an arrival D "
                    f"steps late (default {d.slip_delay:g}); paper: the paper's eq:aa-t-6, "
                    "worth a wrong terminate (docs/hierarchy.md)")
+    p.add_argument("--start-spread", type=start_spread_arg, default=d.start_spread,
+                   metavar="P", help="solve each abstract action from a start belief with P "
+                   "of it on its area's cells outside the source and the target (default 0, "
+                   "the paper's: uniform over the source; docs/hierarchy.md)")
     p.add_argument("--seed", type=int, default=d.seed, help=f"({d.seed})")
     p.add_argument("--jobs", "-j", type=int, default=None,
                    help="processes solving abstract actions (default: all cores)")
@@ -88,6 +92,21 @@ def slip_delay_arg(text: str) -> float | None:
     return value
 
 
+def start_spread_arg(text: str) -> float:
+    """``--start-spread`` (compile and bench): a share, at least 0 and below 1
+    (:func:`khc.hierarchy.options.start_spread_problem`)."""
+    from khc.hierarchy.options import start_spread_problem
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a share, not {text!r}") from None
+    problem = start_spread_problem(value)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+    return value
+
+
 def run(args: argparse.Namespace) -> int:
     from khc.cli._report import print_diagnostics
     from khc.errors import UsageError
@@ -100,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         discount=args.discount, simulations=args.simulations, max_steps=args.max_steps,
         seed=args.seed, nonexec_penalty=not args.no_nonexec_penalty,
         absb_ng_reward=args.absb_ng_reward, slip_delay=args.slip_delay,
-        nonexec_wait=not args.no_nonexec_wait)
+        nonexec_wait=not args.no_nonexec_wait, start_spread=args.start_spread)
     from khc.solvers import get
     get(options.solver)  # an unknown solver is a usage error before any work
     jobs = args.jobs or os.cpu_count() or 1

@@ -502,7 +502,7 @@ def _is(value, kind: str) -> bool:
 
 
 #: what an artefact written before an option existed was compiled with: its manifest lacks it
-OPTIONS_BEFORE = {"slip_delay": None, "nonexec_wait": False}
+OPTIONS_BEFORE = {"slip_delay": None, "nonexec_wait": False, "start_spread": 0.0}
 
 
 def manifest_problem(m: dict) -> str | None:
@@ -511,7 +511,7 @@ def manifest_problem(m: dict) -> str | None:
     levels numbered from the root. The values' meaning is checked where they are used."""
     from dataclasses import fields
 
-    from khc.hierarchy.options import Options, slip_delay_problem
+    from khc.hierarchy.options import Options, slip_delay_problem, start_spread_problem
 
     top = {"format": _STR, "format_version": _INT, "khc_version": _STR, "sources": "a list",
            "options": "an object", "hierarchy_variable": _STR, "bottom": "an object",
@@ -537,6 +537,8 @@ def manifest_problem(m: dict) -> str | None:
             if slip_delay_problem(value):
                 return f"option {key} is {value!r}, not a number of steps at least 0"
             continue
+        if key == "start_spread" and start_spread_problem(value):
+            return f"option {key} is {value!r}, not a share at least 0 and below 1"
         default = known[key]
         want = (int, type(None)) if default is None else \
             (int, float) if type(default) is float else type(default)

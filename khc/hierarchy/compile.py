@@ -12,7 +12,7 @@ from khc.errors import KhcError, UsageError
 from khc.hierarchy.artefact import report_path
 from khc.hierarchy.build import Cache, Hierarchy, Options, ProgressFn, SolversFactory, \
     build_hierarchy, default_cache_dir
-from khc.hierarchy.options import slip_delay_problem
+from khc.hierarchy.options import slip_delay_problem, start_spread_problem
 from khc.pipeline import Timings, bottom_pomdp
 
 
@@ -43,7 +43,7 @@ def options_from(**kw) -> Options:
         raise UsageError("simulations and max_steps must be at least 1")
     if not 0.0 <= opts.discount < 1.0:
         raise UsageError(f"discount {opts.discount} must be in [0, 1) for abstract actions")
-    problem = slip_delay_problem(opts.slip_delay)
+    problem = slip_delay_problem(opts.slip_delay) or start_spread_problem(opts.start_spread)
     if problem:
         raise UsageError(problem)
     return opts

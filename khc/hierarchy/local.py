@@ -176,6 +176,10 @@ class Rewards:
     #: in a request's local policies a non-executable concrete action is a wait, at the step
     #: cost, whatever ``nonexec_penalty`` (:func:`punished_rows`)
     nonexec_wait: bool = False
+    #: the share of an abstract action's start belief (the one its solver plans from) spread
+    #: uniformly over its area's cells outside the source and the target
+    #: (:func:`spread_start`); 0: uniform over the source's children, as the paper's
+    start_spread: float = 0.0
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -279,8 +283,11 @@ class LocalSkeleton:
         if late:
             R[term, n, :] = slip_reward(rewards, self.discount)
         shared = self._shared()
+        start = shared["start"]
+        if rewards.start_spread and not local_policy and helper is None:
+            start = spread_start(start, self.n_children, n, goal, rewards.start_spread)
         model = with_stacks(POMDP(*self.names, tuple(T), shared["Z"], tuple(R), self.discount,
-                                  shared["start"], "reward", None,
+                                  start, "reward", None,
                                   {"abstract_action": f"{names[0]} -> {names[1]}"}),
                             T=T, Z=self.Z, R=R)
         return LocalPOMDP(model, states, self.n_children, shared["actions"], self.obs, goal)
@@ -456,6 +463,22 @@ def _rows(m, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     idx = offsets + np.arange(total)
     local_rows = np.repeat(np.arange(len(rows)), counts)
     return local_rows, m.indices[idx].astype(np.int64), m.data[idx]
+
+
+def spread_start(start: np.ndarray, n_children: int, n: int, goal: np.ndarray,
+                 share: float) -> np.ndarray:
+    """An abstract action's start belief with ``share`` of it spread uniformly over its
+    area's other cells: the non-special local states that are neither the source's children
+    nor the goal's (docs/hierarchy.md, "The start an abstract action is solved from"). An area
+    without such cells keeps ``start``."""
+    other = np.zeros(len(start))
+    other[n_children:n] = 1.0
+    other[goal] = 0.0
+    if not other.any():
+        return start
+    out = (1.0 - share) * start + share * other / other.sum()
+    out.setflags(write=False)
+    return out
 
 
 def slip_reward(rw: Rewards, discount: float) -> float:

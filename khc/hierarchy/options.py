@@ -22,6 +22,15 @@ def slip_delay_problem(value) -> str | None:
     return None
 
 
+def start_spread_problem(value) -> str | None:
+    """What is wrong with ``value`` as :attr:`Options.start_spread` (a share, at least 0 and
+    below 1), in words, or ``None``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+            not 0.0 <= value < 1.0:
+        return f"the start spread is a share, at least 0 and below 1, not {value!r}"
+    return None
+
+
 @dataclass(frozen=True, slots=True)
 class Options:
     """Compile options; every field is recorded in the artefact (docs/hierarchy.md)."""
@@ -48,6 +57,10 @@ class Options:
     #: executable in a state as a wait at the step cost, not ``R-`` (docs/hierarchy.md,
     #: "Waiting where a move cannot be made"); abstract actions keep ``nonexec_penalty``
     nonexec_wait: bool = True
+    #: the share of an abstract action's start belief, the one its solver plans from, spread
+    #: over its area's cells outside the source and the target (docs/hierarchy.md, "The start
+    #: an abstract action is solved from"); 0, the paper's: uniform over the source's children
+    start_spread: float = 0.0
 
     def settings(self):
         """The solver settings of every local POMDP (abstract actions and local policies)."""
@@ -61,13 +74,17 @@ class Options:
         from khc.hierarchy.local import Rewards
 
         return Rewards(self.r_plus, self.r_minus, self.step_cost, self.nonexec_penalty,
-                       self.absb_ng_reward, self.slip_delay, self.nonexec_wait)
+                       self.absb_ng_reward, self.slip_delay, self.nonexec_wait,
+                       self.start_spread)
 
     def solve_key(self) -> dict:
         """What a solved-and-simulated abstract action depends on besides its local POMDP
         (the cache key and each simulation's random stream, :func:`khc.hierarchy.build.
         content_key`): every option but ``nonexec_wait``, which only a request's policies
-        read, so that it leaves the abstract actions as they were."""
+        read, so that it leaves the abstract actions as they were; and ``start_spread``, which
+        is in the local POMDP itself (its start belief, hashed with it), so that its default
+        leaves them as they were before it existed."""
         d = asdict(self)
         del d["nonexec_wait"]
+        del d["start_spread"]
         return d
