@@ -82,14 +82,7 @@ def slip_delay_arg(text: str) -> float | None:
 
     if text == "paper":
         return None
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"a number of steps or 'paper', not {text!r}") from None
-    problem = slip_delay_problem(value)
-    if problem:
-        raise argparse.ArgumentTypeError(problem)
-    return value
+    return _checked_number(text, slip_delay_problem, "a number of steps or 'paper'")
 
 
 def start_spread_arg(text: str) -> float:
@@ -97,13 +90,19 @@ def start_spread_arg(text: str) -> float:
     (:func:`khc.hierarchy.options.start_spread_problem`)."""
     from khc.hierarchy.options import start_spread_problem
 
+    return _checked_number(text, start_spread_problem, "a share")
+
+
+def _checked_number(text: str, problem, what: str) -> float:
+    """``text`` as a number that ``problem`` (an option's check: its complaint or ``None``)
+    accepts; otherwise argparse's usage error, saying ``what`` was expected."""
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"a share, not {text!r}") from None
-    problem = start_spread_problem(value)
-    if problem:
-        raise argparse.ArgumentTypeError(problem)
+        raise argparse.ArgumentTypeError(f"{what}, not {text!r}") from None
+    complaint = problem(value)
+    if complaint:
+        raise argparse.ArgumentTypeError(complaint)
     return value
 
 
