@@ -45,6 +45,10 @@ def test_variants_are_the_run_options() -> None:
     assert A.VARIANTS["paper"] == {"interrupt": False, "abstract_arrival": None,
                                    "slip_delay": None, "nonexec_wait": False}
     assert {v["interrupt"] for v in A.VARIANTS.values()} == {True, False}
+    # the fifteenth session's lead, a compile option that is not the default
+    assert A.VARIANTS["spread"] == {**A.VARIANTS["wait"], "start_spread": 0.3}
+    assert BenchOptions(**A.VARIANTS["spread"]).compile_options()["start_spread"] == 0.3
+    assert Options().start_spread == default.start_spread == 0.0
     for v in A.VARIANTS.values():           # every variant is a set of bench options
         compiled = BenchOptions(**v).compile_options()
         assert (compiled["slip_delay"], compiled["nonexec_wait"]) == \
