@@ -245,21 +245,17 @@ def breakdown(world: World, lines: list[dict], label: str, relative: bool = Fals
 def declared_beliefs(world: World, lines: list[dict], belief: str = "known") -> np.ndarray:
     """The belief at the goal at the end of each episode in ``lines`` that declared arrival
     (a success, or ``arrived_elsewhere``), replayed with the run's filter from the start
-    belief (``known``: a point mass on the trace's start; ``uniform``)."""
-    from khc.run.policy import BeliefFilter
-    from khc.run.runner import start_belief
+    belief (``known``: a point mass on the trace's start; ``uniform``) by ``khc show``'s
+    replay (:func:`khc.show.trace.replay_beliefs`)."""
+    from khc.show.trace import parse_trace, replay_beliefs
 
-    model = world.model
-    filt = BeliefFilter(model)
-    obs = {o: i for i, o in reversed(list(enumerate(model.observations)))}
     out = []
-    for end, steps in episodes_of(lines):
-        if end["outcome"] != "success" and end["failure"] != "arrived_elsewhere":
+    for ep in parse_trace(json.dumps(x) for x in lines).episodes:
+        end = ep.outcome
+        if end is None or (end.outcome != "success" and end.failure != "arrived_elsewhere"):
             continue
-        b = start_belief(model.n_states, world.index[end["start"]], belief)
-        for line in steps:
-            b = filt.step(b, world.actions[line["action"]], obs[line["observation"]])
-        out.append(float(b[world.index[end["goal"]]]))
+        b = replay_beliefs(world.model, ep, belief=belief)[-1]
+        out.append(float(b[world.index[end.goal]]))
     return np.asarray(out, dtype=np.float64)
 
 

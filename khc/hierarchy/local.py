@@ -267,8 +267,9 @@ class LocalSkeleton:
         T = self.T.copy()
         T[term, np.arange(n), np.where(is_goal[:n], n + 1, n + 2)] = 1.0  # eq:aa-t-5, eq:aa-t-6
         helper = self.helper
+        abstract = not local_policy and helper is None      # an abstract action's (or a leg's)
         # an abstract action's slip out of its area is a late arrival (docs/hierarchy.md)
-        late = not local_policy and helper is None and rewards.slip_delay is not None
+        late = abstract and rewards.slip_delay is not None
         if late:
             T[term, n, :] = 0.0
             T[term, n, n + 1] = 1.0
@@ -284,7 +285,7 @@ class LocalSkeleton:
             R[term, n, :] = slip_reward(rewards, self.discount)
         shared = self._shared()
         start = shared["start"]
-        if rewards.start_spread and not local_policy and helper is None:
+        if abstract and rewards.start_spread:
             start = spread_start(start, self.n_children, n, goal, rewards.start_spread)
         model = with_stacks(POMDP(*self.names, tuple(T), shared["Z"], tuple(R), self.discount,
                                   start, "reward", None,
