@@ -37,28 +37,38 @@ sys.path.insert(0, str(ROOT))
 from khc.experiments import SLIP_DELAY  # noqa: E402  (the compile's default)
 
 #: how HP's abstract actions end (``interrupt``, ``abstract_arrival``: khc.run.policy.RunLimits),
-#: what a slip out of their area is worth (``slip_delay``) and whether a request's policies
-#: wait where a move cannot be made (``nonexec_wait``; both the compile's options). ``paper`` is
-#: the paper's letter; ``wait`` the default since the fourteenth session (``slip`` in the
-#: thirteenth, ``arrival`` before). ``nonexec_wait`` changes FP's and TLP's final policies too.
+#: whether its request policies pass control down on the belief (``request_arrival``), what a
+#: slip out of their area is worth (``slip_delay``) and whether a request's policies wait
+#: where a move cannot be made (``nonexec_wait``; both the compile's options). ``paper`` is the
+#: paper's letter; ``down`` the default since the sixteenth session (``wait`` in the
+#: fourteenth and fifteenth, ``slip`` in the thirteenth, ``arrival`` before). ``nonexec_wait``
+#: changes FP's and TLP's final policies too.
+_BEFORE = {"request_arrival": False}
 VARIANTS = {
     "paper": {"interrupt": False, "abstract_arrival": None, "slip_delay": None,
-              "nonexec_wait": False},
+              "nonexec_wait": False, **_BEFORE},
     "interrupt": {"interrupt": True, "abstract_arrival": None, "slip_delay": None,
-                  "nonexec_wait": False},
+                  "nonexec_wait": False, **_BEFORE},
     "arrival": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": None,
-                "nonexec_wait": False},
+                "nonexec_wait": False, **_BEFORE},
     "both": {"interrupt": True, "abstract_arrival": 0.5, "slip_delay": None,
-             "nonexec_wait": False},
+             "nonexec_wait": False, **_BEFORE},
     "slip": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": SLIP_DELAY,
-             "nonexec_wait": False},
+             "nonexec_wait": False, **_BEFORE},
     "wait": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": SLIP_DELAY,
-             "nonexec_wait": True},
+             "nonexec_wait": True, **_BEFORE},
     # the fifteenth session's lead: abstract actions solved from a start belief with 0.3 of
     # it on their area's other cells (docs/hierarchy.md, "The start an abstract action is
     # solved from")
     "spread": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": SLIP_DELAY,
-               "nonexec_wait": True, "start_spread": 0.3},
+               "nonexec_wait": True, "start_spread": 0.3, **_BEFORE},
+    # four times the paper's M = 100 simulations per abstract action (sixteenth session)
+    "m400": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": SLIP_DELAY,
+             "nonexec_wait": True, "simulations": 400, **_BEFORE},
+    # request policies pass control down once the goal's node holds more than the abstract
+    # arrival's share (docs/run.md, "Executing a policy"): the default
+    "down": {"interrupt": False, "abstract_arrival": 0.5, "slip_delay": SLIP_DELAY,
+             "nonexec_wait": True, "request_arrival": True},
 }
 
 

@@ -4,7 +4,7 @@ files.
     python bench/bench_breakdown.py [--relative] [--declared [--belief uniform]] ARTEFACT TRACE ...
     python bench/bench_breakdown.py --generate DIR [--sigmas 0.5,1.0] [--runs 60]
         [--planners hp,fp] [--config 2x2x2 | --world FILE] [--seed 0] [--confidence 0.95]
-        [--variant wait|spread|slip|paper|interrupt|arrival|both] [--belief known|uniform]
+        [--variant down|wait|spread|m400|slip|paper|interrupt|arrival|both] [--belief known|uniform]
 
 The first form reads traces of runs on the world of ARTEFACT (the true state must be in them:
 the simulator's, or an external environment's ``"state"``) and prints one row per trace. The
@@ -14,9 +14,10 @@ FILE``, a world of one's own whose ``import navigation(sigma = ...)`` is set to 
 each planner on the bench's start/goal pairs (``khc.experiments.draw_pairs``; a known start,
 or ``--belief uniform`` as set 2),
 writes ``DIR/<planner>-<sigma>.jsonl`` (the lines ``khc run --trace`` writes) and prints the
-breakdown of each; ``--variant`` is how HP ends its abstract actions and values a slip out of
-them, and whether the requests' policies wait where a move cannot be made
-(``bench_ablation.py``'s variants: ``paper`` is the paper's letter, ``wait`` the default).
+breakdown of each; ``--variant`` is how HP ends its abstract actions and its request policies
+and values a slip out of them, and whether the requests' policies wait where a move cannot be
+made
+(``bench_ablation.py``'s variants: ``paper`` is the paper's letter, ``down`` the default).
 
 Every step beyond the shortest path is put under one cause (docs/experiments.md, "Where the
 steps go"). With ``d`` the true distance to the goal (``khc.run.episodes.ShortestPaths``), a
@@ -288,7 +289,7 @@ def read_trace(path: Path) -> list[dict]:
 
 
 def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], config: str,
-             seed: int, confidence: float, variant: str = "wait", belief: str = "known",
+             seed: int, confidence: float, variant: str = "down", belief: str = "known",
              world_file: Path | None = None) -> list[tuple[str, World, Path]]:
     """Bench-style runs written as traces (see the module's doc); returns (label, world,
     trace) for each. ``world_file``: a .kh world of one's own instead of ``khc gen``'s, its
@@ -307,7 +308,8 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
     how = dict(VARIANTS[variant])
     compile_options = {"slip_delay": how.pop("slip_delay"),
                        "nonexec_wait": how.pop("nonexec_wait"),
-                       "start_spread": how.pop("start_spread", 0.0)}
+                       "start_spread": how.pop("start_spread", 0.0),
+                       "simulations": how.pop("simulations", 100)}
     limits = RunLimits(confidence=confidence, **how)
     preset = PRESETS[config]
     folder.mkdir(parents=True, exist_ok=True)
@@ -372,10 +374,11 @@ def main(argv: list[str] | None = None) -> int:
                     "uniform for traces from a uniform start)")
     ap.add_argument("--relative", action="store_true", help="in the bench's unit: the path "
                     "relative cost of the successful runs, by cause")
-    ap.add_argument("--variant", default="wait", help="how HP ends abstract actions and "
+    ap.add_argument("--variant", default="down", help="how HP ends abstract actions and "
                     "values a slip out of them, and whether requests wait where a move cannot "
-                    "be made: paper, interrupt, arrival, both, slip, wait (the default) or "
-                    "spread (its abstract actions solved from a wider start; "
+                    "be made, and how its request policies pass control down: paper, "
+                    "interrupt, arrival, both, slip, wait, down (the default), spread (its "
+                    "abstract actions solved from a wider start) or m400 (M = 400; "
                     "bench_ablation.py's VARIANTS)")
     args = ap.parse_args(argv)
     if args.generate:

@@ -142,6 +142,9 @@ class BenchOptions:
     confidence: float = CONFIDENCE
     interrupt: bool = False
     abstract_arrival: float | None = ABSTRACT_ARRIVAL
+    #: HP's request policies pass control down on the belief (:class:`khc.run.policy.
+    #: RunLimits`)
+    request_arrival: bool = True
     #: the compile's slip delay (:attr:`khc.hierarchy.options.Options.slip_delay`; ``None``:
     #: the paper's eq:aa-t-6)
     slip_delay: float | None = SLIP_DELAY
@@ -149,6 +152,9 @@ class BenchOptions:
     nonexec_wait: bool = Options().nonexec_wait
     #: the compile's :attr:`khc.hierarchy.options.Options.start_spread`
     start_spread: float = Options().start_spread
+    #: the compile's :attr:`khc.hierarchy.options.Options.simulations` (M, simulations per
+    #: abstract action)
+    simulations: int = Options().simulations
 
     def compile_options(self) -> dict:
         out = {"solver": self.solver, "time_limit": self.time_limit,
@@ -157,17 +163,21 @@ class BenchOptions:
         if self.start_spread:
             # only where it is set: benches made before it existed resume as they were
             out["start_spread"] = self.start_spread
+        if self.simulations != Options().simulations:
+            out["simulations"] = self.simulations
         return out
 
     def run_options(self) -> dict:
         return {"confidence": self.confidence, "interrupt": self.interrupt,
-                "abstract_arrival": self.abstract_arrival}
+                "abstract_arrival": self.abstract_arrival,
+                "request_arrival": self.request_arrival}
 
     def limits(self):
         from khc.run.policy import RunLimits
 
         return RunLimits(confidence=self.confidence, interrupt=self.interrupt,
-                         abstract_arrival=self.abstract_arrival)
+                         abstract_arrival=self.abstract_arrival,
+                         request_arrival=self.request_arrival)
 
 
 def seed_of(*parts) -> list[int]:

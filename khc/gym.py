@@ -341,7 +341,8 @@ class PolicyAgent:
 
     def __init__(self, env: gymnasium.Env, planner: str = "hp", *,
                  confidence: float = CONFIDENCE, interrupt: bool = False,
-                 abstract_arrival: float | None = ABSTRACT_ARRIVAL) -> None:
+                 abstract_arrival: float | None = ABSTRACT_ARRIVAL,
+                 request_arrival: bool = True) -> None:
         from khc.cli._loops import for_run
         from khc.run.planners import planner as make_planner
 
@@ -351,7 +352,8 @@ class PolicyAgent:
         for_run(h.options)                  # as khc run: never waits for numba's first build
         self.planner = make_planner(planner, h, self.cache, on_demand=planner == "hp")
         self.limits = RunLimits(max_steps=self.env.max_steps, confidence=confidence,
-                                interrupt=interrupt, abstract_arrival=abstract_arrival)
+                                interrupt=interrupt, abstract_arrival=abstract_arrival,
+                                request_arrival=request_arrival)
         self.policy = None
 
     def reset(self, info: dict) -> None:

@@ -189,6 +189,32 @@ def test_start_spread_reaches_the_compile_and_the_report(run_khc, tmp_path) -> N
     assert exc.value.code == 2
 
 
+def test_request_arrival_is_recorded_and_said(run_khc, tmp_path) -> None:
+    """HP's request policies pass control down on the belief by default; ``khc bench
+    --no-request-arrival`` turns that off. Both are recorded with the results and said in the
+    report, and a bench made before the option existed does not resume under it."""
+    for extra, want in (([], True), (["--no-request-arrival"], False)):
+        folder = tmp_path / f"w{want}"
+        code, _, err = run_khc("bench", "--set", "1", "--sigmas", "0.2", "--runs", "1",
+                               "--no-plots", *extra, "-o", str(folder))
+        assert code == 0, err
+        meta = json.loads((folder / "results.json").read_text())["meta"]
+        assert meta["options"]["request_arrival"] is want
+        row = next(csv.DictReader(io.StringIO((folder / "results.csv").read_text())))
+        assert json.loads(row["options"])["request_arrival"] is want
+        said = "the request's policies above the bottom level pass control down" in \
+            (folder / "report.md").read_text()
+        assert said is want
+    results = tmp_path / "wTrue" / "results.json"
+    data = json.loads(results.read_text())
+    del data["meta"]["options"]["request_arrival"]          # as a bench before it wrote it
+    results.write_text(json.dumps(data))
+    code, _, err = run_khc("bench", "--set", "1", "--sigmas", "0.2", "--runs", "1",
+                           "--no-plots", "--resume",
+                           "-o", str(tmp_path / "wTrue"))
+    assert code != 0 and "other options" in err, err
+
+
 def test_argument_errors(run_khc, tmp_path) -> None:
     for args, message in ((("--set", "5"), "--set takes"), (("--runs", "0"), "--runs"),
                           (("--sizes", "3x2"), "--sizes takes"),

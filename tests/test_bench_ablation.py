@@ -33,22 +33,35 @@ def test_variants_are_the_run_options() -> None:
     from khc.hierarchy.options import Options
 
     default = BenchOptions()
-    # the default (bench and compile): the arrival rule, the slip delay, requests that wait
-    assert A.VARIANTS["wait"] == {"interrupt": default.interrupt,
+    # the default (bench and compile): the arrival rule for abstract actions and request
+    # policies, the slip delay, requests that wait
+    assert A.VARIANTS["down"] == {"interrupt": default.interrupt,
                                   "abstract_arrival": ABSTRACT_ARRIVAL,
                                   "slip_delay": default.slip_delay,
-                                  "nonexec_wait": default.nonexec_wait}
+                                  "nonexec_wait": default.nonexec_wait,
+                                  "request_arrival": default.request_arrival}
+    assert default.request_arrival is True
+    assert A.VARIANTS["wait"] == {**A.VARIANTS["down"], "request_arrival": False}
     assert default.slip_delay == Options().slip_delay is not None
     assert default.nonexec_wait is Options().nonexec_wait is True
     assert A.VARIANTS["slip"] == {**A.VARIANTS["wait"], "nonexec_wait": False}
     assert A.VARIANTS["arrival"] == {**A.VARIANTS["slip"], "slip_delay": None}
     assert A.VARIANTS["paper"] == {"interrupt": False, "abstract_arrival": None,
-                                   "slip_delay": None, "nonexec_wait": False}
+                                   "slip_delay": None, "nonexec_wait": False,
+                                   "request_arrival": False}
     assert {v["interrupt"] for v in A.VARIANTS.values()} == {True, False}
     # the fifteenth session's lead, a compile option that is not the default
     assert A.VARIANTS["spread"] == {**A.VARIANTS["wait"], "start_spread": 0.3}
+    # every variant but the default says how its request policies end, so that it stays
+    # what it was when it was measured
+    assert all("request_arrival" in v for v in A.VARIANTS.values())
     assert BenchOptions(**A.VARIANTS["spread"]).compile_options()["start_spread"] == 0.3
     assert Options().start_spread == default.start_spread == 0.0
+    # four times the paper's M simulations per abstract action (sixteenth session)
+    assert A.VARIANTS["m400"] == {**A.VARIANTS["wait"], "simulations": 400}
+    assert BenchOptions(**A.VARIANTS["m400"]).compile_options()["simulations"] == 400
+    assert Options().simulations == default.simulations == 100
+    assert "simulations" not in default.compile_options()     # older benches resume
     for v in A.VARIANTS.values():           # every variant is a set of bench options
         compiled = BenchOptions(**v).compile_options()
         assert (compiled["slip_delay"], compiled["nonexec_wait"]) == \

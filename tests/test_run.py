@@ -247,6 +247,49 @@ def test_an_abstract_action_ends_once_its_target_holds_the_belief(p12, interrupt
     assert policy._choose(aa, set()) == aa.local.terminate
 
 
+def test_a_request_policy_passes_control_down_once_its_goal_node_holds_the_belief(p12) -> None:
+    """``request_arrival`` (the default): HP's request policies above the bottom level
+    terminate, passing control down, once the goal's node at their level holds more than
+    ``abstract_arrival`` of its belief; their alpha vectors decide otherwise, and always with
+    the option off. Not the final policy (the arrival confidence ends a run), and not at the
+    step at which the policy below asked for help (it would bounce straight back)."""
+    h, _ = p12
+    for interrupt in (False, True):
+        on = khc.plan(h, "C12", start="C1", interrupt=interrupt)
+        off = khc.plan(h, "C12", start="C1", interrupt=interrupt, request_arrival=False)
+        top, top_off = on.policies[0], off.policies[0]
+        assert top.level == 1 and top.target is None and top is not on.final
+        goal_node = int(h.sst.ancestor_map(1)[_idx(h, "C12")])
+        under = np.flatnonzero(h.sst.ancestor_map(1) == goal_node)
+        b = np.zeros(h.bottom.model.n_states)
+        b[under] = 0.6 / len(under)
+        b[_idx(h, "C1")] = 0.4
+        on.bottom_belief = off.bottom_belief = b
+        # off: the alpha vectors decide (here: move the 0.4 still in the other building)
+        assert off._choose(top_off, set()) != top_off.local.terminate
+        assert on._choose(top, set()) == top.local.terminate
+        on._helped_at = on.steps                # LP2 has just asked for help: LP1 acts
+        assert on._choose(top, set()) != top.local.terminate
+        on._helped_at = -1
+        # at exactly half (a uniform belief over two buildings) the alpha vectors decide
+        b = np.zeros(h.bottom.model.n_states)
+        b[under] = 0.5 / len(under)
+        b[_idx(h, "C1")] = 0.5
+        on.bottom_belief = b
+        assert on._choose(top, set()) != top.local.terminate
+        # the final policy: only the arrival confidence ends the run
+        final_node = _idx(h, "C12")
+        b = np.zeros(h.bottom.model.n_states)
+        b[final_node] = 0.8
+        b[_idx(h, "C11")] = 0.2
+        on.bottom_belief = b
+        assert on._passes_down(on.final) is False
+    # with the abstract actions' rule off, the request policies' is off too
+    paper = khc.plan(h, "C12", start="C1", abstract_arrival=None)
+    paper.bottom_belief = on.bottom_belief
+    assert not any(paper._passes_down(p) for p in paper.policies)
+
+
 def _running_action(policy):
     """(level, index) of the innermost abstract action in control of ``policy``."""
     h = policy.h
@@ -453,7 +496,7 @@ def test_cli_execution_options(p12, run_khc) -> None:
     goal; a bad ``--abstract-arrival`` is a usage error."""
     _, out = p12
     for extra in (["--interrupt"], ["--abstract-arrival", "off"],
-                  ["--interrupt", "--abstract-arrival", "0.8"]):
+                  ["--interrupt", "--abstract-arrival", "0.8"], ["--no-request-arrival"]):
         code, text, err = run_khc("run", str(out), "--goal", "C12", "--start", "C1",
                                   "--format", "json", *extra)
         assert code == 0 and json.loads(text)["success_ratio"] == 1.0, (extra, err)
@@ -461,6 +504,26 @@ def test_cli_execution_options(p12, run_khc) -> None:
         code, _, err = run_khc("run", str(out), "--goal", "C12", "--start", "C1",
                                "--abstract-arrival", bad)
         assert code == 2 and "--abstract-arrival is a probability" in err, err
+
+
+def test_cli_request_arrival_reaches_the_run(p12, run_khc, monkeypatch) -> None:
+    """``--no-request-arrival`` turns the request policies' arrival rule off in the run's
+    limits; by default it is on."""
+    from khc.run import runner
+
+    _, out = p12
+    seen = []
+    original = runner.run_episode
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["limits"].request_arrival)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "run_episode", spy)
+    for extra, want in (([], True), (["--no-request-arrival"], False)):
+        code, _, err = run_khc("run", str(out), "--goal", "C12", "--start", "C1", *extra)
+        assert code == 0, err
+        assert seen[-1] is want
 
 
 def test_cli_episodes_json(p12, run_khc) -> None:

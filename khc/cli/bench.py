@@ -217,6 +217,7 @@ def run(args: argparse.Namespace) -> int:
                         time_limit=args.time_limit, confidence=args.confidence,
                         interrupt=args.interrupt,
                         abstract_arrival=abstract_arrival_arg(args.abstract_arrival),
+                        request_arrival=not args.no_request_arrival,
                         slip_delay=args.slip_delay, nonexec_wait=not args.no_nonexec_wait,
                         start_spread=args.start_spread)
     out = Path(args.output)
@@ -424,7 +425,11 @@ def report(rows: list[dict], meta: dict, figures: list[str],
            f" or once their target holds more than {o.get('abstract_arrival', 0.5):g} of "
            "their level's belief")
         + ("; every level decides again at each step (--interrupt)" if o.get("interrupt")
-           else "") + " (docs/run.md, \"Executing a policy\").",
+           else "")
+        + ("; the request's policies above the bottom level pass control down once the "
+           "goal's node holds as much of theirs"
+           if o.get("request_arrival") and o.get("abstract_arrival", 0.5) is not None else "")
+        + " (docs/run.md, \"Executing a policy\").",
         "* HP's (and TLP's legs') abstract actions value a slip out of their area as "
         + ("a wrong terminate, as the paper does (eq:aa-t-6)" if o.get("slip_delay") is None
            else f"an arrival {o['slip_delay']:g} steps late")

@@ -81,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"khc: warning: {reach.warning}", file=sys.stderr)
     limits = RunLimits(max_steps=args.max_steps or 0, confidence=args.confidence,
                        interrupt=args.interrupt,
-                       abstract_arrival=abstract_arrival_arg(args.abstract_arrival))
+                       abstract_arrival=abstract_arrival_arg(args.abstract_arrival),
+                       request_arrival=not args.no_request_arrival)
     rng = np.random.default_rng(args.seed)
     paths = ShortestPaths(model)
     cache: dict = {}
@@ -185,8 +186,9 @@ def _stepper(h, out, trace, episode: int, verbose: bool):
 
 
 def add_abstract_action_args(p) -> None:
-    """``--interrupt`` and ``--abstract-arrival``: how HP's abstract actions end (``khc run``
-    and ``khc bench``; :class:`khc.run.policy.RunLimits`)."""
+    """``--interrupt``, ``--abstract-arrival`` and ``--no-request-arrival``: how HP's
+    abstract actions and request policies end (``khc run`` and ``khc bench``;
+    :class:`khc.run.policy.RunLimits`)."""
     from khc.run import ABSTRACT_ARRIVAL
 
     p.add_argument("--interrupt", action="store_true",
@@ -197,6 +199,10 @@ def add_abstract_action_args(p) -> None:
                    help="HP: an abstract action ends once its target holds more than this of its "
                    f"level's belief (default {ABSTRACT_ARRIVAL}; 'off': only when its own "
                    "policy terminates)")
+    p.add_argument("--no-request-arrival", action="store_true",
+                   help="HP: a request's policy above the bottom level passes control down "
+                   "only when it chooses to (by default also once the goal's node holds more "
+                   "than the abstract arrival's share of its level's belief)")
 
 
 def abstract_arrival_arg(text: str) -> float | None:

@@ -64,13 +64,16 @@ class RunLimits:
     would choose another (False, the default: it runs until its own policy terminates,
     Algorithm 4 as written). ``abstract_arrival``: an abstract action also ends once its
     target holds more than this share of its level's belief (``None``: only when its own
-    policy terminates)."""
+    policy terminates). ``request_arrival``: with ``abstract_arrival``, HP's request policies
+    above the bottom level also pass control down once the goal's node at their level holds
+    more than that share (docs/run.md, "Executing a policy")."""
 
     max_steps: int = 0
     bounce: int = 0  # 0: 4 x the number of levels
     confidence: float = CONFIDENCE
     interrupt: bool = False
     abstract_arrival: float | None = ABSTRACT_ARRIVAL
+    request_arrival: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.confidence <= 1.0:
@@ -540,6 +543,8 @@ class PolicyRun:
         if pol.target is not None and arrival is not None and \
                 self.level_belief(pol.level - 1)[pol.target] > arrival:
             return term
+        if self._passes_down(pol):
+            return term
         level_b = self.level_belief(pol.level)
         b = local_belief(level_b, local.states, local.model.n_states)
         outside = np.delete(level_b, local.states)
@@ -555,6 +560,11 @@ class PolicyRun:
             a = lookahead(local.model, b, alphas, exclude={term, helper} | exclude)
             a = term if a < 0 else a
         return a
+
+    def _passes_down(self, pol: Policy) -> bool:
+        """Whether ``pol`` terminates on the belief before it chooses (HP's request policies:
+        :meth:`HierarchicalPolicy._passes_down`)."""
+        return False
 
     def _loop(self, pol: Policy, local: LocalPOMDP, term: int, helper: int | None,
               depth: int) -> Generator[int, int, str]:
@@ -595,9 +605,24 @@ class HierarchicalPolicy(PolicyRun):
     (Algorithm 6); abstract actions run their own policies one level down (Algorithm 4)."""
 
     kind = "hp"
+    #: the concrete step at which a request's policy last asked for help (-1: never)
+    _helped_at = -1
 
     def _plan(self, cache: dict | None) -> tuple[list[Policy], float]:
         return plan(self.h, self.goal, cache=cache)
+
+    def _passes_down(self, pol: Policy) -> bool:
+        """A request's policy above the bottom level passes control down (terminates) once
+        the goal's node at its level holds more than ``limits.abstract_arrival`` of the
+        level's belief, as an abstract action ends at its target; not at the step at which the
+        policy below asked for help, which would bounce (docs/run.md, "Executing a
+        policy")."""
+        arrival = self.limits.abstract_arrival
+        if not self.limits.request_arrival or arrival is None or pol is self.final or \
+                pol.target is not None or self._helped_at == self.steps:
+            return False
+        node = int(self._ancestors[pol.level][self.goal])
+        return bool(self.level_belief(pol.level)[node] > arrival)
 
     def _run(self) -> Generator[int, int, None]:
         """Algorithm 6: run the local policies top-down; terminate passes control down, help
@@ -614,6 +639,7 @@ class HierarchicalPolicy(PolicyRun):
                 i += 1
             else:
                 i = max(i - 1, 0)
+                self._helped_at = self.steps
             self._check_bounces()
         self.trace.append(Event(self.steps, "done", self.h.sst.depth, self.policies[-1].name))
 
@@ -654,7 +680,8 @@ class HierarchicalPolicy(PolicyRun):
 def request(h: Hierarchy, goal: str | int, *, start: str | int | None = None,
             belief=None, max_steps: int | None = None, confidence: float | None = None,
             cache: dict | None = None, interrupt: bool = False,
-            abstract_arrival: float | None = ABSTRACT_ARRIVAL) -> HierarchicalPolicy:
+            abstract_arrival: float | None = ABSTRACT_ARRIVAL,
+            request_arrival: bool = True) -> HierarchicalPolicy:
     """A :class:`HierarchicalPolicy` for ``goal`` (a state name, or ``var=value,...``):
     ``act()``, ``observe(o)``, ``belief(level)``, ``done``. The Python API's one entry for a
     request (``khc.plan`` is this function).
@@ -662,7 +689,8 @@ def request(h: Hierarchy, goal: str | int, *, start: str | int | None = None,
     ``start`` (a state) gives a point-mass initial belief; ``belief`` a vector over the
     bottom states (default: uniform). ``confidence``: the belief at the goal the run must
     reach before it ends (default :data:`khc.run.CONFIDENCE`; 0 for the paper's letter).
-    ``interrupt`` and ``abstract_arrival``: how abstract actions end (:class:`RunLimits`).
+    ``interrupt``, ``abstract_arrival`` and ``request_arrival``: how abstract actions and the
+    request's policies end (:class:`RunLimits`).
 
     Raises :class:`khc.errors.UnreachableGoal` when the start (or every state the belief
     holds) cannot reach the goal, and warns (``UserWarning``) when only part of the
@@ -684,5 +712,6 @@ def request(h: Hierarchy, goal: str | int, *, start: str | int | None = None,
                      belief=np.full(n, 1.0 / n) if b0 is None else b0)
     limits = RunLimits(max_steps=max_steps or 0,
                        confidence=CONFIDENCE if confidence is None else confidence,
-                       interrupt=interrupt, abstract_arrival=abstract_arrival)
+                       interrupt=interrupt, abstract_arrival=abstract_arrival,
+                       request_arrival=request_arrival)
     return HierarchicalPolicy(h, goal, start=b0, limits=limits, cache=cache)
