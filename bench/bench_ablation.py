@@ -80,6 +80,16 @@ def interval(row: dict) -> float:
     return 1.96 * sd / math.sqrt(n) if n > 1 and sd is not None else float("nan")
 
 
+def expected(row: dict) -> str:
+    """The row's expected success (docs/run.md, "Expected success") ± the half-width of its
+    95 % interval: the true success ratio estimated about ten times more tightly than the
+    count, which is what tells a change in success from a draw."""
+    mean, sd = row.get("expected_success_mean"), row.get("expected_success_std")
+    if mean is None or sd is None:
+        return "–"
+    return f"{mean:.4f} ± {1.96 * sd / math.sqrt(row['runs']):.4f}"
+
+
 def success_interval(row: dict) -> tuple[float, float]:
     """Wilson's 95 % interval of the success ratio."""
     n, p, z = row["runs"], row["success_ratio"], 1.96
@@ -140,9 +150,9 @@ def main(argv: list[str] | None = None) -> int:
     hp_configs = only("hp")
     print(f"HP by variant, {args.runs} runs a row, confidence {args.confidence:g} "
           "(bench/bench_ablation.py)")
-    print("| set | σ | variant | HP success (95 %) | HP path cost ± 95 % | planning median "
-          "ms | FP success | FP path cost | HP / FP |")
-    print("|---|---:|---|---|---|---:|---:|---:|---:|")
+    print("| set | σ | variant | HP success (95 %) | HP expected success ± 95 % | "
+          "HP path cost ± 95 % | planning median ms | FP success | FP path cost | HP / FP |")
+    print("|---|---:|---|---|---|---|---:|---:|---:|---:|")
     for variant in variants:
         opts = BenchOptions(runs=args.runs, seed=args.seed, confidence=args.confidence,
                             **VARIANTS[variant])
@@ -155,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"{cost / ref['path_relative_cost_mean']:.3f}"
                 print(f"| {row['set']} | {row['sigma']:g} | {variant} | "
                       f"{row['success_ratio']:.3f} ({lo:.3f}–{hi:.3f}) | "
+                      f"{expected(row)} | "
                       f"{cost:.3f} ± {interval(row):.3f} | "
                       f"{row['planning_time_s_median'] * 1e3:.2f} | "
                       f"{'' if ref is None else format(ref['success_ratio'], '.3f')} | "

@@ -392,8 +392,14 @@ def main(argv: list[str] | None = None) -> int:
         if len(args.files) < 2:
             ap.error("give an artefact and at least one trace (or --generate DIR)")
         import khc
+        from khc.errors import KhcError
 
-        world = World(khc.load(args.files[0]))
+        try:
+            world = World(khc.load(args.files[0]))
+        except KhcError as exc:
+            # a .kh world, a damaged file: say which, as khc does (compile it first)
+            raise SystemExit(f"bench_breakdown.py: {exc}; the first file is a compiled "
+                             ".hpomdp artefact (khc compile WORLD.kh)") from None
         traces = [(Path(p).stem, world, read_trace(Path(p))) for p in args.files[1:]]
         levels = world.depth
     rows = [breakdown(w, lines, label, args.relative) for label, w, lines in traces]

@@ -73,3 +73,13 @@ def test_a_short_run_prints_a_row_per_variant(capsys) -> None:
                    "--variants", "paper,wait", "--fp", ""]) == 0
     rows = [x for x in capsys.readouterr().out.splitlines() if x.startswith("| 1 | 0.2 |")]
     assert [r.split("|")[3].strip() for r in rows] == ["paper", "wait"]
+    # the expected success beside the counted one: a probability ± its interval
+    mean, half = (float(x) for x in rows[0].split("|")[5].split("±"))
+    assert 0.0 <= mean <= 1.0 and half >= 0.0
+
+
+def test_expected_success_cell() -> None:
+    row = {"runs": 100, "expected_success_mean": 0.97, "expected_success_std": 0.1}
+    assert A.expected(row) == f"0.9700 ± {1.96 * 0.1 / 10:.4f}"
+    assert A.expected({"runs": 100, "expected_success_mean": None,
+                       "expected_success_std": None}) == "–"

@@ -164,6 +164,9 @@ def test_the_command_line_reads_an_artefact_and_traces(p12, run_khc, tmp_path, c
     assert B.main([str(artefact), str(trace)]) == 0
     out = capsys.readouterr().out
     assert "| t | 1 | 1.000 |" in out
+    # a .kh world in the artefact's place: one line saying so, not a traceback
+    with pytest.raises(SystemExit, match="not a khc .hpomdp artefact.*khc compile"):
+        B.main([str(ROOT / "examples" / "paper12.kh"), str(trace)])
 
 
 def test_generate_writes_the_traces_of_bench_runs(tmp_path) -> None:
