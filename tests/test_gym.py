@@ -327,3 +327,13 @@ def test_import_khc_never_needs_gymnasium() -> None:
             "assert 'khc.gym' not in sys.modules\n")
     subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(ROOT)),
                    check=True, timeout=60)
+
+
+def test_the_agent_takes_khc_runs_execution_options(p12) -> None:
+    """``PolicyAgent``'s keywords reach its run limits as ``khc run``'s options do."""
+    _, path = p12
+    env = khc.gym.make(str(path), goal="C12")
+    assert PolicyAgent(env).limits.request_arrival is True
+    agent = PolicyAgent(env, request_arrival=False, abstract_arrival=None, interrupt=True)
+    assert (agent.limits.request_arrival, agent.limits.abstract_arrival,
+            agent.limits.interrupt) == (False, None, True)
