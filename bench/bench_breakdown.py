@@ -295,22 +295,18 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
     trace) for each. ``world_file``: a .kh world of one's own instead of ``khc gen``'s, its
     ``import navigation(sigma = ...)`` set to each σ (:func:`with_sigma`)."""
     import khc
-    from khc.experiments import draw_pairs, seed_of
+    from khc.experiments import BenchOptions, draw_pairs, seed_of
     from khc.gen import PRESETS
     from khc.run.episodes import outcome_record, step_record
     from khc.run.planners import planner as make_planner
-    from khc.run.policy import RunLimits
     from khc.run.runner import run_episode
     from bench_ablation import VARIANTS
     from khc.cli import _loops
 
     _loops.build()           # every planner's solves run the compiled loops, as in khc bench
-    how = dict(VARIANTS[variant])
-    compile_options = {"slip_delay": how.pop("slip_delay"),
-                       "nonexec_wait": how.pop("nonexec_wait"),
-                       "start_spread": how.pop("start_spread", 0.0),
-                       "simulations": how.pop("simulations", 100)}
-    limits = RunLimits(confidence=confidence, **how)
+    # the variant's compile options and run limits, as khc bench and bench_ablation read them
+    opts = BenchOptions(seed=seed, confidence=confidence, **VARIANTS[variant])
+    limits = opts.limits()
     preset = PRESETS[config]
     folder.mkdir(parents=True, exist_ok=True)
     out = []
@@ -325,7 +321,7 @@ def generate(folder: Path, sigmas: list[str], runs: int, planners: list[str], co
             kh.write_text(with_sigma(world_file.read_text(encoding="utf-8"), sigma,
                                      world_file), encoding="utf-8")
             key = (world_file.stem, float(sigma))
-        h = khc.compile_file(kh, cache_dir=False, seed=seed, **compile_options)
+        h = khc.compile_file(kh, cache_dir=False, **opts.compile_options())
         world = World(h)
         pairs = draw_pairs(h, runs, seed, key)
         for kind in planners:
